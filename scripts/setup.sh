@@ -1,0 +1,75 @@
+#!/usr/bin/env bash
+# Idempotent set-up: .venv with pinned dependencies, the message package built into it, and the
+# project's packages installed (editable). A second run only checks stamps and returns.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+VENV="$ROOT/.venv"
+PY="${PYTHON:-python3.11}"
+command -v "$PY" >/dev/null 2>&1 || PY=python3
+STAMPS="$VENV/.engine_mpc_stamps"
+
+say() { echo "[setup] $*" >&2; }
+hash_of() { cat "$@" | sha256sum | cut -c1-16; }
+
+if [ ! -x "$VENV/bin/python" ]; then
+  say "creating $VENV with $($PY --version)"
+  "$PY" -m venv "$VENV"
+fi
+mkdir -p "$STAMPS"
+VPY="$VENV/bin/python"
+
+# 1. pinned dependencies
+req_hash=$(hash_of requirements.txt)
+if [ "$(cat "$STAMPS/requirements" 2>/dev/null)" != "$req_hash" ]; then
+  say "installing pinned dependencies (requirements.txt)"
+  "$VPY" -m pip install -q --upgrade pip
+  "$VPY" -m pip install -q -r requirements.txt
+  echo "$req_hash" > "$STAMPS/requirements"
+  rm -f "$STAMPS/interfaces"   # rebuild messages against the new wheels
+fi
+
+# 2. message package, built with rosidl into the venv (the venv is the install prefix, as the
+#    ROS wheels lay themselves out: share/, lib/, lib/python3.11/site-packages/).
+msg_hash=$(hash_of src/engine_interfaces/CMakeLists.txt src/engine_interfaces/package.xml src/engine_interfaces/msg/*.msg scripts/setup.sh)
+if [ "$(cat "$STAMPS/interfaces" 2>/dev/null)" != "$msg_hash" ]; then
+  say "building engine_interfaces into the venv"
+  # The wheels' exported cmake files name the wheel builder's Python and numpy include folders;
+  # point them at this venv's, else cmake fails though it generates.
+  py_inc=$("$VPY" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
+  np_inc=$("$VPY" -c 'import numpy; print(numpy.get_include())')
+  for f in "$VENV"/share/*/cmake/*Export.cmake; do
+    if grep -q "/opt/python/cp311-cp311" "$f"; then
+      sed -i -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$np_inc#g" \
+             -e "s#/opt/python/cp311-cp311/include/python3.11#$py_inc#g" "$f"
+    fi
+  done
+  BUILD="$ROOT/build/engine_interfaces"
+  rm -rf "$BUILD"; mkdir -p "$BUILD"
+  export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" PATH="$VENV/bin:$PATH"
+  cmake_bin="$VENV/bin/cmake"
+  [ -x "$cmake_bin" ] || cmake_bin=cmake
+  (
+    cd "$BUILD"
+    "$cmake_bin" "$ROOT/src/engine_interfaces" -DCMAKE_INSTALL_PREFIX="$VENV" \
+      -DPython3_EXECUTABLE="$VPY" -DPYTHON_EXECUTABLE="$VPY" -DBUILD_TESTING=OFF \
+      -DCMAKE_BUILD_TYPE=Release > cmake.log 2>&1 || { cat cmake.log >&2; exit 1; }
+    "$cmake_bin" --build . -j"$(nproc)" > build.log 2>&1 || { tail -50 build.log >&2; exit 1; }
+    "$cmake_bin" --install . > install.log 2>&1 || { tail -50 install.log >&2; exit 1; }
+  )
+  "$VPY" -c 'from engine_interfaces.msg import EngineMeasurement; EngineMeasurement()' \
+    || { say "engine_interfaces built but does not import"; exit 1; }
+  echo "$msg_hash" > "$STAMPS/interfaces"
+fi
+
+# 3. the project's Python packages, editable so that a checkout edit takes effect at once
+pkgs=(src/engine_common src/engine_sim_node)
+pkg_hash=$(hash_of "${pkgs[@]/%//setup.py}")
+if [ "$(cat "$STAMPS/packages" 2>/dev/null)" != "$pkg_hash" ]; then
+  say "installing the project's packages (editable)"
+  args=()
+  for p in "${pkgs[@]}"; do args+=(-e "$p"); done
+  "$VPY" -m pip install -q --no-deps --no-build-isolation "${args[@]}"
+  echo "$pkg_hash" > "$STAMPS/packages"
+fi
+say "ready: $VENV"

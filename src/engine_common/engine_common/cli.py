@@ -1,0 +1,42 @@
+"""`engine-mpc`: one umbrella command for the project's tools, each a subcommand.
+
+Subcommands live in their own packages; they are imported only when called so that
+`engine-mpc --help` stays fast and a missing optional package does not break the others.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+# name -> (module:function, one-line help). The function takes argv (list of str), returns an int.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "esm-map": ("engine_sim_node.esm_map:main", "steady-state map of the engine simulation model"),
+    "datagen": ("engine_sim_node.datagen:main", "APRBS data set from the engine simulation model"),
+    "demo": ("engine_sim_node.demo:main", "short closed-loop demo of the plant with a fixed command"),
+}
+
+
+def _usage() -> str:
+    width = max(len(n) for n in COMMANDS)
+    lines = ["usage: engine-mpc COMMAND [args...]", "", "commands:"]
+    lines += [f"  {n:<{width}}  {h}" for n, (_, h) in COMMANDS.items()]
+    lines += ["", "engine-mpc COMMAND --help shows the options of one command."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"engine-mpc: unknown command '{name}'\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module, func = COMMANDS[name][0].split(":")
+    rc = getattr(importlib.import_module(module), func)(rest)
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

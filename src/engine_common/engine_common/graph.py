@@ -1,0 +1,162 @@
+"""rclpy side of the lockstep protocol: readiness handshake, end-of-run, and a node `main`."""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from typing import Callable, Iterable, Sequence
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from engine_interfaces.msg import NodeReady, RunStatus
+
+from . import qos, topics
+
+
+class ReadyAnnouncer:
+    """Announces this node on the latched /lockstep/ready topic once it sees the publishers it needs.
+
+    `needs` are topic names whose publishers must be discovered first (DESIGN start-up, item 1).
+    """
+
+    def __init__(self, node: Node, role: str, needs: Iterable[str], period_s: float = 0.1):
+        self.node, self.role, self.needs = node, role, list(needs)
+        self.ready = False
+        self._pub = node.create_publisher(NodeReady, topics.READY, qos.LATCHED)
+        self._last_waiting: list[str] | None = None
+        self._timer = node.create_timer(period_s, self._check)
+        self._check()
+
+    def _check(self) -> None:
+        waiting = [t for t in self.needs if self.node.count_publishers(t) == 0]
+        if waiting == self._last_waiting:
+            return
+        self._last_waiting = waiting
+        self.ready = not waiting
+        msg = NodeReady(node=self.node.get_fully_qualified_name(), role=self.role,
+                        ready=self.ready, waiting_for=waiting)
+        self._pub.publish(msg)
+        if self.ready:
+            self._timer.cancel()
+
+
+class ReadinessMonitor:
+    """Collects the latched readiness announcements of the graph."""
+
+    def __init__(self, node: Node):
+        self.ready: dict[str, bool] = {}
+        self.roles: dict[str, str] = {}
+        node.create_subscription(NodeReady, topics.READY, self._on_ready, qos.LATCHED_SUB)
+
+    def _on_ready(self, msg: NodeReady) -> None:
+        self.ready[msg.node] = msg.ready
+        self.roles[msg.node] = msg.role
+
+
+class RunDoneWatcher:
+    """Calls `on_done(status)` once the plant's latched run status says the run is over."""
+
+    def __init__(self, node: Node, on_done: Callable[[RunStatus], None]):
+        self._on_done, self.status = on_done, None
+        node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status, qos.LATCHED)
+
+    def _on_status(self, msg: RunStatus) -> None:
+        if msg.done and self.status is None:
+            self.status = msg
+            self._on_done(msg)
+
+
+class GraphNode(Node):
+    """A node that can end its own spin with an exit code (end of run, start-up abort)."""
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        self.exit_code: int | None = None
+
+    def finish(self, code: int = 0) -> None:
+        if self.exit_code is None:
+            self.exit_code = code
+
+    def exit_when_run_done(self, linger_s: float = 0.5) -> RunDoneWatcher:
+        """Leave the graph shortly after the plant reports the end of the run."""
+        def done(_status: RunStatus) -> None:
+            self.create_timer(linger_s, lambda: self.finish(0))
+        return RunDoneWatcher(self, done)
+
+
+@dataclass(frozen=True)
+class Param:
+    """A node parameter: declared with a descriptor (so `-p` and `--params-file` are validated)
+    and listed by `--help`."""
+
+    name: str
+    default: object
+    description: str
+    range: tuple[float, float] | None = None
+    read_only: bool = False
+
+
+def declare_params(node: Node, specs: Sequence[Param]) -> dict[str, object]:
+    values = {}
+    for spec in specs:
+        desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+        if spec.range is not None:
+            lo, hi = spec.range
+            if isinstance(spec.default, int) and not isinstance(spec.default, bool):
+                desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+            else:
+                desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                                to_value=float(hi), step=0.0)]
+        if isinstance(spec.default, list) and not spec.default:
+            # an empty list has no type of its own: declare it as a string array
+            node.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY, desc)
+            values[spec.name] = list(node.get_parameter(spec.name).value or [])
+        else:
+            values[spec.name] = node.declare_parameter(spec.name, spec.default, desc).value
+    return values
+
+
+def help_text(prog: str, description: str, specs: Sequence[Param]) -> str:
+    lines = [f"usage: {prog} [--ros-args -p NAME:=VALUE ... | --params-file FILE]", "",
+             description, "", "parameters:"]
+    width = max((len(s.name) for s in specs), default=0)
+    for s in specs:
+        extra = f" [{s.range[0]:g} .. {s.range[1]:g}]" if s.range else ""
+        lines.append(f"  {s.name:<{width}}  {s.description} (default: {s.default!r}){extra}")
+    return "\n".join(lines)
+
+
+def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
+             prog: str = "", description: str = "", params: Sequence[Param] = ()) -> int:
+    """`main` of every node: --help, init, spin until the node finishes or Ctrl-C, clean shutdown."""
+    argv = list(sys.argv if args is None else args)
+    user = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in user or "--help" in user:
+        print(help_text(prog or argv[0], description, params))
+        return 0
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and node.exit_code is None:
+            executor.spin_once(timeout_sec=0.1)
+        return node.exit_code or 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0 if node is None or node.exit_code is None else node.exit_code
+    except SystemExit as exc:  # a node refusing its parameters exits with a message
+        return int(exc.code or 0)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def fail(message: str, code: int = 2) -> None:
+    """Refuse to start with a clear message (bad parameter, bad profile file)."""
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(code)

@@ -1,0 +1,34 @@
+"""Actuator and operating limits of the engine, defined once (DESIGN, paper Table "MPC constraints")."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Range:
+    lo: float
+    hi: float
+
+    def clamp(self, x: float) -> float:
+        return min(max(x, self.lo), self.hi)
+
+    def contains(self, x: float) -> bool:
+        return self.lo <= x <= self.hi
+
+
+# Main injection quantity per cylinder per cycle [mg].
+FQ_MG = Range(10.0, 80.0)
+# Main start of injection [crank-angle degrees after TDC]; positive = retarded.
+SOI_CAD_ATDC = Range(-2.0, 11.0)
+# VGT rate [%]: 100 = vanes most closed (smallest turbine area, most boost).
+VGT_PCT = Range(70.0, 100.0)
+# Dynamometer speed range the model is meant for [rpm].
+SPEED_RPM = Range(800.0, 2500.0)
+# Soft engine-out NOx limit used by the controllers [ppm].
+NOX_LIMIT_PPM = 500.0
+
+# Pilot injection: fixed quantity, fixed offset before the main SOI (paper, section ESM).
+PILOT_FQ_MG = 9.0
+PILOT_ADVANCE_CAD = 8.0
+
+ACTUATORS = {"fq_mg": FQ_MG, "soi_cad_atdc": SOI_CAD_ATDC, "vgt_pct": VGT_PCT}

@@ -1,0 +1,141 @@
+"""The lockstep protocol's pure logic (DESIGN "Lockstep protocol"), shared by every node.
+
+No rclpy here: the join of per-cycle inputs, the reply cache that answers re-sent inputs, and the
+silence watchdog are plain objects that unit tests drive directly. `engine_common.graph` wires them
+to topics.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+
+@dataclass
+class JoinResult:
+    """What a node should do after an input arrived.
+
+    action: "compute" (every input for `cycle` is here, first time), "repeat" (a duplicate of an
+    input already answered: publish `output` again), "wait" (inputs still `missing`) or "stale"
+    (older than anything still tracked; ignore).
+    """
+
+    action: str
+    cycle: int
+    inputs: dict[str, Any] = field(default_factory=dict)
+    output: Any = None
+    missing: tuple[str, ...] = ()
+
+
+class LockstepJoin:
+    """Joins named input streams by output cycle and answers duplicates from a cache.
+
+    `streams` maps a stream name to its offset: an input message of cycle k on that stream belongs
+    to output cycle k + offset (a controller's measurement k feeds command k+1: offset 1; its
+    reference k+1 feeds command k+1: offset 0).
+    """
+
+    def __init__(self, streams: Mapping[str, int], cache_size: int = 256):
+        if not streams:
+            raise ValueError("a lockstep join needs at least one input stream")
+        self.streams = dict(streams)
+        self.cache_size = cache_size
+        self._pending: dict[int, dict[str, Any]] = {}
+        self._answered: OrderedDict[int, Any] = OrderedDict()
+
+    @property
+    def last_answered(self) -> int | None:
+        return next(reversed(self._answered)) if self._answered else None
+
+    def offer(self, stream: str, cycle: int, msg: Any) -> JoinResult:
+        if stream not in self.streams:
+            raise KeyError(f"unknown lockstep stream '{stream}'")
+        out_cycle = int(cycle) + self.streams[stream]
+        if out_cycle in self._answered:
+            return JoinResult("repeat", out_cycle, output=self._answered[out_cycle])
+        oldest = next(iter(self._answered)) if self._answered else None
+        if oldest is not None and out_cycle < oldest:
+            return JoinResult("stale", out_cycle)
+        slot = self._pending.setdefault(out_cycle, {})
+        slot[stream] = msg  # a re-sent input replaces the earlier copy
+        missing = tuple(s for s in self.streams if s not in slot)
+        if missing:
+            return JoinResult("wait", out_cycle, missing=missing)
+        return JoinResult("compute", out_cycle, inputs=dict(slot))
+
+    def answered(self, cycle: int, output: Any) -> None:
+        """Record the output for `cycle` so that duplicates of its inputs get the same answer."""
+        self._answered[cycle] = output
+        self._pending.pop(cycle, None)
+        for c in [c for c in self._pending if c < cycle]:
+            del self._pending[c]
+        while len(self._answered) > self.cache_size:
+            self._answered.popitem(last=False)
+
+    def missing(self, cycle: int) -> tuple[str, ...]:
+        slot = self._pending.get(cycle, {})
+        return tuple(s for s in self.streams if s not in slot)
+
+    def reset(self) -> None:
+        self._pending.clear()
+        self._answered.clear()
+
+
+@dataclass
+class WatchdogEvent:
+    resend: bool = False     # re-send the last output (lost-message recovery)
+    stall: bool = False      # log a stall warning naming what is awaited
+    timeout: bool = False    # give up waiting for this cycle (only with a finite timeout)
+    waited_s: float = 0.0
+
+
+class SilenceWatchdog:
+    """Times the silence while a node waits for the inputs of one cycle.
+
+    After `resend_s` of silence (and every `resend_s` after) it asks for a re-send; every
+    `stall_warn_s` it asks for a stall warning; with `timeout_s` > 0 it declares a timeout once.
+    Time is passed in, so tests need no clock.
+    """
+
+    def __init__(self, resend_s: float = 1.0, stall_warn_s: float = 5.0, timeout_s: float = 0.0):
+        if resend_s <= 0 or stall_warn_s <= 0 or timeout_s < 0:
+            raise ValueError("watchdog periods must be positive (timeout 0 means none)")
+        self.resend_s, self.stall_warn_s, self.timeout_s = resend_s, stall_warn_s, timeout_s
+        self._t0: float | None = None
+        self._next_resend = self._next_stall = 0.0
+        self._timed_out = False
+
+    def arm(self, now: float) -> None:
+        self._t0 = now
+        self._next_resend = now + self.resend_s
+        self._next_stall = now + self.stall_warn_s
+        self._timed_out = False
+
+    def disarm(self) -> None:
+        self._t0 = None
+
+    @property
+    def armed(self) -> bool:
+        return self._t0 is not None
+
+    def poll(self, now: float) -> WatchdogEvent:
+        ev = WatchdogEvent()
+        if self._t0 is None:
+            return ev
+        ev.waited_s = now - self._t0
+        if now >= self._next_resend:
+            ev.resend = True
+            self._next_resend = now + self.resend_s
+        if now >= self._next_stall:
+            ev.stall = True
+            self._next_stall = now + self.stall_warn_s
+        if self.timeout_s > 0 and not self._timed_out and ev.waited_s >= self.timeout_s:
+            ev.timeout = True
+            self._timed_out = True
+        return ev
+
+
+def missing_nodes(expected: list[str], ready: Mapping[str, bool]) -> list[str]:
+    """Expected node names (with or without a leading '/') not yet announced ready."""
+    have = {n.lstrip("/") for n, ok in ready.items() if ok}
+    return [n for n in expected if n.lstrip("/") not in have]

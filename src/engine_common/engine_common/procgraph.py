@@ -1,0 +1,153 @@
+"""Start a node graph as one OS process per node, in an isolated ROS domain.
+
+The small process supervisor behind `engine-mpc demo` and the integration tests: each node runs
+its entry script with `--ros-args`, its output prefixed with its name; the graph stops cleanly
+(SIGINT, then SIGTERM, then SIGKILL) and reports which node died or failed to start.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    executable: str
+    params: dict = field(default_factory=dict)
+    remaps: dict = field(default_factory=dict)
+    namespace: str = ""
+
+
+def param_value(v) -> str:
+    """A parameter value as `-p name:=VALUE` wants it (YAML); strings are always quoted so that
+    '1' or 'true' stay strings."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if ("." in repr(v) or "e" in repr(v) or "n" in repr(v)) else f"{v}.0"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(param_value(x) for x in v) + "]"
+    return "'" + str(v).replace("'", "''") + "'"
+
+
+def isolated_env(domain_id: int, base: dict | None = None) -> dict:
+    env = dict(os.environ if base is None else base)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)   # deprecated in Jazzy; the range above replaces it
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def resolve_executable(name: str) -> str:
+    """Entry scripts live beside the running interpreter (the venv's bin/)."""
+    here = Path(sys.executable).parent / name
+    if here.exists():
+        return str(here)
+    found = shutil.which(name)
+    if not found:
+        raise FileNotFoundError(f"node executable '{name}' not found (is the venv set up?)")
+    return found
+
+
+class ProcessGraph:
+    def __init__(self, nodes: list[NodeSpec], domain_id: int, log_dir: str | Path | None = None,
+                 echo: IO | None = None):
+        names = [n.name for n in nodes]
+        if len(set(names)) != len(names):
+            raise ValueError(f"node names must be unique: {names}")
+        self.nodes, self.domain_id = nodes, domain_id
+        self.env = isolated_env(domain_id)
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.echo = echo
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.output: dict[str, list[str]] = {n.name: [] for n in nodes}
+        self._threads: list[threading.Thread] = []
+
+    def command(self, spec: NodeSpec) -> list[str]:
+        cmd = [resolve_executable(spec.executable), "--ros-args", "-r", f"__node:={spec.name}"]
+        if spec.namespace:
+            cmd += ["-r", f"__ns:={spec.namespace}"]
+        for k, v in spec.params.items():
+            cmd += ["-p", f"{k}:={param_value(v)}"]
+        for a, b in spec.remaps.items():
+            cmd += ["-r", f"{a}:={b}"]
+        return cmd
+
+    def start(self) -> "ProcessGraph":
+        if self.log_dir:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        for spec in self.nodes:
+            proc = subprocess.Popen(self.command(spec), env=self.env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                                    start_new_session=True)
+            self.procs[spec.name] = proc
+            t = threading.Thread(target=self._pump, args=(spec.name, proc), daemon=True)
+            t.start()
+            self._threads.append(t)
+        return self
+
+    def _pump(self, name: str, proc: subprocess.Popen) -> None:
+        log = open(self.log_dir / f"{name}.log", "w") if self.log_dir else None
+        try:
+            for line in proc.stdout:
+                line = line.rstrip("\n")
+                self.output[name].append(line)
+                if log:
+                    log.write(line + "\n")
+                if self.echo:
+                    print(f"[{name}] {line}", file=self.echo, flush=True)
+        finally:
+            if log:
+                log.close()
+
+    def poll(self) -> dict[str, int | None]:
+        return {n: p.poll() for n, p in self.procs.items()}
+
+    def wait(self, timeout: float) -> dict[str, int | None]:
+        """Wait until every node has exited or `timeout` passes; returns the exit codes."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            codes = self.poll()
+            if all(c is not None for c in codes.values()):
+                break
+            time.sleep(0.05)
+        return self.poll()
+
+    def died(self) -> list[str]:
+        """Nodes that exited with a non-zero code."""
+        return [n for n, c in self.poll().items() if c not in (None, 0)]
+
+    def stop(self, grace_s: float = 3.0) -> dict[str, int | None]:
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            if not alive:
+                break
+            for p in alive:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+                time.sleep(0.05)
+        for t in self._threads:
+            t.join(timeout=1.0)
+        return self.poll()
+
+    def __enter__(self) -> "ProcessGraph":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

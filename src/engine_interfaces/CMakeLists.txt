@@ -1,0 +1,20 @@
+cmake_minimum_required(VERSION 3.8)
+project(engine_interfaces)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/ActuatorCommand.msg"
+  "msg/EngineMeasurement.msg"
+  "msg/TorqueReference.msg"
+  "msg/LstmState.msg"
+  "msg/ControllerStatus.msg"
+  "msg/RunStatus.msg"
+  "msg/NodeReady.msg"
+  DEPENDENCIES std_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,8 @@
+# Actuator command for engine cycle `cycle`.
+# Lockstep: a controller answers measurement k with command k+1.
+std_msgs/Header header          # stamp in sim time
+uint32 cycle                    # engine cycle this command is for
+float64 fq_mg                   # main injection quantity [mg/cycle/cylinder]
+float64 soi_cad_atdc            # main start of injection [CAD after TDC], positive = retarded
+float64 vgt_pct                 # VGT rate [%], 100 = vanes most closed
+string source                   # controller that produced it (ecu, nmpc, imitation, fixed, ...)

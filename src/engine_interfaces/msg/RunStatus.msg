@@ -1,0 +1,10 @@
+# Plant run status: latched, published at start-up and at the end of a run.
+std_msgs/Header header
+uint32 cycle                    # last cycle published
+bool done
+uint32 cycles                   # number of measurements published, initial one included
+uint32 misses                   # lockstep timeouts or real-time deadline misses
+uint32 rejected                 # rejected commands
+bool reproducible               # false once a timeout forced a hold
+string mode                     # lockstep | realtime
+string reason

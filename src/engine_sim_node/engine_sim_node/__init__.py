@@ -1,0 +1,1 @@
+"""Engine simulation model (physics), the plant and reference nodes, and data generation."""

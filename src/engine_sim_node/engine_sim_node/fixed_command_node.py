@@ -1,0 +1,98 @@
+"""`fixed_command_node`: a lockstep controller that sends one fixed command every cycle.
+
+For demos and tests of the plant: it can also inject bad commands (`inject`: "CYCLE:KIND" with
+KIND nan, inf, out_of_range, stale, future or conflicting) and drop replies (`drop_cycles`) to
+exercise the plant's checks and the lost-message re-send.
+"""
+from __future__ import annotations
+
+from engine_common import msgs, qos, topics
+from engine_common.graph import GraphNode, Param, ReadyAnnouncer, declare_params, run_node
+from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
+from engine_common.lockstep import LockstepJoin
+from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, TorqueReference
+
+INJECT_KINDS = ("nan", "inf", "out_of_range", "stale", "future", "conflicting")
+
+PARAMS = (
+    Param("fq_mg", 40.0, "main fuel quantity [mg]", (FQ_MG.lo, FQ_MG.hi)),
+    Param("soi_cad_atdc", 2.0, "main SOI [CAD aTDC]", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi)),
+    Param("vgt_pct", 85.0, "VGT rate [%]", (VGT_PCT.lo, VGT_PCT.hi)),
+    Param("source", "fixed", "source field of the commands"),
+    Param("inject", [], "bad commands to send, as CYCLE:KIND (KIND: " + ", ".join(INJECT_KINDS) + ")"),
+    Param("drop_cycles", [], "cycles whose first reply is dropped (as if lost), e.g. ['5']"),
+)
+
+
+def parse_inject(items: list[str]) -> dict[int, str]:
+    out = {}
+    for item in items:
+        cycle, _, kind = item.partition(":")
+        if kind not in INJECT_KINDS or not cycle.isdigit():
+            raise ValueError(f"bad inject entry '{item}': use CYCLE:KIND, KIND in {INJECT_KINDS}")
+        out[int(cycle)] = kind
+    return out
+
+
+class FixedCommandNode(GraphNode):
+    def __init__(self):
+        super().__init__("fixed_command_node")
+        p = declare_params(self, PARAMS)
+        try:
+            self.inject = parse_inject(list(p["inject"]))
+            self.drop = {int(c) for c in p["drop_cycles"]}
+        except ValueError as exc:
+            self.get_logger().error(str(exc))
+            self.finish(2)
+            return
+        self.values = (p["fq_mg"], p["soi_cad_atdc"], p["vgt_pct"])
+        self.source = p["source"]
+        self.join = LockstepJoin({"measurement": 1, "reference": 0})
+        self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
+        self.create_subscription(EngineMeasurement, topics.MEASUREMENT,
+                                 lambda m: self.on_input("measurement", m), qos.LOCKSTEP)
+        self.create_subscription(TorqueReference, topics.REFERENCE,
+                                 lambda m: self.on_input("reference", m), qos.LOCKSTEP)
+        self.announcer = ReadyAnnouncer(self, "controller", [topics.MEASUREMENT, topics.REFERENCE])
+        self.exit_when_run_done()
+
+    def on_input(self, stream: str, msg) -> None:
+        res = self.join.offer(stream, msg.cycle, msg)
+        if res.action == "repeat":
+            self.pub.publish(res.output)
+        elif res.action == "compute":
+            k1 = res.cycle
+            t = msgs.seconds(res.inputs["measurement"].header.stamp)
+            good = msgs.command(k1, *self.values, self.source, t)
+            self.join.answered(k1, good)
+            kind = self.inject.get(k1)
+            if kind:
+                self.send_bad(kind, k1, t)
+            if kind in ("nan", "inf"):
+                return            # only the bad one: the plant must hold the last valid command
+            if kind == "out_of_range":
+                return
+            if k1 in self.drop:
+                self.drop.discard(k1)   # lost on the way: the plant's re-send brings it again
+                return
+            self.pub.publish(good)
+
+    def send_bad(self, kind: str, k1: int, t: float) -> None:
+        fq, soi, vgt = self.values
+        bad = {
+            "nan": (k1, float("nan"), soi, vgt),
+            "inf": (k1, fq, float("inf"), vgt),
+            "out_of_range": (k1, FQ_MG.hi + 40.0, SOI_CAD_ATDC.lo - 5.0, VGT_PCT.lo - 20.0),
+            "stale": (max(k1 - 2, 0), fq + 5.0, soi, vgt),
+            "future": (k1 + 3, fq, soi, vgt),
+            "conflicting": None,
+        }[kind]
+        if kind == "conflicting":
+            self.pub.publish(msgs.command(k1, *self.values, self.source, t))
+            bad = (k1, fq + 7.0, soi, vgt)
+        self.pub.publish(msgs.command(*bad, self.source, t))
+
+
+def main(args=None) -> int:
+    return run_node(FixedCommandNode, args, prog="fixed_command_node",
+                    description=__doc__.strip(), params=PARAMS)

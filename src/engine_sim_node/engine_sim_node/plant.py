@@ -1,0 +1,162 @@
+"""The plant's pure core (no rclpy): command checking, clamping, holding, and cycle bookkeeping
+around the engine simulation model. The node maps topics and parameters onto it."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from engine_common.limits import ACTUATORS, SPEED_RPM
+from engine_common.units import cycle_period_s
+
+Command = tuple[float, float, float]   # fq_mg, soi_cad_atdc, vgt_pct
+
+
+@dataclass
+class CommandCheck:
+    """Verdict on one received command. kind: accepted | clamped | rejected | duplicate."""
+
+    kind: str
+    values: Command | None = None
+    reason: str = ""
+
+
+def clamp_command(values: Command) -> tuple[Command, str]:
+    """Clamp to the actuator box; the reason names every clamped actuator."""
+    out, notes = [], []
+    for (name, rng), v in zip(ACTUATORS.items(), values):
+        c = rng.clamp(v)
+        if c != v:
+            notes.append(f"{name} {v:g} clamped to {c:g}")
+        out.append(c)
+    return (out[0], out[1], out[2]), "; ".join(notes)
+
+
+@dataclass
+class CycleResult:
+    cycle: int
+    t_s: float
+    speed_rpm: float
+    outputs: dict
+    applied: Command
+    flags: dict = field(default_factory=dict)
+
+
+class PlantCore:
+    """Bookkeeping of one run: measurement k was published; command k+1 is awaited.
+
+    A command for cycle k+1 is accepted (clamped into the actuator box if needed). A NaN or
+    infinite one is rejected and the last valid command is held for that cycle. A command for an
+    old cycle is a duplicate (same values as applied then: the answer to a re-sent measurement,
+    ignored) or stale (rejected); one for a later cycle is rejected. Every rejection is counted and
+    reported in the next measurement.
+    """
+
+    def __init__(self, model, initial: Command, initial_speed_rpm: float, source: str = ""):
+        self.model = model
+        checked, reason = clamp_command(tuple(float(v) for v in initial))
+        if reason or not all(math.isfinite(v) for v in initial):
+            raise ValueError(f"initial command must lie in the actuator box: {reason or initial}")
+        if not SPEED_RPM.contains(initial_speed_rpm):
+            raise ValueError(f"initial speed {initial_speed_rpm} rpm outside "
+                             f"{SPEED_RPM.lo:g}..{SPEED_RPM.hi:g}")
+        self.initial, self.initial_speed = checked, float(initial_speed_rpm)
+        self.source = source
+        self.cycle = -1
+        self.t_s = 0.0
+        self.last_valid: Command = checked
+        self.applied_log: dict[int, Command] = {}
+        self.rejected_count = 0
+        self.miss_count = 0
+        self._pending: Command | None = None
+        self._pending_source = ""
+        self._slot_rejected = False      # the command for k+1 came and was rejected: hold
+        self._notes: list[str] = []      # reasons reported with the next measurement
+        self._clamped = False
+        self._rejected = False
+
+    # -- cycle 0 --------------------------------------------------------------------------
+    def start(self) -> CycleResult:
+        out = self.model.reset(*self.initial, self.initial_speed)
+        self.cycle, self.t_s = 0, 0.0
+        self.applied_log = {0: self.initial}
+        return CycleResult(0, 0.0, self.initial_speed, out.to_dict(), self.initial,
+                           self._flags(held=False))
+
+    # -- commands -------------------------------------------------------------------------
+    @property
+    def expected_cycle(self) -> int:
+        return self.cycle + 1
+
+    @property
+    def has_command(self) -> bool:
+        """The slot for cycle k+1 is filled (a valid command, or a rejected one to hold over)."""
+        return self._pending is not None or self._slot_rejected
+
+    def offer(self, cycle: int, values: Command, source: str = "") -> CommandCheck:
+        values = tuple(float(v) for v in values)
+        k1 = self.expected_cycle
+        finite = all(math.isfinite(v) for v in values)
+        if cycle < k1:
+            if finite and self.applied_log.get(cycle) == clamp_command(values)[0]:
+                return CommandCheck("duplicate", reason=f"duplicate command for cycle {cycle}")
+            return self._reject(f"stale command for cycle {cycle} (awaiting {k1})")
+        if cycle > k1:
+            return self._reject(f"command for future cycle {cycle} (awaiting {k1})")
+        if not finite:
+            if self.has_command:
+                return self._reject(f"non-finite duplicate command for cycle {cycle} ignored")
+            self._slot_rejected = True
+            return self._reject(f"non-finite command {values} for cycle {cycle}: holding last valid")
+        clamped, reason = clamp_command(values)
+        if self._pending is not None:
+            if clamped == self._pending:
+                return CommandCheck("duplicate", reason=f"duplicate command for cycle {cycle}")
+            return self._reject(f"second, different command for cycle {cycle} ignored")
+        if self._slot_rejected:
+            # a valid command after a rejected one for the same cycle: take it
+            self._slot_rejected = False
+        self._pending, self._pending_source = clamped, source
+        if reason:
+            self._clamped = True
+            self._notes.append(reason)
+            return CommandCheck("clamped", clamped, reason)
+        return CommandCheck("accepted", clamped)
+
+    def _reject(self, reason: str) -> CommandCheck:
+        self.rejected_count += 1
+        self._rejected = True
+        self._notes.append(reason)
+        return CommandCheck("rejected", reason=reason)
+
+    def count_miss(self, reason: str) -> None:
+        """A lockstep timeout or a real-time deadline miss: the step goes on with a held command."""
+        self.miss_count += 1
+        self._notes.append(reason)
+
+    # -- stepping -------------------------------------------------------------------------
+    def step(self, speed_rpm: float) -> CycleResult:
+        """Run cycle k+1 with its command (or the held one) at `speed_rpm`."""
+        speed = SPEED_RPM.clamp(float(speed_rpm)) if math.isfinite(speed_rpm) else self.initial_speed
+        if speed != speed_rpm:
+            self._notes.append(f"speed {speed_rpm} rpm clamped to {speed:g}")
+        held = self._pending is None
+        cmd = self.last_valid if held else self._pending
+        source = self._pending_source if not held else "held"
+        out = self.model.step(*cmd, speed)
+        self.cycle += 1
+        self.t_s += cycle_period_s(speed)
+        self.last_valid = cmd
+        self.applied_log[self.cycle] = cmd
+        self.applied_log.pop(self.cycle - 512, None)
+        result = CycleResult(self.cycle, self.t_s, speed, out.to_dict(), cmd,
+                             self._flags(held=held, source=source))
+        self._pending, self._pending_source, self._slot_rejected = None, "", False
+        return result
+
+    def _flags(self, held: bool, source: str = "") -> dict:
+        flags = dict(clamped=self._clamped, held=held, rejected=self._rejected,
+                     reason="; ".join(self._notes),
+            rejected_count=self.rejected_count, miss_count=self.miss_count,
+            command_source=source)
+        self._notes, self._clamped, self._rejected = [], False, False
+        return flags

@@ -1,0 +1,242 @@
+"""`engine_sim_node`: the engine simulation model as the plant of the graph.
+
+Publishes /clock and /engine/measurement once per cycle, /engine/run_status (latched) and
+/diagnostics; takes commands from /engine/command and its speed from /reference. Lockstep mode
+(default) follows DESIGN's protocol; real-time mode steps on a wall-clock timer with a zero-order
+hold and counts late commands as deadline misses.
+"""
+from __future__ import annotations
+
+import time
+
+from engine_common import msgs, qos, topics
+from engine_common.graph import GraphNode, Param, ReadinessMonitor, declare_params, run_node
+from engine_common.limits import FQ_MG, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
+from engine_common.lockstep import SilenceWatchdog, missing_nodes
+from engine_common.units import cycle_period_s
+from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, RunStatus, TorqueReference
+from rosgraph_msgs.msg import Clock
+
+from .plant import PlantCore
+
+PARAMS = (
+    Param("mode", "lockstep", "lockstep (reproducible co-simulation) or realtime", read_only=True),
+    Param("real_time_factor", 1.0, "realtime mode: sim seconds per wall second", (0.01, 100.0)),
+    Param("lockstep_timeout_s", 0.0, "lockstep: give up waiting for a cycle's inputs after this "
+          "long, hold the last command and count a miss (0: wait forever)", (0.0, 3600.0)),
+    Param("resend_period_s", 1.0, "lockstep: re-send the last measurement after this silence",
+          (0.05, 60.0)),
+    Param("stall_warn_s", 5.0, "lockstep: warn, naming the awaited node, this often", (0.1, 600.0)),
+    Param("startup_timeout_s", 30.0, "abort when the graph is not ready after this long",
+          (0.5, 3600.0)),
+    Param("expected_nodes", [], "nodes that must announce readiness before the run starts"),
+    Param("command_source", "", "accept commands only with this source field (empty: any)"),
+    Param("initial_fq_mg", 40.0, "initial steady state: main fuel quantity [mg]",
+          (FQ_MG.lo, FQ_MG.hi)),
+    Param("initial_soi_cad_atdc", 2.0, "initial steady state: main SOI [CAD aTDC]",
+          (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi)),
+    Param("initial_vgt_pct", 85.0, "initial steady state: VGT rate [%]", (VGT_PCT.lo, VGT_PCT.hi)),
+    Param("initial_speed_rpm", 1500.0, "initial steady state: speed [rpm]",
+          (SPEED_RPM.lo, SPEED_RPM.hi)),
+    Param("noise_seed", -1, "seed of the measurement noise; -1 turns noise off", (-1, 2**31 - 1)),
+    Param("linger_s", 1.0, "stay this long after the end of the run before exiting", (0.0, 60.0)),
+)
+
+
+class EngineSimNode(GraphNode):
+    def __init__(self):
+        super().__init__("engine_sim_node")
+        from .esm import EngineModel  # heavy import after rclpy init: --help stays fast
+        p = declare_params(self, PARAMS)
+        self.p = p
+        if p["mode"] not in ("lockstep", "realtime"):
+            self.get_logger().error(f"mode must be 'lockstep' or 'realtime', got '{p['mode']}'")
+            self.finish(2)
+            return
+        self.lockstep = p["mode"] == "lockstep"
+        noise = p["noise_seed"] >= 0
+        model = EngineModel(noise=noise, seed=p["noise_seed"] if noise else None)
+        self.core = PlantCore(model, (p["initial_fq_mg"], p["initial_soi_cad_atdc"],
+                                      p["initial_vgt_pct"]), p["initial_speed_rpm"])
+        self.refs: dict[int, TorqueReference] = {}
+        self.final_cycle: int | None = None
+        self.foreign = self.late = self.duplicates = 0
+        self.reproducible = True
+        self.running = self.done = False
+        self.last_measurement = None
+
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
+        self.pub_meas = self.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
+        self.pub_status = self.create_publisher(RunStatus, topics.RUN_STATUS, qos.LATCHED)
+        self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
+                                              qos.DIAGNOSTICS)
+        self.create_subscription(ActuatorCommand, topics.COMMAND, self.on_command, qos.LOCKSTEP)
+        self.create_subscription(TorqueReference, topics.REFERENCE, self.on_reference, qos.LOCKSTEP)
+        self.readiness = ReadinessMonitor(self)
+        self.watchdog = SilenceWatchdog(p["resend_period_s"], p["stall_warn_s"],
+                                        p["lockstep_timeout_s"])
+        self.t_start = time.monotonic()
+        self._publish_status(done=False, reason="waiting for the graph")
+        self.startup_timer = self.create_timer(0.05, self.check_startup)
+        self.get_logger().info(
+            f"plant in {p['mode']} mode, waiting for {list(p['expected_nodes']) or 'no named nodes'}")
+
+    # -- start-up ------------------------------------------------------------------------
+    def _startup_missing(self) -> list[str]:
+        missing = [f"node {n}" for n in missing_nodes(list(self.p["expected_nodes"]),
+                                                      self.readiness.ready)]
+        if self.count_publishers(topics.COMMAND) == 0:
+            missing.append(f"a publisher of {topics.COMMAND}")
+        if self.count_publishers(topics.REFERENCE) == 0:
+            missing.append(f"a publisher of {topics.REFERENCE}")
+        if self.pub_meas.get_subscription_count() == 0:
+            missing.append(f"a subscriber of {topics.MEASUREMENT}")
+        return missing
+
+    def check_startup(self) -> None:
+        missing = self._startup_missing()
+        if not missing:
+            self.startup_timer.cancel()
+            self.start_run()
+        elif time.monotonic() - self.t_start > self.p["startup_timeout_s"]:
+            self.startup_timer.cancel()
+            reason = "start-up timeout, graph not ready: missing " + ", ".join(missing)
+            self.get_logger().error(reason)
+            self._publish_status(done=True, reason=reason)
+            self.create_timer(0.3, lambda: self.finish(1))
+
+    def start_run(self) -> None:
+        self.running = True
+        self._publish_status(done=False, reason="running")
+        self.publish_cycle(self.core.start())
+        if self.lockstep:
+            self.watchdog.arm(time.monotonic())
+            self.create_timer(0.05, self.on_watchdog)
+        else:
+            self.next_deadline = time.monotonic() + self._period()
+            self.create_timer(0.002, self.on_realtime_tick)
+
+    # -- inputs --------------------------------------------------------------------------
+    def on_command(self, msg: ActuatorCommand) -> None:
+        if self.done:
+            return
+        if self.p["command_source"] and msg.source != self.p["command_source"]:
+            self.foreign += 1
+            return
+        if not self.running or (not self.lockstep and msg.cycle < self.core.expected_cycle):
+            self.late += 1   # real time: already stepped with the held command (a counted miss)
+            return
+        check = self.core.offer(msg.cycle, (msg.fq_mg, msg.soi_cad_atdc, msg.vgt_pct), msg.source)
+        if check.kind == "duplicate":
+            self.duplicates += 1
+        elif check.kind == "rejected":
+            self.get_logger().warn(f"command rejected: {check.reason}")
+        if self.lockstep:
+            self.try_step()
+
+    def on_reference(self, msg: TorqueReference) -> None:
+        if self.done:
+            return
+        self.refs[msg.cycle] = msg
+        if msg.final:
+            self.final_cycle = msg.cycle
+        if self.lockstep and self.running:
+            self.try_step()
+
+    # -- stepping ------------------------------------------------------------------------
+    def try_step(self) -> None:
+        k1 = self.core.expected_cycle
+        if self.core.has_command and k1 in self.refs:
+            self.step(self.refs[k1].speed_rpm)
+
+    def step(self, speed_rpm: float) -> None:
+        k1 = self.core.expected_cycle
+        result = self.core.step(speed_rpm)
+        for c in [c for c in self.refs if c <= k1]:
+            del self.refs[c]
+        self.publish_cycle(result)
+        if self.final_cycle is not None and result.cycle >= self.final_cycle:
+            self.end_run()
+        elif self.lockstep:
+            self.watchdog.arm(time.monotonic())
+
+    def publish_cycle(self, r) -> None:
+        clock = Clock()
+        clock.clock = msgs.stamp(r.t_s)
+        self.pub_clock.publish(clock)
+        m = msgs.measurement(r.cycle, r.t_s, r.speed_rpm, r.outputs, r.applied, **r.flags)
+        self.last_measurement = m
+        self.pub_meas.publish(m)
+        level = 1 if (r.flags["clamped"] or r.flags["held"] or r.flags["rejected"]) else 0
+        self.pub_diag.publish(msgs.diagnostics(
+            "engine_sim_node: plant", "esm", level, r.flags["reason"] or "ok",
+            {"cycle": r.cycle, "speed_rpm": r.speed_rpm, "rejected_count": self.core.rejected_count,
+             "miss_count": self.core.miss_count, "duplicates_ignored": self.duplicates,
+             "foreign_commands": self.foreign, "late_commands": self.late}, r.t_s))
+
+    def _awaited(self) -> str:
+        k1 = self.core.expected_cycle
+        parts = []
+        if not self.core.has_command:
+            pubs = sorted({i.node_name for i in self.get_publishers_info_by_topic(topics.COMMAND)})
+            parts.append(f"command {k1} from {', '.join(pubs) or 'no publisher'}")
+        if k1 not in self.refs:
+            pubs = sorted({i.node_name for i in self.get_publishers_info_by_topic(topics.REFERENCE)})
+            parts.append(f"reference {k1} from {', '.join(pubs) or 'no publisher'}")
+        return " and ".join(parts)
+
+    def on_watchdog(self) -> None:
+        if self.done or not self.watchdog.armed:
+            return
+        ev = self.watchdog.poll(time.monotonic())
+        if ev.timeout:
+            awaited = self._awaited()
+            self.core.count_miss(f"lockstep timeout after {ev.waited_s:.2f} s waiting for {awaited}")
+            self.reproducible = False
+            self.get_logger().warn(f"lockstep timeout: holding, waited for {awaited}")
+            k1 = self.core.expected_cycle
+            ref = self.refs.get(k1)
+            self.step(ref.speed_rpm if ref else self.last_measurement.speed_rpm)
+            return
+        if ev.stall:
+            self.get_logger().warn(f"stalled {ev.waited_s:.1f} s at cycle {self.core.cycle}: "
+                                   f"waiting for {self._awaited()}")
+        if ev.resend and self.last_measurement is not None:
+            self.pub_meas.publish(self.last_measurement)
+
+    def _period(self) -> float:
+        ref = self.refs.get(self.core.expected_cycle)
+        speed = ref.speed_rpm if ref else self.last_measurement.speed_rpm
+        return cycle_period_s(SPEED_RPM.clamp(speed)) / self.p["real_time_factor"]
+
+    def on_realtime_tick(self) -> None:
+        if self.done or time.monotonic() < self.next_deadline:
+            return
+        self.next_deadline += self._period()
+        k1 = self.core.expected_cycle
+        if not self.core.has_command:
+            self.core.count_miss(f"deadline miss: command {k1} late")
+        ref = self.refs.get(k1) or (self.refs[max(self.refs)] if self.refs else None)
+        self.step(ref.speed_rpm if ref else self.last_measurement.speed_rpm)
+
+    # -- end of run ----------------------------------------------------------------------
+    def _publish_status(self, done: bool, reason: str) -> None:
+        msg = RunStatus(cycle=max(self.core.cycle, 0), done=done, cycles=self.core.cycle + 1,
+                        misses=self.core.miss_count, rejected=self.core.rejected_count,
+                        reproducible=self.reproducible, mode=self.p["mode"], reason=reason)
+        msg.header.stamp = msgs.stamp(self.core.t_s)
+        self.pub_status.publish(msg)
+
+    def end_run(self) -> None:
+        self.done = True
+        self.watchdog.disarm()
+        self._publish_status(done=True, reason="final reference reached")
+        self.get_logger().info(
+            f"run done: {self.core.cycle} cycles, {self.core.miss_count} misses, "
+            f"{self.core.rejected_count} rejected commands")
+        self.create_timer(self.p["linger_s"] or 0.01, lambda: self.finish(0))
+
+
+def main(args=None) -> int:
+    return run_node(EngineSimNode, args, prog="engine_sim_node", description=__doc__.strip(),
+                    params=PARAMS)

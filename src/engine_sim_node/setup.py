@@ -1,0 +1,27 @@
+from setuptools import find_packages, setup
+
+package_name = "engine_sim_node"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["profiles/*.csv"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="engine-mpc maintainers",
+    maintainer_email="maintainers@engine-mpc.dev",
+    description="Engine simulation model, plant node, reference node and data generation.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "engine_sim_node = engine_sim_node.plant_node:main",
+            "reference_node = engine_sim_node.reference_node:main",
+            "fixed_command_node = engine_sim_node.fixed_command_node:main",
+        ],
+    },
+)

@@ -1,0 +1,81 @@
+"""The lockstep protocol's pure logic: joins by cycle, duplicate answers, watchdog timing."""
+import pytest
+
+from engine_common.lockstep import LockstepJoin, SilenceWatchdog, missing_nodes
+
+
+def test_controller_join_waits_for_both_inputs_in_any_order():
+    j = LockstepJoin({"measurement": 1, "reference": 0})
+    r = j.offer("reference", 5, "ref5")
+    assert (r.action, r.cycle, r.missing) == ("wait", 5, ("measurement",))
+    r = j.offer("measurement", 4, "meas4")
+    assert r.action == "compute" and r.cycle == 5
+    assert r.inputs == {"measurement": "meas4", "reference": "ref5"}
+    j.answered(5, "cmd5")
+    # the other order for the next cycle
+    assert j.offer("measurement", 5, "meas5").action == "wait"
+    assert j.offer("reference", 6, "ref6").action == "compute"
+
+
+def test_duplicate_input_is_answered_from_cache():
+    j = LockstepJoin({"measurement": 1})
+    assert j.offer("measurement", 0, "m0").action == "compute"
+    j.answered(1, "ref1")
+    r = j.offer("measurement", 0, "m0 again")
+    assert (r.action, r.output) == ("repeat", "ref1")
+
+
+def test_cache_is_bounded_and_old_inputs_are_stale():
+    j = LockstepJoin({"measurement": 1}, cache_size=3)
+    for k in range(10):
+        j.offer("measurement", k, k)
+        j.answered(k + 1, f"out{k + 1}")
+    assert j.offer("measurement", 1, 1).action == "stale"
+    assert j.offer("measurement", 9, 9).action == "repeat"
+    assert j.last_answered == 10
+
+
+def test_answering_drops_older_pending_inputs():
+    j = LockstepJoin({"a": 0, "b": 0})
+    j.offer("a", 3, "a3")
+    j.offer("a", 4, "a4")
+    j.offer("b", 4, "b4")
+    j.answered(4, "o4")
+    assert j.missing(3) == ("a", "b")
+
+
+def test_unknown_stream_is_an_error():
+    with pytest.raises(KeyError):
+        LockstepJoin({"a": 0}).offer("b", 0, None)
+    with pytest.raises(ValueError):
+        LockstepJoin({})
+
+
+def test_watchdog_resend_stall_and_timeout():
+    w = SilenceWatchdog(resend_s=1.0, stall_warn_s=3.0, timeout_s=5.0)
+    assert not w.poll(0.0).resend          # not armed
+    w.arm(10.0)
+    assert not w.poll(10.5).resend
+    ev = w.poll(11.0)
+    assert ev.resend and not ev.stall and not ev.timeout
+    assert not w.poll(11.5).resend          # next re-send one period later
+    assert w.poll(12.0).resend
+    assert w.poll(13.0).stall
+    ev = w.poll(15.0)
+    assert ev.timeout and ev.waited_s == pytest.approx(5.0)
+    assert not w.poll(16.0).timeout         # declared once
+    w.arm(20.0)
+    assert not w.poll(20.9).resend
+
+
+def test_watchdog_without_timeout_never_times_out():
+    w = SilenceWatchdog(timeout_s=0.0)
+    w.arm(0.0)
+    assert not any(w.poll(t).timeout for t in range(0, 10_000, 100))
+    with pytest.raises(ValueError):
+        SilenceWatchdog(resend_s=0.0)
+
+
+def test_missing_nodes_ignores_leading_slash_and_unready():
+    ready = {"/reference_node": True, "/nmpc_node": False}
+    assert missing_nodes(["reference_node", "/nmpc_node", "ecu"], ready) == ["/nmpc_node", "ecu"]

@@ -1,0 +1,75 @@
+"""Reference profiles: the committed paper profiles, CSV parsing errors, the player."""
+import numpy as np
+import pytest
+
+from engine_sim_node.reference import (PAPER_CYCLES, Profile, ProfileError, ReferencePlayer,
+                                       builtin_path, load, load_csv, paper_profile,
+                                       random_profile)
+
+
+@pytest.mark.parametrize("name,speed,windows", [("paper_1500", 1500.0, (800, 1050)),
+                                                ("paper_1200", 1200.0, (450, 650))])
+def test_paper_profiles_shape(name, speed, windows):
+    p = load(name)
+    assert p.cycles == PAPER_CYCLES
+    assert np.all(p.speed_rpm == speed)
+    assert p.torque_ref_nm.min() >= 120.0 and p.torque_ref_nm.max() <= 320.0
+    steps = np.nonzero(np.diff(p.torque_ref_nm))[0] + 1
+    dwells = np.diff(np.r_[0, steps, p.cycles + 1])
+    assert dwells.min() >= 50
+    assert dwells[:-1].max() <= 150
+    for lo, hi in ((800, 1050), (450, 650)):
+        assert np.any((steps >= lo) & (steps <= hi)), f"no step in {lo}-{hi}"
+
+
+def test_committed_profiles_are_the_generator_output(tmp_path):
+    for name, speed, seed in (("paper_1500", 1500.0, 1500), ("paper_1200", 1200.0, 1200)):
+        paper_profile(speed, seed, name).to_csv(tmp_path / f"{name}.csv")
+        assert (tmp_path / f"{name}.csv").read_text() == builtin_path(name).read_text()
+
+
+def test_random_profile_is_seeded_and_in_range():
+    a, b = random_profile(3, 2000), random_profile(3, 2000)
+    assert np.array_equal(a.torque_ref_nm, b.torque_ref_nm)
+    assert not np.array_equal(a.torque_ref_nm, random_profile(4, 2000).torque_ref_nm)
+    assert a.cycles == 2000
+    assert 1200 <= a.speed_rpm.min() and a.speed_rpm.max() <= 1800
+    assert len(np.unique(a.speed_rpm)) > 2
+
+
+def write(tmp_path, text):
+    f = tmp_path / "p.csv"
+    f.write_text(text)
+    return f
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("cycle,torque\n0,1\n", ":1: header"),
+    ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,abc,1500\n", ":3: not a number"),
+    ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n2,100,1500\n", ":3: cycle 2 out of order"),
+    ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,100\n", ":3: expected 3 columns"),
+    ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,nan,1500\n", ":3: torque_ref_nm"),
+    ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,100,9000\n", ":3: speed_rpm"),
+    ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n", "at least one cycle"),
+])
+def test_malformed_csv_is_refused_naming_the_line(tmp_path, text, needle):
+    with pytest.raises(ProfileError, match=needle.replace("(", r"\(")):
+        load_csv(write(tmp_path, text))
+
+
+def test_csv_round_trip_and_truncation(tmp_path):
+    f = write(tmp_path, "cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,150,1500\n2,200,1400\n")
+    p = load(str(f))
+    assert p.cycles == 2 and p.speed_rpm[2] == 1400
+    assert p.truncated(1).cycles == 1
+    with pytest.raises(ProfileError, match="unknown profile"):
+        load("no_such_profile")
+
+
+def test_player_final_flag_and_preview():
+    p = Profile("t", np.array([100.0, 110.0, 120.0, 130.0]), np.full(4, 1500.0))
+    pl = ReferencePlayer(p, preview=2)
+    assert pl.at(1) == (110.0, 1500.0, False, [120.0, 130.0])
+    assert pl.at(3) == (130.0, 1500.0, True, [130.0, 130.0])
+    with pytest.raises(IndexError):
+        pl.at(4)
