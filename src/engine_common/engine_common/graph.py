@@ -7,6 +7,7 @@ from typing import Callable, Iterable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -113,7 +114,10 @@ def declare_params(node: Node, specs: Sequence[Param]) -> dict[str, object]:
         if isinstance(spec.default, list) and not spec.default:
             # an empty list has no type of its own: declare it as a string array
             node.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY, desc)
-            values[spec.name] = list(node.get_parameter(spec.name).value or [])
+            try:
+                values[spec.name] = list(node.get_parameter(spec.name).value or [])
+            except ParameterUninitializedException:
+                values[spec.name] = []
         else:
             values[spec.name] = node.declare_parameter(spec.name, spec.default, desc).value
     return values
@@ -148,15 +152,13 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         return node.exit_code or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0 if node is None or node.exit_code is None else node.exit_code
-    except SystemExit as exc:  # a node refusing its parameters exits with a message
-        return int(exc.code or 0)
+    except ParameterException as exc:   # out of range / wrong type: refuse with the reason
+        print(f"error: parameter refused: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:            # a core refusing its configuration
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-
-
-def fail(message: str, code: int = 2) -> None:
-    """Refuse to start with a clear message (bad parameter, bad profile file)."""
-    print(f"error: {message}", file=sys.stderr)
-    raise SystemExit(code)

@@ -25,6 +25,7 @@ class NodeSpec:
     params: dict = field(default_factory=dict)
     remaps: dict = field(default_factory=dict)
     namespace: str = ""
+    params_file: str = ""
 
 
 def param_value(v) -> str:
@@ -79,6 +80,8 @@ class ProcessGraph:
         cmd = [resolve_executable(spec.executable), "--ros-args", "-r", f"__node:={spec.name}"]
         if spec.namespace:
             cmd += ["-r", f"__ns:={spec.namespace}"]
+        if spec.params_file:
+            cmd += ["--params-file", spec.params_file]
         for k, v in spec.params.items():
             cmd += ["-p", f"{k}:={param_value(v)}"]
         for a, b in spec.remaps.items():

@@ -108,7 +108,12 @@ class EngineSimNode(GraphNode):
     def start_run(self) -> None:
         self.running = True
         self._publish_status(done=False, reason="running")
-        self.publish_cycle(self.core.start())
+        try:
+            first = self.core.start()
+        except Exception as exc:
+            self.abort(f"plant model failed at the initial point: {type(exc).__name__}: {exc}")
+            return
+        self.publish_cycle(first)
         if self.lockstep:
             self.watchdog.arm(time.monotonic())
             self.create_timer(0.05, self.on_watchdog)
@@ -151,7 +156,11 @@ class EngineSimNode(GraphNode):
 
     def step(self, speed_rpm: float) -> None:
         k1 = self.core.expected_cycle
-        result = self.core.step(speed_rpm)
+        try:
+            result = self.core.step(speed_rpm)
+        except Exception as exc:  # a model failure ends the run with a status, not a traceback
+            self.abort(f"plant model failed at cycle {k1}: {type(exc).__name__}: {exc}")
+            return
         for c in [c for c in self.refs if c <= k1]:
             del self.refs[c]
         self.publish_cycle(result)
@@ -226,6 +235,13 @@ class EngineSimNode(GraphNode):
                         reproducible=self.reproducible, mode=self.p["mode"], reason=reason)
         msg.header.stamp = msgs.stamp(self.core.t_s)
         self.pub_status.publish(msg)
+
+    def abort(self, reason: str) -> None:
+        self.done = True
+        self.watchdog.disarm()
+        self.get_logger().error(reason)
+        self._publish_status(done=True, reason=reason)
+        self.create_timer(self.p["linger_s"] or 0.01, lambda: self.finish(1))
 
     def end_run(self) -> None:
         self.done = True
