@@ -13,6 +13,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "esm-map": ("engine_sim_node.esm_map:main", "steady-state map of the engine simulation model"),
     "datagen": ("engine_sim_node.datagen:main", "APRBS data set from the engine simulation model"),
     "demo": ("engine_sim_node.demo:main", "short closed-loop demo of the plant with a fixed command"),
+    "train-model": ("nmpc_node.lstm.train:main", "train the two-level LSTM engine model"),
+    "eval-model": ("nmpc_node.lstm.evaluate:main", "NRMSE of the LSTM model against the ESM"),
 }
 
 

@@ -1,0 +1,118 @@
+"""The versioned model artifact: weights, normalisation, architecture, training settings and the
+data set's hash, readable without torch (a JSON file and an .npz of float64 arrays)."""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ARTIFACT_VERSION = 1
+INPUT_NAMES = ("fq_mg", "soi_cad_atdc", "vgt_pct")
+OUTPUT_NAMES = ("torque_nm", "p_man_pa", "nox_ppm")
+# network (a): u -> [torque, p_man]; network (b): [u, torque, p_man] -> nox
+NET_A_OUTPUTS = (0, 1)
+NET_B_OUTPUTS = (2,)
+LAYERS = ("fc_in", "lstm", "fc_hidden", "fc_out")
+
+
+@dataclass(frozen=True)
+class Architecture:
+    n_fc: int = 26           # FC(1,2,4,5) width
+    n_lstm: int = 26         # LSTM(1,2) size
+    speed_input: bool = False  # engine speed as a 4th input (off: the paper's model)
+    relu_output: bool = False  # ReLU on the last FC layers (the paper's text; off, see docs)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return INPUT_NAMES + (("speed_rpm",) if self.speed_input else ())
+
+    @property
+    def n_u(self) -> int:
+        return len(self.input_names)
+
+    @property
+    def n_x(self) -> int:
+        """x = [h1, h2, c1, c2]."""
+        return 4 * self.n_lstm
+
+
+@dataclass
+class Artifact:
+    arch: Architecture
+    u_mean: np.ndarray
+    u_std: np.ndarray
+    y_mean: np.ndarray
+    y_std: np.ndarray
+    # weights[net][name]: net in ("a", "b"); names fc_in_W, fc_in_b, lstm_Wih (4H x in),
+    # lstm_Whh (4H x H), lstm_b (4H, gates in torch order i, f, g, o), fc_hidden_W/b, fc_out_W/b.
+    # FC weights are (out x in): z = W @ v + b.
+    weights: dict[str, dict[str, np.ndarray]]
+    training: dict = field(default_factory=dict)
+    dataset_sha256: str = ""
+    metrics: dict = field(default_factory=dict)
+    version: int = ARTIFACT_VERSION
+
+    def save(self, folder: str | Path) -> Path:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        arrays = {f"{net}.{k}": v for net, w in self.weights.items() for k, v in w.items()}
+        arrays.update(u_mean=self.u_mean, u_std=self.u_std, y_mean=self.y_mean, y_std=self.y_std)
+        np.savez(folder / "weights.npz", **{k: np.asarray(v, dtype=np.float64)
+                                            for k, v in arrays.items()})
+        meta = dict(version=self.version, kind="engine_lstm", architecture=asdict(self.arch),
+                    input_names=list(self.arch.input_names), output_names=list(OUTPUT_NAMES),
+                    training=self.training, dataset_sha256=self.dataset_sha256,
+                    metrics=self.metrics, weights_sha256=file_sha256(folder / "weights.npz"))
+        (folder / "model.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        return folder
+
+    @property
+    def identity(self) -> str:
+        """Short hash naming this model in statuses and results."""
+        h = hashlib.sha256()
+        for net in sorted(self.weights):
+            for k in sorted(self.weights[net]):
+                h.update(np.ascontiguousarray(self.weights[net][k]).tobytes())
+        for a in (self.u_mean, self.u_std, self.y_mean, self.y_std):
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()[:12]
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+class ArtifactError(ValueError):
+    pass
+
+
+def load_artifact(folder: str | Path) -> Artifact:
+    folder = Path(folder)
+    try:
+        meta = json.loads((folder / "model.json").read_text())
+        npz = np.load(folder / "weights.npz")
+    except FileNotFoundError as exc:
+        raise ArtifactError(f"{folder}: not a model artifact ({exc.filename} missing)") from None
+    except json.JSONDecodeError as exc:
+        raise ArtifactError(f"{folder}/model.json: {exc}") from None
+    if meta.get("kind") != "engine_lstm":
+        raise ArtifactError(f"{folder}: not an engine LSTM artifact (kind {meta.get('kind')!r})")
+    if meta.get("version") != ARTIFACT_VERSION:
+        raise ArtifactError(f"{folder}: artifact version {meta.get('version')} "
+                            f"(this code reads {ARTIFACT_VERSION})")
+    arch = Architecture(**meta["architecture"])
+    weights: dict[str, dict[str, np.ndarray]] = {"a": {}, "b": {}}
+    for key in npz.files:
+        if "." in key:
+            net, name = key.split(".", 1)
+            weights[net][name] = npz[key]
+    return Artifact(arch, npz["u_mean"], npz["u_std"], npz["y_mean"], npz["y_std"], weights,
+                    meta.get("training", {}), meta.get("dataset_sha256", ""),
+                    meta.get("metrics", {}), meta["version"])

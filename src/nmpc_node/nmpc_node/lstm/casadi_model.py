@@ -1,0 +1,36 @@
+"""CasADi form of the two-level LSTM: `x_next, y = f(x, u)` as a casadi.Function, physical units."""
+from __future__ import annotations
+
+import casadi as ca
+
+from .artifact import Artifact
+
+
+def _cell(w, v, h, c, H, relu_output):
+    relu = lambda z: ca.fmax(z, 0)  # noqa: E731
+    sig = lambda z: 1 / (1 + ca.exp(-z))  # noqa: E731
+    z = relu(ca.mtimes(ca.DM(w["fc_in_W"]), v) + ca.DM(w["fc_in_b"]))
+    g = ca.mtimes(ca.DM(w["lstm_Wih"]), z) + ca.mtimes(ca.DM(w["lstm_Whh"]), h) + ca.DM(w["lstm_b"])
+    i, f = sig(g[0:H]), sig(g[H:2 * H])
+    gg, o = ca.tanh(g[2 * H:3 * H]), sig(g[3 * H:4 * H])
+    c2 = f * c + i * gg
+    h2 = o * ca.tanh(c2)
+    z2 = relu(ca.mtimes(ca.DM(w["fc_hidden_W"]), h2) + ca.DM(w["fc_hidden_b"]))
+    out = ca.mtimes(ca.DM(w["fc_out_W"]), z2) + ca.DM(w["fc_out_b"])
+    return h2, c2, (relu(out) if relu_output else out)
+
+
+def lstm_function(art: Artifact, sym=ca.SX, name: str = "lstm_engine") -> ca.Function:
+    """f(x[104], u[3|4]) -> (x_next[104], y[3]); y = [torque_nm, p_man_pa, nox_ppm]."""
+    arch = art.arch
+    H = arch.n_lstm
+    x = sym.sym("x", arch.n_x)
+    u = sym.sym("u", arch.n_u)
+    un = (u - ca.DM(art.u_mean)) / ca.DM(art.u_std)
+    h1, h2, c1, c2 = x[0:H], x[H:2 * H], x[2 * H:3 * H], x[3 * H:4 * H]
+    h1n, c1n, ya = _cell(art.weights["a"], un, h1, c1, H, arch.relu_output)
+    h2n, c2n, yb = _cell(art.weights["b"], ca.vertcat(un, ya), h2, c2, H, arch.relu_output)
+    yn = ca.vertcat(ya, yb)
+    y = yn * ca.DM(art.y_std) + ca.DM(art.y_mean)
+    return ca.Function(name, [x, u], [ca.vertcat(h1n, h2n, c1n, c2n), y], ["x", "u"],
+                       ["x_next", "y"])

@@ -1,0 +1,141 @@
+"""`engine-mpc eval-model`: NRMSE and RMSE of the LSTM against the ESM, on the validation split and
+in an open-loop co-simulation on fresh APRBS inputs (the paper's model-comparison figure)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from engine_common.metrics import nrmse_pct, rmse
+
+from .artifact import ArtifactError, load_artifact
+from .data import Dataset, load_dataset
+from .numpy_model import NumpyLstm
+
+KEYS = ("torque", "p_man", "nox")                 # y columns: torque_nm, p_man_pa, nox_ppm
+RMSE_UNITS = {"torque": ("torque_nm", 1.0), "p_man": ("p_man_kpa", 1e-3), "nox": ("nox_ppm", 1.0)}
+DEFAULT_ARTIFACT = Path(__file__).resolve().parent.parent / "models" / "lstm"
+COSIM_SEEDS = (101, 202, 303)
+
+
+def _summary(y_true: np.ndarray, y_pred: np.ndarray) -> tuple[dict, dict]:
+    n, r = nrmse_pct(y_true, y_pred), rmse(y_true, y_pred)
+    nr = {k: float(n[i]) for i, k in enumerate(KEYS)}
+    rm = {RMSE_UNITS[k][0]: float(r[i] * RMSE_UNITS[k][1]) for i, k in enumerate(KEYS)}
+    return nr, rm
+
+
+def run_segments(model: NumpyLstm, U: np.ndarray, segment: np.ndarray) -> np.ndarray:
+    """Open loop over each segment, from the LSTM's steady state at the segment's first input
+    (the ESM segments start at their steady state)."""
+    Y = np.empty((len(U), 3))
+    for seg in np.unique(segment):
+        rows = np.nonzero(segment == seg)[0]
+        x0, _ = model.steady_state(U[rows[0]])
+        _, Y[rows] = model.simulate(x0, U[rows])
+    return Y
+
+
+def validation_nrmse(art, ds: Dataset, warmup: int = 0, with_rmse: bool = False):
+    model = NumpyLstm(art)
+    _, val = ds.split()
+    U = ds.inputs(art.arch.speed_input)[val]
+    Y = run_segments(model, U, ds.segment[val])
+    nr, rm = _summary(ds.y[val], Y)
+    return (nr, rm) if with_rmse else nr
+
+
+def cosimulate(art, seed: int, cycles: int, speed_rpm: float = 1500.0):
+    """LSTM and ESM side by side, open loop, on a new APRBS sequence made from `seed`."""
+    from engine_sim_node.datagen import aprbs_inputs
+    from engine_sim_node.esm import EngineModel
+
+    U = aprbs_inputs(cycles, np.random.default_rng(seed))
+    esm = EngineModel()
+    esm.reset(*U[0], speed_rpm)
+    Y_esm = np.empty((cycles, 3))
+    for k, u in enumerate(U):
+        o = esm.step(*u, speed_rpm)
+        Y_esm[k] = (o.torque_nm, o.p_man_pa, o.nox_ppm)
+    model = NumpyLstm(art)
+    Uin = np.column_stack([U, np.full(cycles, speed_rpm)]) if art.arch.speed_input else U
+    x0, _ = model.steady_state(Uin[0])
+    _, Y_lstm = model.simulate(x0, Uin)
+    return U, Y_esm, Y_lstm
+
+
+def plot_cosim(U, Y_esm, Y_lstm, path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(6, 1, figsize=(10, 12), sharex=True)
+    labels = ("NOx [ppm]", "P_man [kPa]", "T_out [N m]")
+    cols, scale = (2, 1, 0), (1.0, 1e-3, 1.0)
+    for i, (c, s) in enumerate(zip(cols, scale)):
+        ax[i].plot(Y_esm[:, c] * s, label="ESM", lw=1)
+        ax[i].plot(Y_lstm[:, c] * s, label="LSTM", lw=1)
+        ax[i].set_ylabel(labels[i])
+    ax[0].legend(loc="upper right")
+    for i, name in enumerate(("FQ [mg]", "SOI [CAD aTDC]", "VGT [%]")):
+        ax[3 + i].plot(U[:, i], color="k", lw=1)
+        ax[3 + i].set_ylabel(name)
+    ax[-1].set_xlabel("engine cycle")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="engine-mpc eval-model", description=__doc__)
+    ap.add_argument("--artifact", default=str(DEFAULT_ARTIFACT), help="model artifact folder")
+    ap.add_argument("--data", default="data/esm_dataset.npz",
+                    help="data set for the validation split (made with datagen if absent)")
+    ap.add_argument("--seed", type=int, default=COSIM_SEEDS[0], help="seed of the co-simulation inputs")
+    ap.add_argument("--cycles", type=int, default=5000, help="co-simulation length")
+    ap.add_argument("--plot", default="", help="PNG of the co-simulation (default: beside --data)")
+    ap.add_argument("--no-validation", action="store_true", help="skip the validation split")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    a = ap.parse_args(argv)
+    try:
+        art = load_artifact(a.artifact)
+    except ArtifactError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    result: dict = {"artifact": str(a.artifact), "model": art.identity}
+    if not a.no_validation:
+        data = Path(a.data)
+        if not data.exists():
+            from engine_sim_node import datagen
+            print(f"{data} missing: regenerating it with the artifact's datagen settings",
+                  file=sys.stderr)
+            ds_settings = art.training.get("datagen", {})
+            datagen.main(["--out", str(data), "--cycles", str(ds_settings.get("cycles", 100000)),
+                          "--seed", str(ds_settings.get("seed", 0))])
+        ds = load_dataset(data)
+        if art.dataset_sha256 and ds.sha256 != art.dataset_sha256:
+            print(f"warning: {data} is not the data set the model was trained on", file=sys.stderr)
+        nr, rm = validation_nrmse(art, ds, with_rmse=True)
+        result["validation"], result["validation_rmse"] = nr, rm
+    U, Ye, Yl = cosimulate(art, a.seed, a.cycles)
+    nr, rm = _summary(Ye, Yl)
+    result["cosim"], result["cosim_rmse"] = nr, rm
+    result["cosim_seed"], result["cosim_cycles"] = a.seed, a.cycles
+    plot = Path(a.plot) if a.plot else Path(a.data).with_name(f"lstm_cosim_seed{a.seed}.png")
+    plot.parent.mkdir(parents=True, exist_ok=True)
+    plot_cosim(U, Ye, Yl, plot, f"LSTM vs ESM, open loop, APRBS seed {a.seed}")
+    result["plot"] = str(plot)
+    if a.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for part in ("validation", "cosim"):
+            if part in result:
+                n, r = result[part], result[part + "_rmse"]
+                print(f"{part:>10}: NRMSE NOx {n['nox']:.2f} %, P_man {n['p_man']:.2f} %, "
+                      f"T_out {n['torque']:.2f} % | RMSE {r['nox_ppm']:.1f} ppm, "
+                      f"{r['p_man_kpa']:.2f} kPa, {r['torque_nm']:.2f} N m")
+        print(f"plot: {plot}")
+    return 0

@@ -1,0 +1,95 @@
+"""The three forms of the LSTM engine model (torch, numpy, CasADi) are one network."""
+import casadi as ca
+import numpy as np
+import pytest
+import torch
+
+from nmpc_node.lstm.artifact import Architecture, Artifact, ArtifactError, load_artifact
+from nmpc_node.lstm.casadi_model import lstm_function
+from nmpc_node.lstm.numpy_model import NumpyLstm
+from nmpc_node.lstm.torch_model import TwoLevelLstm, state_to_x, x_to_state
+
+
+def random_artifact(seed=0, arch=Architecture(), gain=2.0):
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    net = TwoLevelLstm(arch).double()
+    with torch.no_grad():   # larger weights than the default init, so every nonlinearity works
+        for p in net.parameters():
+            p.mul_(gain)
+    n_u = arch.n_u
+    return Artifact(arch, rng.uniform(20, 60, n_u), rng.uniform(1, 10, n_u),
+                    np.array([250.0, 2.0e5, 400.0]), np.array([80.0, 4e4, 200.0]),
+                    net.export()), net
+
+
+def random_inputs(rng, n, n_u=3):
+    lo, hi = np.array([10.0, -2.0, 70.0, 1200.0])[:n_u], np.array([80.0, 11.0, 100.0, 1800.0])[:n_u]
+    return rng.uniform(lo, hi, (n, n_u))
+
+
+def rel_err(a, b):
+    return np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-3))
+
+
+@pytest.mark.parametrize("arch", [Architecture(), Architecture(speed_input=True),
+                                  Architecture(n_fc=8, n_lstm=5, relu_output=True)])
+def test_numpy_and_casadi_agree_from_random_states(arch):
+    art, _ = random_artifact(1, arch)
+    np_model = NumpyLstm(art)
+    f = lstm_function(art)
+    f_mx = lstm_function(art, sym=ca.MX)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        x = rng.uniform(-1, 1, arch.n_x)
+        xn, xc, xm = x.copy(), x.copy(), x.copy()
+        for u in random_inputs(rng, 30, arch.n_u):
+            xn, yn = np_model.step(xn, u)
+            xc_, yc = f(xc, u)
+            xm_, ym = f_mx(xm, u)
+            xc, xm = np.array(xc_).ravel(), np.array(xm_).ravel()
+            assert rel_err(np.array(yc).ravel(), yn) < 1e-9
+            assert rel_err(np.array(ym).ravel(), yn) < 1e-9
+            assert rel_err(xc, xn) < 1e-9 and rel_err(xm, xn) < 1e-9
+
+
+def test_torch_and_numpy_agree_on_sequences_from_random_states():
+    art, net = random_artifact(3)
+    np_model = NumpyLstm(art)
+    rng = np.random.default_rng(4)
+    H = art.arch.n_lstm
+    for _ in range(3):
+        x0 = rng.uniform(-1, 1, art.arch.n_x)
+        U = random_inputs(rng, 40)
+        X_np, Y_np = np_model.simulate(x0, U)
+        un = torch.as_tensor((U - art.u_mean) / art.u_std)[None]
+        with torch.no_grad():
+            yn, state = net(un, x_to_state(x0, H))
+        Y_t = yn[0].numpy() * art.y_std + art.y_mean
+        assert rel_err(Y_t, Y_np) < 1e-9
+        assert rel_err(state_to_x(state), X_np[-1]) < 1e-9
+
+
+def test_artifact_round_trip_and_refusals(tmp_path):
+    art, _ = random_artifact(6)
+    art.save(tmp_path / "m")
+    back = load_artifact(tmp_path / "m")
+    assert back.identity == art.identity and back.arch == art.arch
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, art.arch.n_x)
+    u = random_inputs(rng, 1)[0]
+    assert np.array_equal(NumpyLstm(back).step(x, u)[1], NumpyLstm(art).step(x, u)[1])
+    with pytest.raises(ArtifactError, match="missing"):
+        load_artifact(tmp_path / "nothing")
+    (tmp_path / "m" / "model.json").write_text("{broken")
+    with pytest.raises(ArtifactError, match="model.json"):
+        load_artifact(tmp_path / "m")
+
+
+def test_steady_state_is_a_fixed_point():
+    art, _ = random_artifact(7, gain=1.0)   # a contracting network, as a trained one is
+    m = NumpyLstm(art)
+    u = [46.0, 2.0, 85.0]
+    x, y = m.steady_state(u)
+    x2, y2 = m.step(x, u)
+    assert np.max(np.abs(x2 - x)) < 1e-9 and np.allclose(y, y2)
