@@ -18,6 +18,8 @@ setup(
     description="LSTM engine model, LSTM state estimator and LSTM-NMPC.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "state_estimator_node = nmpc_node.estimator_node:main",
+        ],
     },
 )
