@@ -1,0 +1,190 @@
+"""The bag reader: a rosbag2 directory (metadata.yaml + .mcap) or a bare .mcap, complete or cut
+short (a writer killed mid-run): everything up to the last complete record is readable."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Iterator, NamedTuple
+
+import yaml
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from .errors import BagError
+from .typesupport import message_class
+from .yamlfmt import bag_metadata, load_qos_profiles
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+class BagMessage(NamedTuple):
+    topic: str
+    msg: object
+    log_time_ns: int
+    publish_time_ns: int
+
+
+class RawMessage(NamedTuple):
+    topic: str
+    data: bytes
+    log_time_ns: int
+    publish_time_ns: int
+    type: str
+    sequence: int
+
+
+@dataclass
+class TopicInfo:
+    name: str
+    type: str
+    serialization_format: str
+    offered_qos_profiles: list = field(default_factory=list)
+    type_description_hash: str = ""
+    message_count: int = 0
+    definition: str = ""
+
+
+def _records(path: Path) -> Iterator:
+    """Every record of the file in order (chunks opened), stopping quietly at a cut-off end."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(MAGIC))
+            if head != MAGIC:
+                raise BagError(f"'{path}' is not an MCAP file")
+            f.seek(0)
+            reader = StreamReader(f, skip_magic=False, emit_chunks=False)
+            it = iter(reader.records)
+            while True:
+                try:
+                    rec = next(it)
+                except StopIteration:
+                    return
+                except BagError:
+                    raise
+                except Exception:   # truncated or damaged tail: what came before stands
+                    return
+                yield rec
+    except OSError as exc:
+        raise BagError(f"cannot read '{path}': {exc.strerror}") from None
+
+
+class BagReader:
+    """`BagReader(path)`: `.topics` (name -> TopicInfo), `.metadata` (rosbag2 metadata dict),
+    `.messages(topics=None)` -> BagMessage(topic, msg, log_time_ns, publish_time_ns) with rclpy
+    messages, `.raw_messages(topics=None)` -> RawMessage with the CDR bytes. File order, which is
+    receive order for bags this project writes. `.complete` is False for a file cut short."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise BagError(f"bag '{self.path}' does not exist")
+        self.dir_metadata: dict | None = None
+        if self.path.is_dir():
+            meta = self.path / "metadata.yaml"
+            files: list[Path] = []
+            if meta.exists():
+                try:
+                    doc = yaml.safe_load(meta.read_text()) or {}
+                    self.dir_metadata = doc["rosbag2_bagfile_information"]
+                    files = [self.path / p for p in self.dir_metadata.get("relative_file_paths", [])]
+                except (yaml.YAMLError, KeyError, TypeError) as exc:
+                    raise BagError(f"'{meta}' is not rosbag2 metadata ({exc})") from None
+            files = [f for f in files if f.exists()] or sorted(self.path.glob("*.mcap"))
+            if not files:
+                raise BagError(f"bag folder '{self.path}' holds no .mcap file")
+        else:
+            files = [self.path]
+        self.files = files
+        self._scan()
+
+    def _scan(self) -> None:
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.mcap_metadata: dict[str, dict] = {}
+        counts: dict[int, int] = {}
+        self.complete = True
+        self.message_count = 0
+        self.start_ns, self.end_ns = None, 0
+        self.chunks = 0
+        for f in self.files:
+            footer = False
+            for rec in _records(f):
+                if isinstance(rec, Schema):
+                    self.schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    self.channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+                    self.message_count += 1
+                    t = rec.log_time
+                    self.start_ns = t if self.start_ns is None else min(self.start_ns, t)
+                    self.end_ns = max(self.end_ns, t)
+                elif isinstance(rec, Metadata):
+                    self.mcap_metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Footer):
+                    footer = True
+            self.complete = self.complete and footer
+        self.topics: dict[str, TopicInfo] = {}
+        for cid, ch in self.channels.items():
+            schema = self.schemas.get(ch.schema_id)
+            if ch.topic in self.topics:
+                self.topics[ch.topic].message_count += counts.get(cid, 0)
+                continue
+            self.topics[ch.topic] = TopicInfo(
+                name=ch.topic, type=schema.name if schema else "",
+                serialization_format=ch.message_encoding,
+                offered_qos_profiles=load_qos_profiles(ch.metadata.get("offered_qos_profiles", "")),
+                type_description_hash=ch.metadata.get("topic_type_hash", ""),
+                message_count=counts.get(cid, 0),
+                definition=schema.data.decode(errors="replace") if schema else "")
+
+    @property
+    def metadata(self) -> dict:
+        """rosbag2 metadata of what the file holds (counts from the file itself)."""
+        name = self.files[0].name
+        info = bag_metadata(name, [vars(t) for t in self.topics.values()], self.start_ns or 0,
+                            self.end_ns, self.message_count)
+        if self.dir_metadata and self.dir_metadata.get("ros_distro"):
+            info["ros_distro"] = self.dir_metadata["ros_distro"]
+        return info
+
+    @property
+    def size_bytes(self) -> int:
+        return sum(f.stat().st_size for f in self.files)
+
+    def raw_messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
+        want = set(topics) if topics is not None else None
+        for f in self.files:
+            channels: dict[int, Channel] = {}
+            for rec in _records(f):
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id) or self.channels.get(rec.channel_id)
+                    if ch is None or (want is not None and ch.topic not in want):
+                        continue
+                    yield RawMessage(ch.topic, rec.data, rec.log_time, rec.publish_time,
+                                     self.topics[ch.topic].type, rec.sequence)
+                elif isinstance(rec, (DataEnd, Footer)):
+                    break
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        from rclpy.serialization import deserialize_message
+        classes: dict[str, type] = {}
+        for raw in self.raw_messages(topics):
+            cls = classes.get(raw.topic)
+            if cls is None:
+                cls = classes[raw.topic] = message_class(raw.type)
+            try:
+                msg = deserialize_message(raw.data, cls)
+            except Exception as exc:
+                raise BagError(f"message on {raw.topic} at {raw.log_time_ns} does not decode as "
+                               f"{raw.type}: {exc}") from None
+            yield BagMessage(raw.topic, msg, raw.log_time_ns, raw.publish_time_ns)
+
+    def by_cycle(self, topic: str) -> dict[int, object]:
+        """One message per cycle (the first), as offline metrics keep them."""
+        out: dict[int, object] = {}
+        for m in self.messages([topic]):
+            out.setdefault(m.msg.cycle, m.msg)
+        return out

@@ -1,0 +1,112 @@
+"""The bag writer: rosbag2 Jazzy layout with MCAP storage, in small chunks flushed at least once a
+second, so that a writer killed without warning leaves a file readable up to its last chunk."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from mcap.writer import CompressionType, Writer
+
+from .errors import BagError
+from .typesupport import full_type, message_definition, type_hash
+from .yamlfmt import ROS_DISTRO, bag_metadata, dump, dump_metadata_file, dump_qos_profiles
+
+LIBRARY = "engine-mpc bag writer (rosbag2 Jazzy compatible)"
+
+
+def mcap_name(bag_dir: Path) -> str:
+    return f"{bag_dir.name}_0.mcap"
+
+
+class BagWriter:
+    """`BagWriter(dir)`; `add_topic(...)` once per topic, `write(topic, cdr_bytes, log_time_ns,
+    publish_time_ns)`, `close()` (writes the summary, the rosbag2 metadata record and
+    metadata.yaml). Refuses an existing directory, as `ros2 bag record` does."""
+
+    def __init__(self, path: str | Path, chunk_size: int = 64 * 1024, flush_period_s: float = 1.0):
+        self.dir = Path(path)
+        if self.dir.exists():
+            raise BagError(f"output folder '{self.dir}' already exists")
+        try:
+            self.dir.mkdir(parents=True)
+        except OSError as exc:
+            raise BagError(f"cannot create bag folder '{self.dir}': {exc.strerror}") from None
+        self.file = self.dir / mcap_name(self.dir)
+        self._stream = open(self.file, "wb")
+        self._mcap = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.NONE)
+        self._mcap.start(profile="ros2", library=LIBRARY)
+        self.flush_period_s = flush_period_s
+        self._last_flush = time.monotonic()
+        self._schemas: dict[str, int] = {}
+        self.topics: dict[str, dict] = {}
+        self._channels: dict[str, int] = {}
+        self.count = 0
+        self.start_ns: int | None = None
+        self.end_ns = 0
+        self.closed = False
+
+    def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[dict] | None = None,
+                  type_description_hash: str = "", serialization_format: str = "cdr",
+                  definition: str | None = None) -> None:
+        if name in self.topics:
+            return
+        type_name = full_type(type_name)
+        if type_name not in self._schemas:
+            text = message_definition(type_name) if definition is None else definition
+            self._schemas[type_name] = self._mcap.register_schema(
+                name=type_name, encoding="ros2msg", data=text.encode())
+        profiles = list(offered_qos_profiles or [])
+        digest = type_description_hash or type_hash(type_name)
+        self._channels[name] = self._mcap.register_channel(
+            topic=name, message_encoding=serialization_format, schema_id=self._schemas[type_name],
+            metadata={"offered_qos_profiles": dump_qos_profiles(profiles),
+                      "topic_type_hash": digest})
+        self.topics[name] = dict(name=name, type=type_name, serialization_format=serialization_format,
+                                 offered_qos_profiles=profiles, type_description_hash=digest,
+                                 message_count=0)
+
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None,
+              sequence: int = 0) -> None:
+        if self.closed:
+            raise BagError("write to a closed bag")
+        if topic not in self._channels:
+            raise BagError(f"topic '{topic}' was not added to the bag")
+        pub = log_time_ns if publish_time_ns is None else publish_time_ns
+        self._mcap.add_message(self._channels[topic], log_time=int(log_time_ns), data=bytes(data),
+                               publish_time=int(pub), sequence=int(sequence))
+        self.topics[topic]["message_count"] += 1
+        self.count += 1
+        self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
+        self.end_ns = max(self.end_ns, log_time_ns)
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        if not self.closed and time.monotonic() - self._last_flush >= self.flush_period_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """End the open chunk and hand everything to the OS."""
+        self._mcap.flush()
+        self._last_flush = time.monotonic()
+
+    def metadata(self) -> dict:
+        return bag_metadata(self.file.name, list(self.topics.values()), self.start_ns or 0,
+                            self.end_ns, self.count)
+
+    def close(self) -> dict:
+        if self.closed:
+            return self.metadata()
+        info = self.metadata()
+        self._mcap.add_metadata("rosbag2", {"serialized_metadata": dump(info).rstrip("\n"),
+                                            "ROS_DISTRO": ROS_DISTRO})
+        self._mcap.finish()
+        self._stream.close()
+        (self.dir / "metadata.yaml").write_text(dump_metadata_file(info))
+        self.closed = True
+        return info
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
