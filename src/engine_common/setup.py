@@ -19,6 +19,7 @@ setup(
     entry_points={
         "console_scripts": [
             "engine-mpc = engine_common.cli:main",
+            "bag_recorder = engine_common.recorder:main",
         ],
     },
 )

@@ -13,6 +13,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "esm-map": ("engine_sim_node.esm_map:main", "steady-state map of the engine simulation model"),
     "datagen": ("engine_sim_node.datagen:main", "APRBS data set from the engine simulation model"),
     "demo": ("engine_sim_node.demo:main", "short closed-loop demo of the plant with a fixed command"),
+    "launch": ("engine_common.launch:main", "run a graph from a ROS 2 launch YAML file"),
+    "topic": ("engine_common.introspect:topic_main", "list, inspect, echo and time topics"),
+    "node": ("engine_common.introspect:node_main", "list the nodes of the graph"),
+    "param": ("engine_common.introspect:param_main", "list, get and set node parameters"),
+    "bag": ("engine_common.bag.cli:main", "record, play, inspect and repair rosbag2 (MCAP) bags"),
     "train-model": ("nmpc_node.lstm.train:main", "train the two-level LSTM engine model"),
     "eval-model": ("nmpc_node.lstm.evaluate:main", "NRMSE of the LSTM model against the ESM"),
 }

@@ -1,0 +1,188 @@
+"""`engine-mpc bag`: record, play, info and reindex rosbag2 (Jazzy, MCAP) bags."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from .errors import BagError
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="engine-mpc bag", description=__doc__)
+    sub = ap.add_subparsers(dest="verb", metavar="VERB")
+    sub.required = True
+    rec = sub.add_parser("record", help="record topics into a bag (the bag_recorder node)")
+    rec.add_argument("topics", nargs="*", metavar="TOPIC")
+    rec.add_argument("-a", "--all", action="store_true", help="record every topic")
+    rec.add_argument("-o", "--output", default="", help="bag folder to create")
+    rec.add_argument("--no-stop-on-run-done", action="store_true",
+                     help="keep recording after the plant reports the end of the run")
+    rec.add_argument("--node-name", default="bag_recorder")
+    play = sub.add_parser("play", help="publish a bag's messages with their original timing")
+    play.add_argument("bag")
+    play.add_argument("-r", "--rate", type=float, default=1.0, help="playback rate (default 1)")
+    play.add_argument("--clock", nargs="?", type=float, const=40.0, default=None, metavar="HZ",
+                      help="publish /clock at HZ (default 40) with the bag's time")
+    play.add_argument("--topics", nargs="+", default=None, help="play only these topics")
+    play.add_argument("-l", "--loop", action="store_true", help="play again and again")
+    play.add_argument("--remap", "-m", nargs="+", default=[], metavar="FROM:=TO",
+                      help="publish topic FROM as TO")
+    play.add_argument("-d", "--delay", type=float, default=0.0, help="wait this long before playing")
+    play.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="TIMEOUT",
+                      help="before playing, wait up to TIMEOUT s until every played topic has a "
+                           "subscriber (a lockstep node answering the replay)")
+    info = sub.add_parser("info", help="summary of a bag")
+    info.add_argument("bag")
+    rx = sub.add_parser("reindex", help="repair a bag whose writer was killed (summary, metadata.yaml)")
+    rx.add_argument("bag")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.verb == "info":
+            from .reader import BagReader
+            from .tools import info_text
+            print(info_text(BagReader(args.bag)))
+            return 0
+        if args.verb == "reindex":
+            from .tools import reindex
+            info = reindex(args.bag)
+            print(f"reindexed '{args.bag}': {info['message_count']} messages, "
+                  f"{len(info['topics_with_message_count'])} topics")
+            return 0
+        if args.verb == "record":
+            return record(args)
+        if args.verb == "play":
+            return play(args)
+    except BagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    return 2
+
+
+def record(args) -> int:
+    from ..procgraph import param_value
+    from ..recorder import main as recorder_main
+    if not args.topics and not args.all:
+        print("error: give topics to record or -a", file=sys.stderr)
+        return 2
+    argv = ["bag_recorder", "--ros-args", "-r", f"__node:={args.node_name}",
+            "-p", f"all:={param_value(bool(args.all))}",
+            "-p", f"stop_on_run_done:={param_value(not args.no_stop_on_run_done)}"]
+    if args.topics:
+        argv += ["-p", f"topics:={param_value(list(args.topics))}"]
+    if args.output:
+        argv += ["-p", f"output:={param_value(args.output)}"]
+    return recorder_main(argv)
+
+
+def _remaps(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        a, sep, b = item.partition(":=")
+        if not sep or not a or not b:
+            raise BagError(f"bad remap '{item}': use FROM:=TO")
+        out[a] = b
+    return out
+
+
+def play(args) -> int:
+    from .reader import BagReader
+    from .typesupport import message_class
+    from .yamlfmt import profile_to_qos
+    if args.rate <= 0:
+        raise BagError("--rate must be positive")
+    reader = BagReader(args.bag)
+    remap = _remaps(args.remap)
+    names = list(reader.topics) if args.topics is None else args.topics
+    unknown = [t for t in names if t not in reader.topics]
+    if unknown:
+        raise BagError(f"topic(s) not in the bag: {', '.join(unknown)} "
+                       f"(it holds {', '.join(sorted(reader.topics))})")
+    classes = {t: message_class(reader.topics[t].type) for t in names}
+    queue = sorted(reader.raw_messages(names), key=lambda m: m.log_time_ns)
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    from .. import qos as project_qos
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("rosbag2_player", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        pubs = {t: node.create_publisher(classes[t], remap.get(t, t),
+                                         profile_to_qos(reader.topics[t].offered_qos_profiles))
+                for t in names}
+        clock_pub = node.create_publisher(Clock, "/clock", project_qos.CLOCK) \
+            if args.clock else None
+        if args.wait_for_subscribers > 0:
+            deadline = time.monotonic() + args.wait_for_subscribers
+            while time.monotonic() < deadline:
+                missing = [remap.get(t, t) for t, p in pubs.items() if p.get_subscription_count() == 0]
+                if not missing:
+                    break
+                executor.spin_once(timeout_sec=0.05)
+            else:
+                print(f"warning: no subscriber for {', '.join(missing)}; playing anyway",
+                      file=sys.stderr)
+        if args.delay > 0:
+            time.sleep(args.delay)
+        if not queue:
+            print("bag holds no messages to play", file=sys.stderr)
+        while True:
+            _play_once(queue, pubs, clock_pub, args.rate, args.clock, executor)
+            if not args.loop or not queue:
+                break
+        for p in pubs.values():
+            p.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
+        time.sleep(0.2)
+        return 0
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def _play_once(queue, pubs, clock_pub, rate, clock_hz, executor) -> None:
+    from rosgraph_msgs.msg import Clock
+
+    from ..msgs import stamp
+    if not queue:
+        return
+    bag0 = queue[0].log_time_ns
+    wall0 = time.monotonic()
+    clock_period = 1.0 / clock_hz if clock_hz else None
+    next_clock = wall0
+
+    def bag_now() -> int:
+        return bag0 + int((time.monotonic() - wall0) * rate * 1e9)
+
+    def publish_clock() -> None:
+        c = Clock()
+        c.clock = stamp(bag_now() * 1e-9)
+        clock_pub.publish(c)
+
+    for m in queue:
+        due = wall0 + (m.log_time_ns - bag0) / 1e9 / rate
+        while True:
+            now = time.monotonic()
+            if clock_pub is not None and now >= next_clock:
+                publish_clock()
+                next_clock += clock_period
+            if now >= due:
+                break
+            wake = due if clock_pub is None else min(due, next_clock)
+            time.sleep(max(0.0, min(wake - now, 0.05)))
+        pubs[m.topic].publish(m.data)
+    if clock_pub is not None:
+        publish_clock()

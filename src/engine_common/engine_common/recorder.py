@@ -1,0 +1,181 @@
+"""`bag_recorder`: records topics as received (CDR bytes) into a rosbag2 Jazzy bag (MCAP storage).
+
+A lockstep participant: it subscribes to the topics it must record as soon as their publishers
+appear, announces itself ready (role `recorder`) once every listed topic is matched, and closes
+the bag once the plant's run status says done and the final measurement has been recorded.
+Ctrl-C (or SIGTERM) also closes the bag cleanly.
+"""
+from __future__ import annotations
+
+import signal
+import time
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+
+from . import topics as T
+from .bag import BagError, BagWriter
+from .bag.typesupport import message_class
+from .bag.yamlfmt import qos_to_dict
+from .graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
+
+PARAMS = (
+    Param("output", "", "bag folder to create (default: rosbag2_YYYY_MM_DD-HH_MM_SS)", read_only=True),
+    Param("topics", [], "topics to record", read_only=True),
+    Param("all", False, "record every (non-hidden) topic that appears", read_only=True),
+    Param("stop_on_run_done", True, "close the bag and exit once the run is done and its final "
+          "measurement is recorded"),
+    Param("final_topic", T.MEASUREMENT, "topic whose message of the final cycle ends the recording"),
+    Param("done_timeout_s", 5.0, "after the run is done, close at the latest this long later",
+          (0.0, 600.0)),
+    Param("linger_s", 0.3, "keep recording this long after the final measurement", (0.0, 60.0)),
+    Param("depth", 1000, "subscription queue depth (keep last)", (1, 100000)),
+)
+
+
+def hidden(name: str) -> bool:
+    return any(part.startswith("_") for part in name.split("/"))
+
+
+def request_qos(infos, depth: int) -> QoSProfile:
+    """rosbag2's adapt_request_to_offers: reliable / transient local only if every publisher
+    offers it, so that the recorder connects to all of them."""
+    q = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth)
+    rel = [i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos]
+    tl = [i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos]
+    q.reliability = ReliabilityPolicy.RELIABLE if rel and all(rel) else ReliabilityPolicy.BEST_EFFORT
+    q.durability = DurabilityPolicy.TRANSIENT_LOCAL if tl and all(tl) else DurabilityPolicy.VOLATILE
+    return q
+
+
+class BagRecorder(GraphNode):
+    def __init__(self):
+        super().__init__("bag_recorder")
+        self.writer = None
+        p = self.p = declare_params(self, PARAMS)
+        self.wanted = [self.resolve_topic_name(t) for t in p["topics"]]
+        if not self.wanted and not p["all"]:
+            self.get_logger().error("nothing to record: give topics or all:=true")
+            self.finish(2)
+            return
+        out = p["output"] or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+        try:
+            self.writer = BagWriter(out)
+        except BagError as exc:
+            self.get_logger().error(str(exc))
+            self.finish(2)
+            return
+        self.subs: dict[str, object] = {}
+        self.final_cycle: int | None = None
+        self.last_final_topic_cycle = -1
+        self.done_at: float | None = None
+        self.closing: bool | None = False   # None: lingering before the close at closing_at
+        self.closing_at = 0.0
+        self.announcer = None
+        self.count = 0
+        self.watcher = RunDoneWatcher(self, self.on_run_done)
+        self.create_timer(0.1, self.discover)
+        self.create_timer(0.25, self.tick)
+        self.get_logger().info(f"recording to '{self.writer.dir}': "
+                               f"{'all topics' if p['all'] else ', '.join(self.wanted)}")
+        self.discover()
+
+    # -- discovery -------------------------------------------------------------------------
+    def discover(self) -> None:
+        if self.closing:
+            return
+        for name, types in self.get_topic_names_and_types():
+            if name in self.subs or not types:
+                continue
+            if not (name in self.wanted or (self.p["all"] and not hidden(name))):
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue
+            self.subscribe(name, types[0], infos)
+        if self.announcer is None and all(
+                t in self.subs and self.subs[t].get_publisher_count() > 0 for t in self.wanted):
+            self.announcer = ReadyAnnouncer(self, "recorder", [])
+
+    def subscribe(self, name: str, type_name: str, infos) -> None:
+        try:
+            cls = message_class(type_name)
+            digest = str(infos[0].topic_type_hash)
+            self.writer.add_topic(name, type_name, [qos_to_dict(i.qos_profile) for i in infos],
+                                  digest if digest.startswith("RIHS01_") else "")
+        except BagError as exc:
+            self.get_logger().warn(f"not recording {name}: {exc}")
+            self.subs[name] = None
+            return
+        self.subs[name] = self.create_subscription(
+            cls, name, lambda data, info, n=name: self.on_message(n, data, info),
+            request_qos(infos, self.p["depth"]), raw=True)
+        self.get_logger().info(f"subscribed to {name} [{type_name}]")
+
+    # -- recording -------------------------------------------------------------------------
+    def on_message(self, topic: str, data: bytes, info) -> None:
+        if self.closing:
+            return
+        recv = time.time_ns()
+        src = info.get("source_timestamp") if isinstance(info, dict) else None
+        self.writer.write(topic, data, recv, src or recv)
+        self.count += 1
+        if topic == self.p["final_topic"]:
+            try:
+                cycle = deserialize_message(data, message_class(self.writer.topics[topic]["type"])).cycle
+                self.last_final_topic_cycle = max(self.last_final_topic_cycle, int(cycle))
+            except (AttributeError, BagError):
+                pass
+            self.check_done()
+
+    def on_run_done(self, status) -> None:
+        self.final_cycle = int(status.cycle)
+        self.done_at = time.monotonic()
+        self.check_done()
+
+    def check_done(self) -> None:
+        if not self.p["stop_on_run_done"] or self.final_cycle is None or self.closing is not False:
+            return
+        if self.p["final_topic"] in self.subs and self.last_final_topic_cycle < self.final_cycle:
+            return
+        self.closing_at = time.monotonic() + self.p["linger_s"]
+        self.closing = None   # lingering: keep recording until closing_at
+
+    def tick(self) -> None:
+        if self.writer is None or self.writer.closed:
+            return
+        self.writer.flush_if_due()
+        now = time.monotonic()
+        if self.closing is None and now >= self.closing_at:
+            self.close_bag("run done, final measurement recorded")
+            self.finish(0)
+        elif (self.p["stop_on_run_done"] and self.done_at is not None and self.closing is False
+              and now - self.done_at > self.p["done_timeout_s"]):
+            self.get_logger().warn(
+                f"run done but {self.p['final_topic']} of cycle {self.final_cycle} never arrived "
+                f"(last: {self.last_final_topic_cycle}); closing")
+            self.close_bag("done timeout")
+            self.finish(1)
+
+    def close_bag(self, why: str) -> None:
+        self.closing = True
+        if self.writer is not None and not self.writer.closed:
+            info = self.writer.close()
+            self.get_logger().info(f"bag '{self.writer.dir}' closed ({why}): "
+                                   f"{info['message_count']} messages")
+
+    def destroy_node(self):
+        try:
+            self.close_bag("shutdown")
+        finally:
+            return super().destroy_node()
+
+
+def _term(*_):
+    raise KeyboardInterrupt
+
+
+def main(args=None) -> int:
+    signal.signal(signal.SIGTERM, _term)
+    return run_node(BagRecorder, args, prog="bag_recorder", description=__doc__.strip(),
+                    params=PARAMS)
