@@ -26,6 +26,8 @@ class NodeSpec:
     remaps: dict = field(default_factory=dict)
     namespace: str = ""
     params_file: str = ""
+    params_files: list = field(default_factory=list)   # more --params-file, in order
+    args: list = field(default_factory=list)           # arguments before --ros-args
 
 
 def param_value(v) -> str:
@@ -63,13 +65,21 @@ def resolve_executable(name: str) -> str:
 
 
 class ProcessGraph:
-    def __init__(self, nodes: list[NodeSpec], domain_id: int, log_dir: str | Path | None = None,
-                 echo: IO | None = None):
+    def __init__(self, nodes: list[NodeSpec], domain_id: int | None, log_dir: str | Path | None = None,
+                 echo: IO | None = None, env: dict | None = None):
+        """`env`: run in this environment (a launch in the user's own ROS set-up) instead of an
+        isolated one; `domain_id` then overrides its ROS_DOMAIN_ID unless None."""
         names = [n.name for n in nodes]
         if len(set(names)) != len(names):
             raise ValueError(f"node names must be unique: {names}")
         self.nodes, self.domain_id = nodes, domain_id
-        self.env = isolated_env(domain_id)
+        if env is None:
+            self.env = isolated_env(domain_id)
+        else:
+            self.env = dict(env, PYTHONUNBUFFERED="1")
+            if domain_id is not None:
+                self.env["ROS_DOMAIN_ID"] = str(domain_id)
+        self.started: dict[str, float] = {}
         self.log_dir = Path(log_dir) if log_dir else None
         self.echo = echo
         self.procs: dict[str, subprocess.Popen] = {}
@@ -77,11 +87,12 @@ class ProcessGraph:
         self._threads: list[threading.Thread] = []
 
     def command(self, spec: NodeSpec) -> list[str]:
-        cmd = [resolve_executable(spec.executable), "--ros-args", "-r", f"__node:={spec.name}"]
+        cmd = [resolve_executable(spec.executable), *spec.args, "--ros-args",
+               "-r", f"__node:={spec.name}"]
         if spec.namespace:
             cmd += ["-r", f"__ns:={spec.namespace}"]
-        if spec.params_file:
-            cmd += ["--params-file", spec.params_file]
+        for f in ([spec.params_file] if spec.params_file else []) + list(spec.params_files):
+            cmd += ["--params-file", f]
         for k, v in spec.params.items():
             cmd += ["-p", f"{k}:={param_value(v)}"]
         for a, b in spec.remaps.items():
@@ -96,6 +107,7 @@ class ProcessGraph:
                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
                                     start_new_session=True)
             self.procs[spec.name] = proc
+            self.started[spec.name] = time.monotonic()
             t = threading.Thread(target=self._pump, args=(spec.name, proc), daemon=True)
             t.start()
             self._threads.append(t)
@@ -133,6 +145,7 @@ class ProcessGraph:
         return [n for n, c in self.poll().items() if c not in (None, 0)]
 
     def stop(self, grace_s: float = 3.0) -> dict[str, int | None]:
+        self.stopped_by_us = {n for n, p in self.procs.items() if p.poll() is None}
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             alive = [p for p in self.procs.values() if p.poll() is None]
             if not alive:

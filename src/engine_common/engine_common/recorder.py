@@ -20,7 +20,8 @@ from .bag.yamlfmt import qos_to_dict
 from .graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
 
 PARAMS = (
-    Param("output", "", "bag folder to create (default: rosbag2_YYYY_MM_DD-HH_MM_SS)", read_only=True),
+    Param("output", "", "bag folder to create; empty or ending in '/': a new "
+          "rosbag2_YYYY_MM_DD-HH_MM_SS (in that folder)", read_only=True),
     Param("topics", [], "topics to record", read_only=True),
     Param("all", False, "record every (non-hidden) topic that appears", read_only=True),
     Param("stop_on_run_done", True, "close the bag and exit once the run is done and its final "
@@ -58,7 +59,9 @@ class BagRecorder(GraphNode):
             self.get_logger().error("nothing to record: give topics or all:=true")
             self.finish(2)
             return
-        out = p["output"] or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+        out = p["output"]
+        if not out or out.endswith("/"):   # a parent folder: a new bag named as rosbag2 names it
+            out += time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         try:
             self.writer = BagWriter(out)
         except BagError as exc:

@@ -1,0 +1,412 @@
+"""`engine-mpc launch`: run a graph described in the ROS 2 launch YAML format, one process per node.
+
+Implements the subset of `ros2 launch` YAML our graphs use, so that the same file runs under a full
+ROS 2 install: `arg` {name, default, description}, `let` {name, value}, `node` {pkg, exec, name,
+namespace, param [{name, value} | {from: FILE}], remap [{from, to}], args, output, on_exit,
+if, unless}; substitutions $(var N), $(env N [DEFAULT]), $(dirname), $(find-pkg-share P),
+$(eval EXPR). A node with `on_exit: shutdown` ends the launch when it exits (the plant, at the
+end of the run); any node dying ends it with a non-zero code naming the node.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from .procgraph import NodeSpec, ProcessGraph, resolve_executable
+
+NODE_KEYS = {"pkg", "exec", "name", "namespace", "param", "remap", "args", "output", "on_exit",
+             "if", "unless", "ros_args", "respawn", "launch-prefix"}
+
+
+class LaunchError(Exception):
+    """A launch file refused, with file:line and the reason."""
+
+
+@dataclass
+class LaunchNode:
+    spec: NodeSpec
+    package: str
+    shutdown_on_exit: bool = False
+    line: int = 0
+
+
+@dataclass
+class LaunchDescription:
+    path: Path
+    args: dict[str, str] = field(default_factory=dict)
+    nodes: list[LaunchNode] = field(default_factory=list)
+
+
+class _Ctx:
+    def __init__(self, path: Path, given: dict[str, str]):
+        self.path, self.given, self.vars = path, dict(given), {}
+
+    def where(self, node) -> str:
+        return f"{self.path}:{node.start_mark.line + 1}"
+
+    def fail(self, node, reason: str):
+        raise LaunchError(f"{self.where(node)}: {reason}")
+
+    def subst(self, text: str, node) -> str:
+        def one(m: re.Match) -> str:
+            parts = m.group(1).split(None, 1)
+            if not parts:
+                self.fail(node, "empty substitution $()")
+            kind, rest = parts[0], (parts[1] if len(parts) > 1 else "").strip()
+            if kind == "var":
+                if rest not in self.vars:
+                    self.fail(node, f"undefined launch argument '{rest}' in $(var {rest})")
+                return self.vars[rest]
+            if kind == "env":
+                name, _, default = rest.partition(" ")
+                value = os.environ.get(name)
+                if value is None:
+                    if not default:
+                        self.fail(node, f"environment variable '{name}' is not set")
+                    return _unquote(default.strip())
+                return value
+            if kind == "dirname":
+                return str(self.path.parent.resolve())
+            if kind == "find-pkg-share":
+                from .bag.errors import BagError
+                from .bag.typesupport import _share
+                try:
+                    return str(_share(rest))
+                except BagError:
+                    self.fail(node, f"package '{rest}' not found for $(find-pkg-share)")
+            if kind == "eval":
+                try:
+                    return str(eval(_unquote(rest), {"__builtins__": {}}, {}))   # noqa: S307
+                except Exception as exc:
+                    self.fail(node, f"cannot evaluate $(eval {rest}): {exc}")
+            self.fail(node, f"unsupported substitution $({kind} ...)")
+        # innermost first: the last "$(" has no substitution nested in it
+        while True:
+            start = text.rfind("$(")
+            if start < 0:
+                return text
+            end = _closing(text, start + 2)
+            if end < 0:
+                self.fail(node, f"unterminated substitution in '{text}'")
+            m = re.match(r"\$\((.*)\)", text[start:end + 1], re.S)
+            text = text[:start] + one(m) + text[end + 1:]
+
+    def scalar(self, node, what: str) -> str:
+        if not isinstance(node, yaml.ScalarNode):
+            self.fail(node, f"{what} must be a single value")
+        return self.subst(node.value, node)
+
+    def value(self, node):
+        """A parameter value: YAML-typed, substitutions first (then typed as YAML, as launch_ros
+        does), lists element by element."""
+        if isinstance(node, yaml.SequenceNode):
+            return [self.value(n) for n in node.value]
+        if isinstance(node, yaml.MappingNode):
+            self.fail(node, "a parameter value cannot be a mapping (use a params file)")
+        if "$(" in node.value:
+            text = self.subst(node.value, node)
+            try:
+                return yaml.safe_load(text) if text.strip() else text
+            except yaml.YAMLError:
+                return text
+        return yaml.safe_load(yaml.serialize(node)) if node.value != "" else ""
+
+    def truthy(self, node, what: str) -> bool:
+        v = self.scalar(node, what).strip().lower()
+        if v in ("true", "1"):
+            return True
+        if v in ("false", "0"):
+            return False
+        self.fail(node, f"condition '{what}' must be true/false/1/0, got '{v}'")
+
+
+def _closing(text: str, i: int) -> int:
+    """Index of the ')' closing a substitution whose body starts at i (quotes and nested
+    parentheses of an eval expression skipped)."""
+    depth, quote = 0, ""
+    for j in range(i, len(text)):
+        c = text[j]
+        if quote:
+            if c == quote:
+                quote = ""
+        elif c in "'\"":
+            quote = c
+        elif c == "(":
+            depth += 1
+        elif c == ")":
+            if depth == 0:
+                return j
+            depth -= 1
+    return -1
+
+
+def _unquote(s: str) -> str:
+    s = s.strip()
+    if len(s) >= 2 and s[0] == s[-1] and s[0] in "'\"":
+        return s[1:-1]
+    return s
+
+
+def _mapping(ctx: _Ctx, node, what: str) -> dict:
+    if not isinstance(node, yaml.MappingNode):
+        ctx.fail(node, f"{what} must be a mapping")
+    out = {}
+    for k, v in node.value:
+        if not isinstance(k, yaml.ScalarNode):
+            ctx.fail(k, f"keys of {what} must be names")
+        if k.value in out:
+            ctx.fail(k, f"'{k.value}' given twice in {what}")
+        out[k.value] = (k, v)
+    return out
+
+
+def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescription:
+    """Parse a launch YAML file into node specs; LaunchError with file:line on any problem."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise LaunchError(f"{path}: cannot read the launch file: {exc.strerror}") from None
+    try:
+        root = yaml.compose(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = mark.line + 1 if mark else 1
+        raise LaunchError(f"{path}:{line}: not valid YAML: {exc.problem or exc.context}") from None
+    ctx = _Ctx(path, given or {})
+    if root is None:
+        raise LaunchError(f"{path}:1: empty launch file (expected 'launch:' with a list of actions)")
+    top = _mapping(ctx, root, "the launch file")
+    if set(top) != {"launch"}:
+        ctx.fail(root, "a launch file holds one key, 'launch:', with a list of actions")
+    actions = top["launch"][1]
+    if not isinstance(actions, yaml.SequenceNode):
+        ctx.fail(actions, "'launch:' must be a list of actions (- arg: ..., - node: ...)")
+    desc = LaunchDescription(path)
+    declared: list[str] = []
+    for entry in actions.value:
+        items = _mapping(ctx, entry, "an action")
+        if len(items) != 1:
+            ctx.fail(entry, f"an action has one key (arg, let, node), got {sorted(items)}")
+        (kind, (knode, body)), = items.items()
+        if kind == "arg":
+            a = _mapping(ctx, body, "arg")
+            for k, (kn, _) in a.items():
+                if k not in ("name", "default", "description"):
+                    ctx.fail(kn, f"unknown arg attribute '{k}'")
+            if "name" not in a:
+                ctx.fail(body, "arg needs a 'name'")
+            name = a["name"][1].value
+            declared.append(name)
+            if name in ctx.given:
+                ctx.vars[name] = ctx.given[name]
+            elif "default" in a:
+                ctx.vars[name] = ctx.scalar(a["default"][1], f"default of {name}")
+            else:
+                ctx.fail(body, f"launch argument '{name}' has no default: give {name}:=VALUE")
+            desc.args[name] = ctx.vars[name]
+        elif kind == "let":
+            a = _mapping(ctx, body, "let")
+            if set(a) != {"name", "value"}:
+                ctx.fail(body, "let needs 'name' and 'value'")
+            ctx.vars[a["name"][1].value] = ctx.scalar(a["value"][1], "let value")
+        elif kind == "node":
+            node = _node(ctx, body)
+            if node is not None:
+                if any(n.spec.name == node.spec.name and n.spec.namespace == node.spec.namespace
+                       for n in desc.nodes):
+                    ctx.fail(body, f"two nodes named '{node.spec.name}'")
+                desc.nodes.append(node)
+        else:
+            ctx.fail(knode, f"unknown action '{kind}' (engine-mpc launch supports arg, let, node)")
+    unknown = sorted(set(ctx.given) - set(declared))
+    if unknown:
+        raise LaunchError(f"{path}: unknown launch argument(s) {', '.join(unknown)} "
+                          f"(the file declares: {', '.join(declared) or 'none'})")
+    return desc
+
+
+def _node(ctx: _Ctx, body) -> LaunchNode | None:
+    a = _mapping(ctx, body, "node")
+    for k, (kn, _) in a.items():
+        if k not in NODE_KEYS:
+            ctx.fail(kn, f"unknown node attribute '{k}'")
+    if "if" in a and not ctx.truthy(a["if"][1], "if"):
+        return None
+    if "unless" in a and ctx.truthy(a["unless"][1], "unless"):
+        return None
+    for need in ("pkg", "exec"):
+        if need not in a:
+            ctx.fail(body, f"node needs '{need}'")
+    pkg = ctx.scalar(a["pkg"][1], "pkg")
+    exe = ctx.scalar(a["exec"][1], "exec")
+    name = ctx.scalar(a["name"][1], "name") if "name" in a else exe
+    spec = NodeSpec(name=name, executable=exe)
+    if "namespace" in a:
+        spec.namespace = ctx.scalar(a["namespace"][1], "namespace")
+    if "args" in a:
+        spec.args = ctx.scalar(a["args"][1], "args").split()
+    if "param" in a:
+        plist = a["param"][1]
+        if not isinstance(plist, yaml.SequenceNode):
+            ctx.fail(plist, "param must be a list of {name, value} or {from: FILE}")
+        for item in plist.value:
+            p = _mapping(ctx, item, "a param entry")
+            if set(p) == {"from"}:
+                f = Path(ctx.scalar(p["from"][1], "param file"))
+                if not f.is_absolute():
+                    f = Path.cwd() / f
+                if not f.exists():
+                    ctx.fail(item, f"parameter file '{f}' does not exist")
+                spec.params_files.append(str(f))
+            elif set(p) == {"name", "value"}:
+                spec.params[ctx.scalar(p["name"][1], "param name")] = ctx.value(p["value"][1])
+            else:
+                ctx.fail(item, "a param entry is {name: N, value: V} or {from: FILE}")
+    if "remap" in a:
+        rlist = a["remap"][1]
+        if not isinstance(rlist, yaml.SequenceNode):
+            ctx.fail(rlist, "remap must be a list of {from, to}")
+        for item in rlist.value:
+            r = _mapping(ctx, item, "a remap entry")
+            if set(r) != {"from", "to"}:
+                ctx.fail(item, "a remap entry is {from: A, to: B}")
+            spec.remaps[ctx.scalar(r["from"][1], "remap from")] = ctx.scalar(r["to"][1], "remap to")
+    on_exit = ctx.scalar(a["on_exit"][1], "on_exit") if "on_exit" in a else ""
+    if on_exit not in ("", "shutdown"):
+        ctx.fail(a["on_exit"][1], f"on_exit supports 'shutdown', got '{on_exit}'")
+    return LaunchNode(spec, pkg, on_exit == "shutdown", body.start_mark.line + 1)
+
+
+def apply_overrides(desc: LaunchDescription, sets: list[str]) -> None:
+    names = {n.spec.name: n for n in desc.nodes}
+    for item in sets:
+        target, eq, value = item.partition("=")
+        node, dot, param = target.partition(".")
+        if not eq or not dot or not node or not param:
+            raise LaunchError(f"bad --set '{item}': use NODE.PARAM=VALUE")
+        if node not in names:
+            raise LaunchError(f"--set {item}: no node '{node}' in the graph "
+                              f"(nodes: {', '.join(names)})")
+        try:
+            names[node].spec.params[param] = yaml.safe_load(value) if value.strip() else ""
+        except yaml.YAMLError:
+            names[node].spec.params[param] = value
+
+
+def _describe_exit(code: int) -> str:
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
+def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
+        out=sys.stdout) -> int:
+    """Supervise the graph; returns the launch's exit code (0: every node ended cleanly)."""
+    for n in desc.nodes:
+        try:
+            resolve_executable(n.spec.executable)
+        except FileNotFoundError:
+            print(f"engine-mpc launch: error: node '{n.spec.name}' failed to start: executable "
+                  f"'{n.spec.executable}' of package '{n.package}' not found "
+                  f"({desc.path}:{n.line})", file=sys.stderr)
+            return 1
+    graph = ProcessGraph([n.spec for n in desc.nodes], domain_id, env=dict(os.environ), echo=out)
+    shutdown_on = {n.spec.name for n in desc.nodes if n.shutdown_on_exit}
+    say = lambda msg: print(f"[launch] {msg}", file=out, flush=True)   # noqa: E731
+    failed: list[str] = []
+    reported: set[str] = set()
+    shutdown_deadline: float | None = None
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+    old_term = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        graph.start()
+        say(f"started {len(desc.nodes)} node(s): {', '.join(n.spec.name for n in desc.nodes)}")
+        while True:
+            codes = graph.poll()
+            for name, code in codes.items():
+                if code is None or name in reported:
+                    continue
+                reported.add(name)
+                if code != 0:
+                    early = time.monotonic() - graph.started[name] < 3.0
+                    failed.append(f"{name} ({'failed to start' if early else 'died'}, "
+                                  f"{_describe_exit(code)})")
+                    say(f"node '{name}' {'failed to start' if early else 'died'}: {_describe_exit(code)}")
+                else:
+                    say(f"node '{name}' finished")
+                    if name in shutdown_on and shutdown_deadline is None:
+                        shutdown_deadline = time.monotonic() + grace_s
+            if failed or all(c is not None for c in codes.values()):
+                break
+            if shutdown_deadline is not None and time.monotonic() > shutdown_deadline:
+                left = [n for n, c in codes.items() if c is None]
+                say(f"run over; stopping {', '.join(left)}")
+                break
+            time.sleep(0.05)
+        left = [n for n, c in graph.poll().items() if c is None]
+        if failed and left:
+            say(f"stopping {', '.join(left)}")
+        graph.stop()
+    except KeyboardInterrupt:
+        say("interrupted: stopping all nodes")
+        graph.stop()
+        signal.signal(signal.SIGTERM, old_term)
+        return 130
+    signal.signal(signal.SIGTERM, old_term)
+    if failed:
+        print(f"engine-mpc launch: error: {'; '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="engine-mpc launch", description=__doc__.split("\n\n")[0],
+                                 epilog="launch arguments are given as NAME:=VALUE")
+    ap.add_argument("file", help="launch YAML file (e.g. ros_ws/launch/plant_demo.launch.yaml)")
+    ap.add_argument("launch_args", nargs="*", metavar="NAME:=VALUE")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="override a node parameter")
+    ap.add_argument("--domain-id", type=int, default=None,
+                    help="ROS_DOMAIN_ID of the graph (default: the environment's)")
+    ap.add_argument("--print", dest="show", action="store_true",
+                    help="print the node commands and exit")
+    ap.add_argument("--grace", type=float, default=10.0,
+                    help="after the run ends, wait this long for nodes to exit by themselves")
+    args = ap.parse_intermixed_args(argv)
+    given = {}
+    for item in args.launch_args:
+        k, sep, v = item.partition(":=")
+        if not sep or not k:
+            print(f"engine-mpc launch: error: bad launch argument '{item}': use NAME:=VALUE",
+                  file=sys.stderr)
+            return 2
+        given[k] = v
+    try:
+        desc = load(args.file, given)
+        apply_overrides(desc, args.set)
+    except LaunchError as exc:
+        print(f"engine-mpc launch: error: {exc}", file=sys.stderr)
+        return 2
+    if args.show:
+        graph = ProcessGraph([n.spec for n in desc.nodes], args.domain_id, env=dict(os.environ))
+        for n in desc.nodes:
+            try:
+                print(" ".join(graph.command(n.spec)))
+            except FileNotFoundError as exc:
+                print(f"# {n.spec.name}: {exc}")
+        return 0
+    return run(desc, args.domain_id, args.grace)
