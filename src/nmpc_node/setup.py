@@ -20,6 +20,7 @@ setup(
     entry_points={
         "console_scripts": [
             "state_estimator_node = nmpc_node.estimator_node:main",
+            "nmpc_node = nmpc_node.nmpc_node:main",
         ],
     },
 )

@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bag": ("engine_common.bag.cli:main", "record, play, inspect and repair rosbag2 (MCAP) bags"),
     "train-model": ("nmpc_node.lstm.train:main", "train the two-level LSTM engine model"),
     "eval-model": ("nmpc_node.lstm.evaluate:main", "NRMSE of the LSTM model against the ESM"),
+    "bench": ("engine_common.bench:main", "benchmarks (bench nmpc: solver comparison)"),
     "calibrate-ecu": ("benchmark_ecu_node.calibrate:main",
                       "calibrate the benchmark ECU's feed-forward maps on the ESM"),
 }

@@ -1,0 +1,79 @@
+"""Closed loop of the pure cores (no DDS): ESM plant, LSTM estimator, NMPC, for benchmarks,
+tuning and tests. The cycle convention is the graph's: command k+1 answers measurement k and
+reference k+1."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine_sim_node.esm import EngineModel
+from engine_sim_node.reference import Profile, ReferencePlayer
+
+from .config import NmpcConfig
+from .estimator import LstmEstimator
+from .lstm.artifact import Artifact
+from .lstm.numpy_model import NumpyLstm
+from .ocp import NmpcCore
+
+
+@dataclass
+class LoopLog:
+    torque_ref: list = field(default_factory=list)
+    torque: list = field(default_factory=list)
+    nox: list = field(default_factory=list)
+    p_man: list = field(default_factory=list)
+    u: list = field(default_factory=list)
+    solve_ms: list = field(default_factory=list)
+    iterations: list = field(default_factory=list)
+    status: list = field(default_factory=list)
+
+    def arrays(self) -> dict:
+        return {k: np.asarray(v) for k, v in self.__dict__.items()}
+
+
+class NmpcLoop:
+    """Steps plant, estimator and controller; `on_cycle` may look at every solve."""
+
+    def __init__(self, art: Artifact, cfg: NmpcConfig, profile: Profile,
+                 initial=(40.0, 4.0, 85.0)):
+        self.art, self.cfg, self.profile = art, cfg, profile
+        self.player = ReferencePlayer(profile, preview=cfg.horizon - 1)
+        self.plant = EngineModel()
+        self.est = LstmEstimator(NumpyLstm(art))
+        self.core = NmpcCore(art, cfg)
+        self.initial = np.asarray(initial, float)
+
+    def problem(self, k1: int, meas_state, u_prev):
+        """Inputs of the OCP for command k1: (x, u_prev, torque_ref, bias, speed)."""
+        torque, speed, _, preview = self.player.at(k1)
+        t_ref = [torque] + (preview if self.cfg.use_preview else [])
+        return meas_state.x, u_prev, t_ref, meas_state.bias, speed
+
+    def run(self, cycles: int | None = None, on_cycle=None) -> LoopLog:
+        log = LoopLog()
+        n = self.profile.cycles if cycles is None else min(cycles, self.profile.cycles)
+        speed0 = float(self.profile.speed_rpm[0])
+        out = self.plant.reset(*self.initial, speed0)
+        u = self.initial.copy()
+        est = self.est.update(0, u, speed0, (out.torque_nm, out.p_man_pa, out.nox_ppm))
+        u_prev = None
+        for k1 in range(1, n + 1):
+            x, _, t_ref, bias, speed = self.problem(k1, est, u_prev)
+            res = self.core.solve(x, u_prev, t_ref, bias, speed)
+            if on_cycle is not None:
+                on_cycle(k1, (x, u_prev, t_ref, bias, speed), res)
+            if res.ok:
+                u = res.u
+            u_prev = u
+            out = self.plant.step(*u, speed)
+            est = self.est.update(k1, u, speed, (out.torque_nm, out.p_man_pa, out.nox_ppm))
+            log.torque_ref.append(t_ref[0])
+            log.torque.append(out.torque_nm)
+            log.nox.append(out.nox_ppm)
+            log.p_man.append(out.p_man_pa)
+            log.u.append(np.array(u))
+            log.solve_ms.append(res.solve_time_ms)
+            log.iterations.append(res.iterations)
+            log.status.append(res.status)
+        return log
