@@ -48,9 +48,11 @@ def spin_for(node, seconds: float) -> None:
         node.executor_.spin_once(timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))
 
 
-def wait_stable(node, probe, timeout: float, settle: float = 2.0):
+def wait_stable(node, probe, timeout: float, settle: float = 3.2):
     """Poll `probe()` until it stops changing for `settle` s (after it first shows something
-    besides ourselves) or `timeout` passes; returns the last value."""
+    besides ourselves) or `timeout` passes; returns the last value. `settle` spans one DDS
+    participant announcement period (3 s), so a participant that missed our first
+    announcements under load is still heard."""
     deadline = time.monotonic() + timeout
     last, since = None, time.monotonic()
     while True:
@@ -95,7 +97,7 @@ def topic_main(argv: list[str] | None = None) -> int:
     lst = sub.add_parser("list", help="topic names")
     lst.add_argument("-t", "--show-types", action="store_true", help="with their types")
     lst.add_argument("-a", "--include-hidden-topics", action="store_true")
-    lst.add_argument("--timeout", type=float, default=5.0, help="discovery wait (s)")
+    lst.add_argument("--timeout", type=float, default=8.0, help="discovery wait (s)")
     info = sub.add_parser("info", help="type and endpoints of a topic")
     info.add_argument("topic")
     info.add_argument("-v", "--verbose", action="store_true", help="endpoints with their QoS")
@@ -276,7 +278,7 @@ def node_main(argv: list[str] | None = None) -> int:
     lst = sub.add_parser("list", help="node names")
     lst.add_argument("-a", "--all", action="store_true", help="hidden nodes too")
     lst.add_argument("-c", "--count-nodes", action="store_true")
-    lst.add_argument("--timeout", type=float, default=5.0)
+    lst.add_argument("--timeout", type=float, default=8.0, help="discovery wait (s)")
     args = ap.parse_args(argv)
     with graph_node() as node:
         names = wait_stable(node, lambda: _nodes(node, args.all), args.timeout)
