@@ -436,7 +436,10 @@ def summary_line(v: dict) -> str:
 
 
 def calibrate(s: Settings, log=print) -> dict:
-    return finish(search(s, log), s, log)
+    # finish from the optimum as the file records it (rounded), so that re-running finish on a
+    # committed file reproduces it exactly
+    raw = Raw.from_doc(search(s, log).to_doc())
+    return finish(raw, s, log)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -461,12 +464,17 @@ def write_pngs(doc: dict, folder: Path) -> list[Path]:
         ax.contour(X, Y, v, levels=16, colors="k", linewidths=0.3)
         ax.plot(X.ravel(), Y.ravel(), "k.", ms=2)
         fig.colorbar(cs, ax=ax, label=t["unit"])
+        nl = doc["nox_limited_above"]
         if name == "fq_mg":
-            ax.plot(fl["speed_rpm"], fl["torque_nm"], "r-", lw=2, label="full load (limits)")
+            ax.plot(fl["speed_rpm"], fl["torque_nm"], "r-", lw=2, label="full load (lambda/FQ)")
+            ax.plot(nl["speed_rpm"], nl["torque_nm"], color="orange", ls="--", lw=2,
+                    label="NOx <= 500 ppm attainable below")
             ax.plot(doc["min_load"]["speed_rpm"], doc["min_load"]["torque_nm"], "w--", lw=1.5,
                     label="FQ = 10 mg")
         else:
             ax.plot(fl["speed_rpm"], fl["fq_mg"], "r-", lw=2, label="full-load FQ")
+            ax.plot(nl["speed_rpm"], nl["fq_mg"], color="orange", ls="--", lw=2,
+                    label="NOx <= 500 ppm attainable below")
         ax.legend(loc="upper left", fontsize=8)
         ax.set_xlabel("engine speed [rpm]")
         ax.set_ylabel(f"{t['y_name']}")
