@@ -1,4 +1,5 @@
-"""`fixed_command_node`: a lockstep controller that sends one fixed command every cycle.
+"""`fixed_command_node`: a lockstep controller that sends one fixed command every cycle (or a
+seeded APRBS sequence, for open-loop excitation).
 
 For demos and tests of the plant: it can also inject bad commands (`inject`: "CYCLE:KIND" with
 KIND nan, inf, out_of_range, stale, future or conflicting) and drop replies (`drop_cycles`) to
@@ -21,6 +22,8 @@ PARAMS = (
     Param("source", "fixed", "source field of the commands"),
     Param("inject", [], "bad commands to send, as CYCLE:KIND (KIND: " + ", ".join(INJECT_KINDS) + ")"),
     Param("drop_cycles", [], "cycles whose first reply is dropped (as if lost), e.g. ['5']"),
+    Param("aprbs_seed", -1, "if >= 0: play a seeded APRBS input sequence over the whole actuator "
+          "box instead of the fixed command (open-loop excitation, as datagen's)", (-1, 2**31 - 1)),
 )
 
 
@@ -46,6 +49,12 @@ class FixedCommandNode(GraphNode):
             self.finish(2)
             return
         self.values = (p["fq_mg"], p["soi_cad_atdc"], p["vgt_pct"])
+        self.aprbs = None
+        if p["aprbs_seed"] >= 0:
+            import numpy as np
+
+            from .datagen import aprbs_inputs
+            self.aprbs = aprbs_inputs(100_000, np.random.default_rng(p["aprbs_seed"]))
         self.source = p["source"]
         self.join = LockstepJoin({"measurement": 1, "reference": 0})
         self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
@@ -63,7 +72,8 @@ class FixedCommandNode(GraphNode):
         elif res.action == "compute":
             k1 = res.cycle
             t = msgs.seconds(res.inputs["measurement"].header.stamp)
-            good = msgs.command(k1, *self.values, self.source, t)
+            values = self.values if self.aprbs is None else self.aprbs[k1 % len(self.aprbs)]
+            good = msgs.command(k1, *values, self.source, t)
             self.join.answered(k1, good)
             kind = self.inject.get(k1)
             if kind:
