@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
 from pathlib import Path
@@ -19,7 +20,7 @@ DEFAULTS = dict(epochs=500, batch=512, lr=1e-3, lr_drop_period=150, lr_drop_fact
 def train(data_path: str, out: str, arch: Architecture, epochs: int, batch: int, lr: float,
           lr_drop_period: int, lr_drop_factor: float, beta1: float, beta2: float, l2: float,
           window: int, stride: int, warmup: int, seed: int, max_minutes: float = 0.0,
-          progress: bool = True, threads: int = 0) -> Artifact:
+          progress: bool = True, threads: int = 0, checkpoint_every: int = 0) -> Artifact:
     import torch
     from tqdm import tqdm
 
@@ -64,6 +65,22 @@ def train(data_path: str, out: str, arch: Architecture, epochs: int, batch: int,
     best = (math.inf, None, -1)
     history = []
     t0 = time.monotonic()
+    stop = []
+    # Ctrl-C / SIGTERM end training after the current epoch and still write the best checkpoint
+    old = {sig: signal.signal(sig, lambda *_: stop.append(True))
+           for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def artifact(elapsed: float) -> Artifact:
+        settings = dict(epochs=epochs, epochs_run=len(history), best_epoch=best[2], batch=batch,
+                        lr=lr, lr_drop_period=lr_drop_period, lr_drop_factor=lr_drop_factor,
+                        beta1=beta1, beta2=beta2, l2=l2, window=window, stride=stride,
+                        warmup=warmup, seed=seed, train_windows=int(len(tr)),
+                        val_windows=int(len(va)), wall_time_s=round(elapsed, 1),
+                        data=str(data_path), torch=torch.__version__,
+                        history=[list(h) for h in history],
+                        datagen={k: v for k, v in ds.settings.items() if k != "params"})
+        return Artifact(arch, u_mean, u_std, y_mean, y_std, best[1], settings, ds.sha256)
+
     bar = tqdm(range(epochs), desc="train-model", disable=not progress, file=sys.stderr)
     for epoch in bar:
         model.train()
@@ -88,17 +105,13 @@ def train(data_path: str, out: str, arch: Architecture, epochs: int, batch: int,
         if vl < best[0]:
             best = (vl, model.export(), epoch)
         bar.set_postfix(train=f"{np.mean(tl):.4f}", val=f"{vl:.4f}", best=best[2])
-        if max_minutes and time.monotonic() - t0 > 60 * max_minutes:
+        if checkpoint_every and (epoch + 1) % checkpoint_every == 0:
+            artifact(time.monotonic() - t0).save(out)   # a usable model while training goes on
+        if stop or (max_minutes and time.monotonic() - t0 > 60 * max_minutes):
             break
-    elapsed = time.monotonic() - t0
-    settings = dict(epochs=epochs, epochs_run=len(history), best_epoch=best[2], batch=batch, lr=lr,
-                    lr_drop_period=lr_drop_period, lr_drop_factor=lr_drop_factor, beta1=beta1,
-                    beta2=beta2, l2=l2, window=window, stride=stride, warmup=warmup, seed=seed,
-                    train_windows=int(len(tr)), val_windows=int(len(va)),
-                    wall_time_s=round(elapsed, 1), data=str(data_path),
-                    torch=torch.__version__, history=[list(h) for h in history],
-                    datagen={k: v for k, v in ds.settings.items() if k != "params"})
-    art = Artifact(arch, u_mean, u_std, y_mean, y_std, best[1], settings, ds.sha256)
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
+    art = artifact(time.monotonic() - t0)
     # validation-split NRMSE of the kept checkpoint, computed with the numpy form
     from .evaluate import validation_nrmse
     art.metrics = {"validation": validation_nrmse(art, ds, warmup)}
@@ -119,13 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--relu-output", action="store_true", help="ReLU on the output layers")
     ap.add_argument("--max-minutes", type=float, default=0.0, help="stop after this long (0: no)")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--checkpoint-every", type=int, default=10,
+                    help="write the best model so far every N epochs (0: only at the end)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     arch = Architecture(a.n_fc, a.n_lstm, a.speed_input, a.relu_output)
     try:
         art = train(a.data, a.out, arch, a.epochs, a.batch, a.lr, a.lr_drop_period,
                     a.lr_drop_factor, a.beta1, a.beta2, a.l2, a.window, a.stride, a.warmup,
-                    a.seed, a.max_minutes, not a.no_progress, a.threads)
+                    a.seed, a.max_minutes, not a.no_progress, a.threads, a.checkpoint_every)
     except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
