@@ -475,7 +475,7 @@ def write_pngs(doc: dict, folder: Path) -> list[Path]:
             ax.plot(fl["speed_rpm"], fl["fq_mg"], "r-", lw=2, label="full-load FQ")
             ax.plot(nl["speed_rpm"], nl["fq_mg"], color="orange", ls="--", lw=2,
                     label="NOx <= 500 ppm attainable below")
-        ax.legend(loc="upper left", fontsize=8)
+        ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
         ax.set_xlabel("engine speed [rpm]")
         ax.set_ylabel(f"{t['y_name']}")
         ax.set_title(f"{title}\ncalibration {doc['hash']}", fontsize=10)
