@@ -124,10 +124,15 @@ def play(args) -> int:
         clock_pub = node.create_publisher(Clock, "/clock", project_qos.CLOCK) \
             if args.clock else None
         if args.wait_for_subscribers > 0:
+            # every played topic heard, and the counts settled (several nodes may listen)
             deadline = time.monotonic() + args.wait_for_subscribers
+            last, since = None, time.monotonic()
             while time.monotonic() < deadline:
+                counts = [p.get_subscription_count() for p in pubs.values()]
                 missing = [remap.get(t, t) for t, p in pubs.items() if p.get_subscription_count() == 0]
-                if not missing:
+                if counts != last:
+                    last, since = counts, time.monotonic()
+                elif not missing and time.monotonic() - since >= 0.3:
                     break
                 executor.spin_once(timeout_sec=0.05)
             else:

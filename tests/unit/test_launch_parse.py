@@ -1,0 +1,123 @@
+"""Launch YAML files: the ros2 launch subset, substitutions, conditions, overrides, and refusals
+that name the line and the reason."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from engine_common.launch import LaunchError, apply_overrides, load
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / "ros_ws" / "launch" / "plant_demo.launch.yaml"
+BIN = Path(sys.executable).parent
+
+
+def write(tmp_path, text, name="g.launch.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_plant_demo_graph():
+    desc = load(DEMO, {"cycles": "50", "bag": "/tmp/x"})
+    nodes = {n.spec.name: n for n in desc.nodes}
+    assert list(nodes) == ["engine_sim_node", "reference_node", "fixed_command_node", "bag_recorder"]
+    plant = nodes["engine_sim_node"]
+    assert plant.shutdown_on_exit and plant.package == "engine_sim_node"
+    assert plant.spec.params["expected_nodes"] == ["reference_node", "fixed_command_node", "bag_recorder"]
+    assert plant.spec.params["initial_fq_mg"] == 46.0
+    assert plant.spec.params_files == [str((ROOT / "ros_ws/config/engine_sim_node.yaml").resolve())] \
+        or Path(plant.spec.params_files[0]).resolve() == (ROOT / "ros_ws/config/engine_sim_node.yaml").resolve()
+    assert nodes["reference_node"].spec.params == {"profile": "paper_1500", "cycles": 50}
+    rec = nodes["bag_recorder"].spec
+    assert rec.executable == "bag_recorder" and rec.params["output"] == "/tmp/x"
+    assert "/engine/measurement" in rec.params["topics"]
+    without = load(DEMO, {"record": "false"})
+    assert [n.spec.name for n in without.nodes] == ["engine_sim_node", "reference_node",
+                                                    "fixed_command_node"]
+    assert without.nodes[0].spec.params["expected_nodes"] == ["reference_node", "fixed_command_node"]
+
+
+def test_substitutions_conditions_remaps(tmp_path, monkeypatch):
+    monkeypatch.setenv("ENGINE_TEST_PROFILE", "paper_1200")
+    p = write(tmp_path, """
+launch:
+- arg: {name: controller, default: fixed}
+- arg: {name: ns, default: ""}
+- let: {name: prof, value: $(env ENGINE_TEST_PROFILE)}
+- node:
+    pkg: engine_sim_node
+    exec: reference_node
+    param:
+    - {name: profile, value: $(var prof)}
+    - {name: preview, value: 3}
+    - {name: label, value: "'$(var controller)'"}
+    remap:
+    - {from: /reference, to: /x/reference}
+- node:
+    pkg: engine_sim_node
+    exec: fixed_command_node
+    name: ctl_fixed
+    if: $(eval "'$(var controller)' == 'fixed'")
+- node:
+    pkg: engine_sim_node
+    exec: fixed_command_node
+    name: ctl_other
+    unless: $(eval "'$(var controller)' == 'fixed'")
+    param:
+    - {name: fq_mg, value: $(env NOT_SET_ANYWHERE 42.5)}
+""")
+    desc = load(p)
+    assert [n.spec.name for n in desc.nodes] == ["reference_node", "ctl_fixed"]
+    ref = desc.nodes[0].spec
+    assert ref.params == {"profile": "paper_1200", "preview": 3, "label": "fixed"}
+    assert ref.remaps == {"/reference": "/x/reference"}
+    other = load(p, {"controller": "nmpc"})
+    assert [n.spec.name for n in other.nodes] == ["reference_node", "ctl_other"]
+    assert other.nodes[1].spec.params["fq_mg"] == 42.5
+    apply_overrides(other, ["ctl_other.fq_mg=50.0", "reference_node.profile=random"])
+    assert other.nodes[1].spec.params["fq_mg"] == 50.0
+    assert other.nodes[0].spec.params["profile"] == "random"
+    with pytest.raises(LaunchError, match="no node 'ghost'"):
+        apply_overrides(other, ["ghost.x=1"])
+
+
+@pytest.mark.parametrize("text,line,reason", [
+    ("launch:\n- node: {pkg: a, exec: b\n", 3, "not valid YAML"),
+    ("launch:\n- arg: {name: a, default: x}\n- nod: {pkg: a}\n", 3, "unknown action 'nod'"),
+    ("launch:\n- node:\n    pkg: a\n    exec: b\n    colour: red\n", 5, "unknown node attribute 'colour'"),
+    ("launch:\n- node:\n    pkg: a\n", 3, "node needs 'exec'"),
+    ("launch:\n- node:\n    pkg: a\n    exec: b\n    param:\n    - {name: x}\n", 6, "{name: N, value: V}"),
+    ("launch:\n- node:\n    pkg: a\n    exec: $(var nope)\n", 4, "undefined launch argument 'nope'"),
+    ("launch:\n- node:\n    pkg: a\n    exec: b\n    if: maybe\n", 5, "must be true/false"),
+    ("launch:\n- node:\n    pkg: a\n    exec: b\n    param:\n    - {from: /no/such.yaml}\n", 6, "does not exist"),
+    ("launch:\n- node: {pkg: a, exec: b}\n- node: {pkg: a, exec: b}\n", 3, "two nodes named 'b'"),
+    ("nodes: []\n", 1, "one key, 'launch:'"),
+    ("launch:\n- arg: {name: needed}\n", 2, "has no default"),
+])
+def test_malformed_files_are_refused_with_line_and_reason(tmp_path, text, line, reason):
+    p = write(tmp_path, text)
+    with pytest.raises(LaunchError) as exc:
+        load(p)
+    assert f"{p}:{line}:" in str(exc.value) and reason in str(exc.value), str(exc.value)
+
+
+def test_cli_refuses_without_a_traceback(tmp_path):
+    bad = write(tmp_path, "launch:\n- node:\n    pkg: a\n    exec: b\n    colour: red\n")
+    for args in ([str(bad)], [str(tmp_path / "missing.yaml")], [str(DEMO), "nope:=1"],
+                 [str(DEMO), "--set", "broken"], [str(DEMO), "cycles=3"]):
+        out = subprocess.run([str(BIN / "engine-mpc"), "launch", *args], capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+        assert "error:" in out.stderr
+    out = subprocess.run([str(BIN / "engine-mpc"), "launch", str(bad)], capture_output=True, text=True)
+    assert f"{bad}:5: unknown node attribute 'colour'" in out.stderr
+
+
+def test_unknown_executable_fails_naming_the_node(tmp_path):
+    p = write(tmp_path, "launch:\n- node: {pkg: ghost_pkg, exec: ghost_exec, name: ghost}\n")
+    out = subprocess.run([str(BIN / "engine-mpc"), "launch", str(p)], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 1 and "node 'ghost' failed to start" in out.stderr
+    assert "ghost_exec" in out.stderr and "Traceback" not in out.stderr
