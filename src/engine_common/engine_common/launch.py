@@ -342,10 +342,9 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
                     continue
                 reported.add(name)
                 if code != 0:
-                    early = time.monotonic() - graph.started[name] < 3.0
-                    failed.append(f"{name} ({'failed to start' if early else 'died'}, "
-                                  f"{_describe_exit(code)})")
-                    say(f"node '{name}' {'failed to start' if early else 'died'}: {_describe_exit(code)}")
+                    after = time.monotonic() - graph.started[name]
+                    failed.append(f"node '{name}' died ({_describe_exit(code)}, {after:.1f} s after start)")
+                    say(f"node '{name}' died: {_describe_exit(code)} ({after:.1f} s after start)")
                 else:
                     say(f"node '{name}' finished")
                     if name in shutdown_on and shutdown_deadline is None:

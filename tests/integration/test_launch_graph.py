@@ -1,0 +1,105 @@
+"""`engine-mpc launch` of the plant demo graph: a whole run, a node killed mid-run (the launch
+ends naming it, non-zero; the killed recorder's bag reads to its last chunk and `reindex` repairs
+it), and Ctrl-C."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from engine_common import topics
+from engine_common.bag import BagReader
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / "ros_ws" / "launch" / "plant_demo.launch.yaml"
+BIN = Path(sys.executable).parent
+
+
+def launch(domain, *args):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return subprocess.Popen([str(BIN / "engine-mpc"), "launch", str(DEMO), "--domain-id",
+                             str(domain), *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def child_pid(parent: int, executable: str, timeout: float = 20.0) -> int:
+    """The pid of the launcher's child running `executable` (from /proc, our own children only)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for task in Path(f"/proc/{parent}/task").iterdir():
+            for pid in (task / "children").read_text().split():
+                try:
+                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                except OSError:
+                    continue
+                if any(Path(c.decode()).name == executable for c in cmd[:2]):
+                    return int(pid)
+        time.sleep(0.05)
+    raise AssertionError(f"no child {executable} of {parent}")
+
+
+def wait_for_file(path: Path, min_size: int, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and path.stat().st_size >= min_size:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{path} never reached {min_size} bytes")
+
+
+def test_whole_run_ends_cleanly_with_the_bag_closed(domain_id, tmp_path):
+    bag = tmp_path / "demo"
+    proc = launch(domain_id, "cycles:=60", f"bag:={bag}", "--set", "fixed_command_node.fq_mg=50.0")
+    out, err = proc.communicate(timeout=90)
+    assert proc.returncode == 0, out[-3000:] + err
+    assert "[engine_sim_node] " in out and "[bag_recorder] " in out and "[reference_node] " in out
+    assert "[launch] node 'engine_sim_node' finished" in out
+    r = BagReader(bag)
+    assert r.complete
+    meas = r.by_cycle(topics.MEASUREMENT)
+    assert sorted(meas) == list(range(61))
+    assert meas[60].fq_mg == 50.0 and meas[0].fq_mg == 46.0     # --set reached the controller
+
+
+def test_killed_node_ends_the_launch_naming_it_and_its_bag_is_repaired(domain_id, tmp_path):
+    bag = tmp_path / "killed"
+    proc = launch(domain_id, f"bag:={bag}")     # the whole 1476-cycle profile: long enough
+    try:
+        pid = child_pid(proc.pid, "bag_recorder")
+        wait_for_file(bag / "killed_0.mcap", 40_000)   # several chunks written
+        os.kill(pid, signal.SIGKILL)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=30)
+    assert proc.returncode == 1
+    assert "bag_recorder" in err and "SIGKILL" in err, err
+    assert "[launch] node 'bag_recorder' died: killed by SIGKILL" in out
+    r = BagReader(bag)
+    assert not r.complete and r.message_count > 0
+    cycles = [m.msg.cycle for m in r.messages([topics.MEASUREMENT])]
+    assert cycles and cycles == list(range(len(cycles)))
+    kept = r.message_count
+    rx = subprocess.run([str(BIN / "engine-mpc"), "bag", "reindex", str(bag)], capture_output=True,
+                        text=True, timeout=60)
+    assert rx.returncode == 0, rx.stderr
+    fixed = BagReader(bag)
+    assert fixed.complete and fixed.message_count == kept
+    assert (bag / "metadata.yaml").exists()
+    info = subprocess.run([str(BIN / "engine-mpc"), "bag", "info", str(bag)], capture_output=True,
+                          text=True, timeout=60)
+    assert f"Messages:          {kept}" in info.stdout
+
+
+def test_ctrl_c_stops_every_node_and_closes_the_bag(domain_id, tmp_path):
+    bag = tmp_path / "interrupted"
+    proc = launch(domain_id, f"bag:={bag}")
+    wait_for_file(bag / "interrupted_0.mcap", 20_000)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "[launch] interrupted: stopping all nodes" in out
+    r = BagReader(bag)
+    assert r.complete and r.message_count > 0       # the recorder closed it on SIGINT
