@@ -232,7 +232,10 @@ def test_bag_info_prints_like_ros2_bag_info(tmp_path):
     text = out.stdout
     for needle in ("Files:             b_0.mcap", "Bag size:", "Storage id:        mcap",
                    "ROS Distro:        jazzy", "Duration:", "Start:", "End:",
-                   "Messages:          100", "Topic information: Topic: /engine/measurement | "
+                   "Messages:          100",
+                   "Topic information: Topic: /diagnostics | Type: diagnostic_msgs/msg/DiagnosticArray"
+                   " | Count: 50 | Serialization Format: cdr",
+                   "\n                   Topic: /engine/measurement | "
                    "Type: engine_interfaces/msg/EngineMeasurement | Count: 50 | "
                    "Serialization Format: cdr"):
         assert needle in text, text
