@@ -131,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed-input", action="store_true", help="engine speed as a 4th input")
     ap.add_argument("--relu-output", action="store_true", help="ReLU on the output layers")
     ap.add_argument("--max-minutes", type=float, default=0.0, help="stop after this long (0: no)")
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    # one thread: the matrices are tiny (26 units), and a second thread's synchronisation costs
+    # more than it gains: 10-20x slower when the other core is busy
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ap.add_argument("--checkpoint-every", type=int, default=10,
                     help="write the best model so far every N epochs (0: only at the end)")
     ap.add_argument("--no-progress", action="store_true")
