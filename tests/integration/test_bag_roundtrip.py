@@ -88,11 +88,16 @@ def test_play_into_a_second_recorder_gives_the_same_bag(recorded, tmp_path):
     bag, domain = recorded
     copy = tmp_path / "copy"
     played = RELIABLE + [topics.CLOCK]
-    rec = NodeSpec("bag_recorder", "bag_recorder", dict(output=str(copy), topics=played))
-    with ProcessGraph([rec], domain + 50) as graph:
+    rec = subprocess.Popen([str(BIN / "engine-mpc"), "bag", "record", "-o", str(copy), *played],
+                           env=isolated_env(domain + 50), stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    try:
         play(domain + 50, bag, "--topics", *played, "--wait-for-subscribers", "30")
-        codes = graph.wait(30.0)   # it closes by itself: run done, final measurement held
-    assert codes == {"bag_recorder": 0}, graph.output
+        out, _ = rec.communicate(timeout=30)   # it stops by itself: run done, final measurement held
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+    assert rec.returncode == 0, out
     a, b = BagReader(bag), BagReader(copy)
     assert b.complete
     ma, mb = by_topic(a, played), by_topic(b, played)
