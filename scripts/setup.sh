@@ -63,7 +63,7 @@ if [ "$(cat "$STAMPS/interfaces" 2>/dev/null)" != "$msg_hash" ]; then
 fi
 
 # 3. the project's Python packages, editable so that a checkout edit takes effect at once
-pkgs=(src/engine_common src/engine_sim_node src/nmpc_node src/benchmark_ecu_node)
+pkgs=(src/engine_common src/engine_sim_node src/nmpc_node src/benchmark_ecu_node src/imitation_node)
 pkg_hash=$(hash_of "${pkgs[@]/%//setup.py}")
 if [ "$(cat "$STAMPS/packages" 2>/dev/null)" != "$pkg_hash" ]; then
   say "installing the project's packages (editable)"

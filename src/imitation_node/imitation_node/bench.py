@@ -1,0 +1,96 @@
+"""`engine-mpc bench imitation`: per-cycle execution time of the imitation node's core against the
+NMPC's (nmpc_node.ocp.NmpcCore, default NmpcConfig: horizon 5, control horizon 1, fast SQP), both
+timed in one closed-loop run of the pure cores (ESM plant, LSTM estimator, NMPC driving) on the
+same inputs each cycle: the NMPC gets state k, the imitation core measurement k; both reference k+1.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+
+import numpy as np
+
+
+def run(profile: str, cycles: int | None, warmup: int, policy: str, artifact: str) -> dict:
+    from engine_common.metrics import nrmse_pct
+    from engine_sim_node.reference import load
+    from nmpc_node.closed_loop import NmpcLoop
+    from nmpc_node.config import NmpcConfig
+    from nmpc_node.lstm.artifact import load_artifact
+
+    from .core import ImitationCore
+    from .policy import load_policy
+
+    prof = load(profile, cycles=cycles)
+    cfg = NmpcConfig()
+    loop = NmpcLoop(load_artifact(artifact), cfg, prof)
+    core = ImitationCore(load_policy(policy))
+    speed0 = float(prof.speed_rpm[0])
+    out = loop.plant.reset(*loop.initial, speed0)
+    u = loop.initial.copy()
+    est = loop.est.update(0, u, speed0, (out.torque_nm, out.p_man_pa, out.nox_ppm))
+    u_prev = None
+    t_nmpc, t_imi, u_nmpc, u_imi = [], [], [], []
+    clock = time.perf_counter
+    for k1 in range(1, prof.cycles + 1):
+        x, _, t_ref, bias, speed = loop.problem(k1, est, u_prev)
+        t0 = clock()
+        res = loop.core.solve(x, u_prev, t_ref, bias, speed)
+        t1 = clock()
+        r = core.step(out.torque_nm, out.nox_ppm, out.p_man_pa, t_ref[0], speed)
+        t2 = clock()
+        t_nmpc.append(t1 - t0)
+        t_imi.append(t2 - t1)
+        if res.ok:
+            u = res.u
+        u_prev = u
+        u_nmpc.append(np.array(u))
+        u_imi.append(r.u)
+        out = loop.plant.step(*u, speed)
+        est = loop.est.update(k1, u, speed, (out.torque_nm, out.p_man_pa, out.nox_ppm))
+    imi = 1e6 * np.asarray(t_imi[warmup:])
+    nm = 1e6 * np.asarray(t_nmpc[warmup:])
+    agree = nrmse_pct(np.asarray(u_nmpc), np.asarray(u_imi))
+    return {"mean_us": float(imi.mean()), "nmpc_mean_us": float(nm.mean()),
+            "ratio": float(nm.mean() / imi.mean()),
+            "p99_us": float(np.percentile(imi, 99)), "max_us": float(imi.max()),
+            "nmpc_p99_us": float(np.percentile(nm, 99)), "nmpc_max_us": float(nm.max()),
+            "profile": profile, "cycles": prof.cycles, "warmup": warmup, "policy": core.identity,
+            "nmpc": {"horizon": cfg.horizon, "control_horizon": cfg.control_horizon,
+                     "solver": cfg.solver, "qp_solver": cfg.qp_solver,
+                     "compiled": loop.core.prob.compiled_how},
+            # how far the imitation's answers sit from the NMPC's on the NMPC's own trajectory
+            "agreement_nrmse_pct": {"fq": float(agree[0]), "soi": float(agree[1]),
+                                    "vgt": float(agree[2])},
+            "machine": f"{platform.processor() or platform.machine()}, {platform.system()}, "
+                       f"numpy {np.__version__}"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+
+    from .policy import DEFAULT_POLICY, PolicyError
+    ap = argparse.ArgumentParser(prog="engine-mpc bench imitation", description=__doc__)
+    ap.add_argument("--profile", default="paper_1500")
+    ap.add_argument("--cycles", type=int, default=0, help="cycles of the profile (0: all)")
+    ap.add_argument("--warmup", type=int, default=10, help="cycles left out of the timings")
+    ap.add_argument("--policy", default=str(DEFAULT_POLICY))
+    ap.add_argument("--artifact", default=str(DEFAULT_ARTIFACT), help="the NMPC's LSTM model")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        res = run(a.profile, a.cycles or None, a.warmup, a.policy, a.artifact)
+    except (PolicyError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print(f"imitation core: mean {res['mean_us']:.1f} us, p99 {res['p99_us']:.1f} us, "
+              f"max {res['max_us']:.1f} us\nNMPC (SQP, P=5, M=1): mean {res['nmpc_mean_us']:.0f} "
+              f"us, p99 {res['nmpc_p99_us']:.0f} us\nratio {res['ratio']:.0f}x "
+              f"({res['cycles']} cycles of {res['profile']}, {res['warmup']} warm-up)")
+    return 0

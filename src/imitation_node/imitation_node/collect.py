@@ -1,0 +1,226 @@
+"""`engine-mpc collect-imitation`: run the LSTM-NMPC on the `random` profile as a lockstep graph
+(plant, reference, estimator, NMPC, bag_recorder; one process each), record every run as a bag,
+and export the policy's training table from the bags.
+
+The run is cut into segments of `--segment-seconds` engine time, one bag each, each from the
+plant's steady state: a segment whose bag is complete is kept on a re-run (resumable). Rows are
+split by engine time: the first 80 % (1600 of 2000 s) train, the rest validate, as in the paper.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from engine_common import topics
+from engine_common.bag import BagError, BagReader
+from engine_common.units import cycle_period_s
+
+from .features import FEATURE_NAMES, OUTPUT_NAMES, features
+
+START = (40.0, 4.0, 85.0)       # the plant's initial steady state, as the NMPC graph tests use
+PREVIEW = 4                     # horizon 5: reference k+1 and 4 more
+RECORDED = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.NMPC_STATUS,
+            topics.RUN_STATUS]
+TABLE = "imitation_table.npz"
+
+
+def profile_for_seconds(seconds: float, seed: int):
+    """The `random` profile (seed) whose cycles add up to `seconds` of engine time.
+
+    The profile's draws depend on its length, so the cycle count is found by iteration:
+    N = ceil(seconds / mean period of profile(N)) until it settles (a few rounds)."""
+    from engine_sim_node.reference import load
+    n = max(1, int(round(seconds / cycle_period_s(1500.0))))
+    seen = set()
+    while n not in seen:
+        seen.add(n)
+        prof = load("random", cycles=n, seed=seed)
+        periods = 120.0 / prof.speed_rpm[1:]
+        n_new = max(1, int(np.ceil(seconds / periods.mean())))
+        if n_new == n:
+            break
+        n = n_new
+    prof = load("random", cycles=n, seed=seed)
+    return prof, float(np.sum(120.0 / prof.speed_rpm[1:]))
+
+
+def graph_specs(bag_dir: Path, cycles: int, seed: int, speed0: float):
+    from engine_common.procgraph import NodeSpec
+    plant = dict(expected_nodes=["reference_node", "state_estimator_node", "nmpc_node",
+                                 "bag_recorder"],
+                 command_source="nmpc", initial_fq_mg=START[0], initial_soi_cad_atdc=START[1],
+                 initial_vgt_pct=START[2], initial_speed_rpm=speed0)
+    return [NodeSpec("engine_sim_node", "engine_sim_node", plant),
+            NodeSpec("reference_node", "reference_node",
+                     dict(profile="random", cycles=cycles, seed=seed, preview=PREVIEW)),
+            NodeSpec("state_estimator_node", "state_estimator_node"),
+            NodeSpec("nmpc_node", "nmpc_node"),
+            NodeSpec("bag_recorder", "bag_recorder", dict(output=str(bag_dir), topics=RECORDED))]
+
+
+def bag_is_complete(bag_dir: Path, cycles: int) -> bool:
+    try:
+        r = BagReader(bag_dir)
+    except BagError:
+        return False
+    if not r.complete:
+        return False
+    meas = r.by_cycle(topics.MEASUREMENT)
+    return len(meas) == cycles + 1 and max(meas) == cycles
+
+
+def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain: int,
+                   timeout_s: float, progress: bool) -> float:
+    """Run one segment's graph; returns its wall time. Raises RuntimeError on a failed run."""
+    from engine_common.monitor import Collector
+    from engine_common.procgraph import ProcessGraph
+    from engine_interfaces.msg import EngineMeasurement
+    from tqdm import tqdm
+    if bag_dir.exists():
+        shutil.rmtree(bag_dir)
+    specs = graph_specs(bag_dir, cycles, seed, speed0)
+    t0 = time.monotonic()
+    bar = tqdm(total=cycles, desc=bag_dir.name, unit="cycle", disable=not progress,
+               file=sys.stderr)
+    with Collector(domain, "collect_progress", {topics.MEASUREMENT: EngineMeasurement},
+                   needs=[]) as mon, ProcessGraph(specs, domain) as g:
+        seen = [0]
+
+        def count():
+            msgs = mon.messages[topics.MEASUREMENT]
+            if msgs:
+                seen[0] = max(seen[0], msgs[-1].cycle)
+                msgs.clear()
+            bar.update(max(0, min(seen[0], cycles) - bar.n))
+            dead = g.died()
+            if dead:
+                raise RuntimeError(f"node(s) died: {dead}: "
+                                   + " | ".join(g.output[dead[0]][-5:]))
+        status = mon.wait_done(timeout_s, poll=count)
+        if status is None:
+            raise RuntimeError(f"segment {bag_dir.name} did not finish in {timeout_s:.0f} s")
+        codes = g.wait(60.0)
+    bar.close()
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if bad or status.misses:
+        raise RuntimeError(f"segment {bag_dir.name}: exit codes {bad}, misses {status.misses}")
+    return time.monotonic() - t0
+
+
+def export_table(bags: list[Path], train_seconds: float) -> dict[str, np.ndarray]:
+    """Rows k of every bag: features of measurement k and reference k+1 -> command k+1."""
+    X, Y, T, SEG, CYC, HELD = [], [], [], [], [], []
+    t_offset = 0.0
+    for i, bag in enumerate(bags):
+        r = BagReader(bag)
+        meas = r.by_cycle(topics.MEASUREMENT)
+        refs = r.by_cycle(topics.REFERENCE)
+        cmds = {c: m for c, m in r.by_cycle(topics.COMMAND).items()}
+        status = r.by_cycle(topics.NMPC_STATUS)
+        n = max(meas)
+        missing = [k for k in range(1, n + 1) if k not in refs or k not in cmds] + \
+                  [k for k in range(n) if k not in meas]
+        if missing:
+            raise BagError(f"{bag}: cycles missing from the recording: {missing[:10]}")
+        k = np.arange(n)
+        m = [meas[j] for j in k]
+        f = features(np.array([x.torque_nm for x in m]), np.array([x.nox_ppm for x in m]),
+                     np.array([x.p_man_pa for x in m]),
+                     np.array([refs[j + 1].torque_ref_nm for j in k]),
+                     np.array([refs[j + 1].speed_rpm for j in k]))
+        X.append(np.column_stack(f))
+        Y.append(np.array([(cmds[j + 1].fq_mg, cmds[j + 1].soi_cad_atdc, cmds[j + 1].vgt_pct)
+                           for j in k]))
+        t = np.array([x.header.stamp.sec + 1e-9 * x.header.stamp.nanosec for x in m])
+        T.append(t_offset + t)
+        t_offset += float(meas[n].header.stamp.sec + 1e-9 * meas[n].header.stamp.nanosec)
+        SEG.append(np.full(n, i))
+        CYC.append(k)
+        HELD.append(np.array([bool(status[j + 1].held) if j + 1 in status else False
+                              for j in k]))
+    t = np.concatenate(T)
+    val = t >= train_seconds
+    seg = np.concatenate(SEG)
+    return dict(x=np.concatenate(X), y=np.concatenate(Y), time_s=t, segment=seg,
+                # a sequence never straddles the split: training windows stay on one side
+                sequence=2 * seg + val.astype(int), cycle=np.concatenate(CYC),
+                validation=val, held=np.concatenate(HELD))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="engine-mpc collect-imitation", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=2000.0, help="engine time to run [s]")
+    ap.add_argument("--segment-seconds", type=float, default=400.0,
+                    help="engine time per recorded segment (one bag each) [s]")
+    ap.add_argument("--train-fraction", type=float, default=0.8,
+                    help="the first part of the engine time that trains (default 0.8: 1600 s)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the first segment's profile "
+                    "(segment i uses seed + i)")
+    ap.add_argument("--out", default="bags/imitation", help="folder for the bags and the table")
+    ap.add_argument("--export-only", action="store_true", help="only export the table from the "
+                    "bags already recorded")
+    ap.add_argument("--domain-id", type=int, default=None)
+    ap.add_argument("--timeout", type=float, default=7200.0, help="per segment [s]")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    if a.seconds <= 0 or a.segment_seconds <= 0 or not 0 < a.train_fraction < 1:
+        print("error: seconds and segment-seconds must be > 0, train-fraction in (0, 1)",
+              file=sys.stderr)
+        return 2
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    n_seg = int(np.ceil(a.seconds / a.segment_seconds - 1e-9))
+    domain = a.domain_id if a.domain_id is not None else 150 + os.getpid() % 50
+    plan = []
+    for i in range(n_seg):
+        secs = min(a.segment_seconds, a.seconds - i * a.segment_seconds)
+        prof, dur = profile_for_seconds(secs, a.seed + i)
+        plan.append((out / f"seg_{i:02d}", prof, dur, a.seed + i))
+    log = {"seconds": a.seconds, "segment_seconds": a.segment_seconds, "seed": a.seed,
+           "segments": []}
+    for bag, prof, dur, seed in plan:
+        entry = dict(bag=bag.name, seed=seed, cycles=prof.cycles, engine_seconds=round(dur, 2))
+        if bag_is_complete(bag, prof.cycles):
+            entry["kept"] = True
+            print(f"{bag.name}: complete ({prof.cycles} cycles), kept", file=sys.stderr)
+        elif a.export_only:
+            print(f"error: {bag} is missing or incomplete", file=sys.stderr)
+            return 1
+        else:
+            print(f"{bag.name}: {prof.cycles} cycles = {dur:.1f} s engine time (seed {seed})",
+                  file=sys.stderr)
+            try:
+                wall = record_segment(bag, prof.cycles, seed, float(prof.speed_rpm[0]), domain,
+                                      a.timeout, not a.no_progress)
+            except RuntimeError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 1
+            entry.update(wall_s=round(wall, 1), ms_per_cycle=round(1e3 * wall / prof.cycles, 2))
+            print(f"{bag.name}: recorded in {wall:.0f} s ({entry['ms_per_cycle']} ms/cycle)",
+                  file=sys.stderr)
+        log["segments"].append(entry)
+    total = sum(d for _, _, d, _ in plan)
+    table = export_table([b for b, *_ in plan], a.train_fraction * total)
+    settings = dict(log, train_seconds=a.train_fraction * total, engine_seconds=total,
+                    features=list(FEATURE_NAMES), outputs=list(OUTPUT_NAMES),
+                    rows=int(len(table["x"])), validation_rows=int(table["validation"].sum()),
+                    held_commands=int(table["held"].sum()))
+    np.savez(out / TABLE, settings_json=json.dumps(settings), **table)
+    prev = out / "collect.json"
+    old = json.loads(prev.read_text()) if prev.exists() else {}
+    for e_new, e_old in zip(settings["segments"], old.get("segments", [])):
+        if e_new.get("kept") and e_old.get("bag") == e_new["bag"] and "wall_s" in e_old:
+            e_new.update(wall_s=e_old["wall_s"], ms_per_cycle=e_old["ms_per_cycle"])
+    prev.write_text(json.dumps(settings, indent=2) + "\n")
+    print(f"wrote {out / TABLE}: {settings['rows']} rows ({total:.0f} s engine time), "
+          f"{settings['validation_rows']} validation rows, {settings['held_commands']} held "
+          f"NMPC commands")
+    return 0

@@ -1,0 +1,61 @@
+"""The imitation controller's pure core (no rclpy): features -> policy -> actuator bounds, with a
+hold on non-finite inputs that leaves the recurrent state untouched."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
+
+from .features import OUTPUT_NAMES, features
+from .policy import NumpyPolicy, PolicyArtifact
+
+BOUNDS = (FQ_MG, SOI_CAD_ATDC, VGT_PCT)
+
+
+@dataclass
+class ImitationResult:
+    u: tuple[float, float, float]   # command to send (fq_mg, soi_cad_atdc, vgt_pct)
+    clipped: bool = False           # the policy's output left the actuator box and was clipped
+    held: bool = False              # non-finite input: the last command (or the safe one) is sent
+    reason: str = ""
+
+
+class ImitationCore:
+    """`step(measurement k, reference k+1)` -> command k+1."""
+
+    def __init__(self, art: PolicyArtifact, safe=(30.0, 6.0, 85.0)):
+        self.policy = NumpyPolicy(art)
+        self.identity = art.identity
+        self.safe = tuple(float(v) for v in safe)
+        self.last: tuple[float, float, float] | None = None
+        self.lo = tuple(b.lo for b in BOUNDS)
+        self.hi = tuple(b.hi for b in BOUNDS)
+
+    def reset(self) -> None:
+        self.policy.reset()
+        self.last = None
+
+    def step(self, torque_nm: float, nox_ppm: float, p_man_pa: float, torque_ref_next_nm: float,
+             speed_next_rpm: float) -> ImitationResult:
+        x = features(torque_nm, nox_ppm, p_man_pa, torque_ref_next_nm, speed_next_rpm)
+        if not all(map(math.isfinite, x)):
+            bad = [n for n, v in zip(("torque_nm", "nox_ppm", "p_man_pa", "torque_ref_nm",
+                                      "speed_rpm"),
+                                     (torque_nm, nox_ppm, p_man_pa, torque_ref_next_nm,
+                                      speed_next_rpm)) if not math.isfinite(v)]
+            u = self.last if self.last is not None else self.safe
+            what = "last" if self.last is not None else "safe"
+            return ImitationResult(u, held=True,
+                                   reason=f"non-finite input ({', '.join(bad)}): holding the "
+                                          f"{what} command")
+        fq, soi, vgt = self.policy.step(x).tolist()
+        lo, hi = self.lo, self.hi
+        u = (min(max(fq, lo[0]), hi[0]), min(max(soi, lo[1]), hi[1]),
+             min(max(vgt, lo[2]), hi[2]))
+        self.last = u
+        if u != (fq, soi, vgt):
+            parts = [f"{n} {r:.3g} -> {c:g}" for n, r, c in zip(OUTPUT_NAMES, (fq, soi, vgt), u)
+                     if r != c]
+            return ImitationResult(u, clipped=True, reason="clipped to bounds: " + ", ".join(parts))
+        return ImitationResult(u)

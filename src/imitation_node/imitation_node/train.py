@@ -1,0 +1,195 @@
+"""`engine-mpc train-imitation`: train the imitation policy on the table from
+`engine-mpc collect-imitation` and write a versioned policy artifact (JSON + npz).
+
+The paper's Table "Properties of imitative controller": FC 32, LSTM 32, Adam (0.9, 0.99), initial
+learning rate 0.02 halved every 150 epochs, up to 400 epochs, mini-batch 512, L2 1 as
+lambda/(2m) sum ||W||^2 on the weights, validation every epoch; the checkpoint kept is the one
+with the lowest validation loss.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from nmpc_node.lstm.artifact import file_sha256
+from nmpc_node.lstm.data import windows
+
+from .policy import DEFAULT_POLICY, PolicyArchitecture, PolicyArtifact
+
+DEFAULT_TABLE = Path("bags/imitation/imitation_table.npz")
+DEFAULTS = dict(epochs=400, batch=512, lr=0.02, lr_drop_period=150, lr_drop_factor=0.5,
+                beta1=0.9, beta2=0.99, l2=1.0, window=200, stride=20, warmup=20, seed=0)
+
+
+@dataclass
+class Table:
+    x: np.ndarray             # (N, 5) features, physical
+    y: np.ndarray             # (N, 3) NMPC commands
+    sequence: np.ndarray      # rows of one uninterrupted run on one side of the split
+    validation: np.ndarray    # bool
+    sha256: str
+    settings: dict
+
+
+def load_table(path: str | Path) -> Table:
+    import json
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no imitation table (make one with "
+                                "`engine-mpc collect-imitation`)")
+    d = np.load(path, allow_pickle=False)
+    missing = [k for k in ("x", "y", "sequence", "validation") if k not in d.files]
+    if missing:
+        raise ValueError(f"{path}: not an imitation table, missing {missing}")
+    settings = json.loads(str(d["settings_json"])) if "settings_json" in d.files else {}
+    return Table(d["x"].astype(float), d["y"].astype(float), d["sequence"].astype(int),
+                 d["validation"].astype(bool), file_sha256(path), settings)
+
+
+def open_loop(art: PolicyArtifact, table: Table, rows: np.ndarray):
+    """Policy outputs over the recorded features of `rows`, each sequence run from the zero
+    state (teacher-forced inputs, the policy's own recurrent state). Returns (outputs, rows)."""
+    from .policy import NumpyPolicy
+    pol = NumpyPolicy(art)
+    idx = np.nonzero(rows)[0]
+    out = np.empty((len(idx), 3))
+    pos = 0
+    for seq in np.unique(table.sequence[idx]):
+        r = idx[table.sequence[idx] == seq]
+        out[pos:pos + len(r)] = pol.simulate(table.x[r])
+        pos += len(r)
+    return out, np.concatenate([idx[table.sequence[idx] == s]
+                                for s in np.unique(table.sequence[idx])])
+
+
+def split_nrmse(art: PolicyArtifact, table: Table) -> dict:
+    from engine_common.metrics import nrmse_pct
+
+    from .features import OUTPUT_KEYS
+    res = {}
+    for name, rows in (("train", ~table.validation), ("validation", table.validation)):
+        pred, idx = open_loop(art, table, rows)
+        err = nrmse_pct(table.y[idx], pred)
+        res[name] = {k: float(err[i]) for i, k in enumerate(OUTPUT_KEYS)}
+    return res
+
+
+def train(data: str, out: str, arch: PolicyArchitecture, epochs: int, batch: int, lr: float,
+          lr_drop_period: int, lr_drop_factor: float, beta1: float, beta2: float, l2: float,
+          window: int, stride: int, warmup: int, seed: int, max_minutes: float = 0.0,
+          progress: bool = True, threads: int = 0) -> PolicyArtifact:
+    import torch
+    from tqdm import tqdm
+
+    from .torch_policy import TorchPolicy
+
+    if warmup >= window:
+        raise ValueError("the warm-up must be shorter than the window")
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    if threads:
+        torch.set_num_threads(threads)
+    tab = load_table(data)
+    tr_mask = ~tab.validation
+    x_mean, x_std = tab.x[tr_mask].mean(0), tab.x[tr_mask].std(0)
+    y_mean, y_std = tab.y[tr_mask].mean(0), tab.y[tr_mask].std(0)
+    x_std[x_std == 0] = 1.0
+    y_std[y_std == 0] = 1.0
+    Xn = torch.tensor((tab.x - x_mean) / x_std, dtype=torch.float32)
+    Yn = torch.tensor((tab.y - y_mean) / y_std, dtype=torch.float32)
+    tr = windows(tr_mask, tab.sequence, window, stride)
+    va = windows(tab.validation, tab.sequence, window, stride)
+    if len(tr) == 0 or len(va) == 0:
+        raise ValueError(f"table too small for windows of {window} cycles "
+                         f"({len(tr)} train, {len(va)} validation windows)")
+    offs = torch.arange(window)
+
+    def gather(starts):
+        ix = torch.as_tensor(starts)[:, None] + offs[None, :]
+        return Xn[ix], Yn[ix]
+
+    Xva, Yva = gather(va)
+    model = TorchPolicy(arch)
+    opt = torch.optim.Adam(model.parameters(), lr=lr, betas=(beta1, beta2))
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=lr_drop_period, gamma=lr_drop_factor)
+
+    def mse(xb, yb):
+        pred, _ = model(xb)
+        return ((pred[:, warmup:] - yb[:, warmup:]) ** 2).mean()
+
+    best = (math.inf, None, -1)
+    history = []
+    t0 = time.monotonic()
+    bar = tqdm(range(epochs), desc="train-imitation", disable=not progress, file=sys.stderr)
+    for epoch in bar:
+        model.train()
+        order = rng.permutation(len(tr))
+        tl = []
+        for i in range(0, len(order), batch):
+            xb, yb = gather(tr[order[i:i + batch]])
+            fit = mse(xb, yb)
+            m = len(xb)
+            # the paper's J: MSE + lambda/(2m) sum ||W||^2 (weights only, m = mini-batch size)
+            loss = fit + l2 / (2 * m) * model.l2()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            tl.append(fit.item())
+        sched.step()
+        model.eval()
+        with torch.no_grad():
+            vl = mse(Xva, Yva).item()
+        history.append((epoch, float(np.mean(tl)), vl))
+        if vl < best[0]:
+            best = (vl, model.export(), epoch)
+        bar.set_postfix(train=f"{np.mean(tl):.4f}", val=f"{vl:.4f}", best=best[2])
+        if max_minutes and time.monotonic() - t0 > 60 * max_minutes:
+            break
+    elapsed = time.monotonic() - t0
+    settings = dict(epochs=epochs, epochs_run=len(history), best_epoch=best[2],
+                    best_val_loss=best[0], batch=batch, lr=lr, lr_drop_period=lr_drop_period,
+                    lr_drop_factor=lr_drop_factor, beta1=beta1, beta2=beta2, l2=l2,
+                    window=window, stride=stride, warmup=warmup, seed=seed,
+                    train_windows=int(len(tr)), val_windows=int(len(va)),
+                    wall_time_s=round(elapsed, 1), data=str(data), torch=torch.__version__,
+                    history=[list(h) for h in history],
+                    collect={k: v for k, v in tab.settings.items() if k != "segments"})
+    art = PolicyArtifact(arch, x_mean, x_std, y_mean, y_std, best[1], settings, tab.sha256)
+    art.metrics = {"nrmse_pct": split_nrmse(art, tab)}
+    art.save(out)
+    return art
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="engine-mpc train-imitation", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default=str(DEFAULT_TABLE), help="table from collect-imitation")
+    ap.add_argument("--out", default=str(DEFAULT_POLICY), help="policy folder to write")
+    for k, v in DEFAULTS.items():
+        ap.add_argument("--" + k.replace("_", "-"), type=type(v), default=v,
+                        help=f"(default {v})")
+    ap.add_argument("--n-fc", type=int, default=32)
+    ap.add_argument("--n-lstm", type=int, default=32)
+    ap.add_argument("--max-minutes", type=float, default=0.0, help="stop after this long (0: no)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (default 1: tiny matrices; 0: torch's default)")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        art = train(a.data, a.out, PolicyArchitecture(a.n_fc, a.n_lstm), a.epochs, a.batch, a.lr,
+                    a.lr_drop_period, a.lr_drop_factor, a.beta1, a.beta2, a.l2, a.window,
+                    a.stride, a.warmup, a.seed, a.max_minutes, not a.no_progress, a.threads)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    v = art.metrics["nrmse_pct"]["validation"]
+    print(f"wrote {a.out} (policy {art.identity}): best epoch {art.training['best_epoch']}, "
+          f"{art.training['wall_time_s']} s; validation NRMSE FQ {v['fq']:.2f} %, "
+          f"SOI {v['soi']:.2f} %, VGT {v['vgt']:.2f} %")
+    return 0

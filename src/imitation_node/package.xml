@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>imitation_node</name>
+  <version>0.1.0</version>
+  <description>Imitative LSTM-NMPC: data collection from the running NMPC, LSTM policy training, and the imitation controller node.</description>
+  <maintainer email="maintainers@engine-mpc.dev">engine-mpc maintainers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>engine_interfaces</exec_depend>
+  <exec_depend>engine_common</exec_depend>
+  <exec_depend>engine_sim_node</exec_depend>
+  <exec_depend>nmpc_node</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

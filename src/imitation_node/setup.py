@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = "imitation_node"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["models/*/*.json", "models/*/*.npz"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="engine-mpc maintainers",
+    maintainer_email="maintainers@engine-mpc.dev",
+    description="Imitative LSTM-NMPC: NMPC data collection, policy training, imitation node.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "imitation_node = imitation_node.imitation_node:main",
+        ],
+    },
+)
