@@ -103,3 +103,15 @@ def test_ctrl_c_stops_every_node_and_closes_the_bag(domain_id, tmp_path):
     assert "[launch] interrupted: stopping all nodes" in out
     r = BagReader(bag)
     assert r.complete and r.message_count > 0       # the recorder closed it on SIGINT
+
+
+def test_a_run_with_a_miss_ends_the_launch_non_zero(domain_id, tmp_path):
+    # the controller's reply to cycle 10 is lost and the plant gives up after 0.3 s: one miss
+    proc = launch(domain_id, "cycles:=20", "record:=false",
+                  "--set", "engine_sim_node.lockstep_timeout_s=0.3",
+                  "--set", "engine_sim_node.resend_period_s=5.0",
+                  "--set", "fixed_command_node.drop_cycles=['10']")
+    out, err = proc.communicate(timeout=90)
+    assert proc.returncode == 1, out[-2000:] + err
+    assert "the run ended with 1 miss(es), not reproducible" in err
+    assert "[launch] run status: 21 measurements, 1 misses" in out

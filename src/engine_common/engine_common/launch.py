@@ -5,7 +5,8 @@ ROS 2 install: `arg` {name, default, description}, `let` {name, value}, `node` {
 namespace, param [{name, value} | {from: FILE}], remap [{from, to}], args, output, on_exit,
 if, unless}; substitutions $(var N), $(env N [DEFAULT]), $(dirname), $(find-pkg-share P),
 $(eval EXPR). A node with `on_exit: shutdown` ends the launch when it exits (the plant, at the
-end of the run); any node dying ends it with a non-zero code naming the node.
+end of the run); any node dying, or a run that ends with misses, ends it with a non-zero code
+naming the node (or the misses).
 """
 from __future__ import annotations
 
@@ -311,6 +312,42 @@ def _describe_exit(code: int) -> str:
     return f"exit code {code}"
 
 
+class RunStatusWatch:
+    """The launcher's ear on the plant's latched /engine/run_status (DESIGN end of run: a run
+    with misses ends the launch non-zero). A hidden node in its own context; `poll()` spins it."""
+
+    def __init__(self, domain_id: int | None):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        from engine_interfaces.msg import RunStatus
+
+        from . import qos, topics
+        self.status = None
+        self.context = Context()
+        kwargs = {} if domain_id is None else {"domain_id": domain_id}
+        rclpy.init(context=self.context, **kwargs)
+        self.node = rclpy.create_node(f"_launch_{os.getpid()}", context=self.context,
+                                      start_parameter_services=False)
+        self.node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status, qos.LATCHED)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _on_status(self, msg) -> None:
+        if msg.done and self.status is None:
+            self.status = msg
+
+    def poll(self, timeout: float) -> None:
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
         out=sys.stdout) -> int:
     """Supervise the graph; returns the launch's exit code (0: every node ended cleanly)."""
@@ -332,7 +369,12 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
     def interrupt(*_):
         raise KeyboardInterrupt
     old_term = signal.signal(signal.SIGTERM, interrupt)
+    watch = None
     try:
+        try:
+            watch = RunStatusWatch(domain_id)
+        except Exception as exc:   # no middleware: supervise the processes only
+            say(f"not watching /engine/run_status ({exc})")
         graph.start()
         say(f"started {len(desc.nodes)} node(s): {', '.join(n.spec.name for n in desc.nodes)}")
         while True:
@@ -355,17 +397,31 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
                 left = [n for n, c in codes.items() if c is None]
                 say(f"run over; stopping {', '.join(left)}")
                 break
-            time.sleep(0.05)
+            if watch is not None:
+                watch.poll(0.05)
+            else:
+                time.sleep(0.05)
         left = [n for n, c in graph.poll().items() if c is None]
         if failed and left:
             say(f"stopping {', '.join(left)}")
         graph.stop()
+        if watch is not None:
+            watch.poll(0.1)
     except KeyboardInterrupt:
         say("interrupted: stopping all nodes")
         graph.stop()
-        signal.signal(signal.SIGTERM, old_term)
         return 130
-    signal.signal(signal.SIGTERM, old_term)
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        if watch is not None:
+            watch.close()
+    status = watch.status if watch is not None else None
+    if status is not None and (status.misses or not status.reproducible):
+        failed.append(f"the run ended with {status.misses} miss(es)"
+                      f"{'' if status.reproducible else ', not reproducible'} ({status.reason})")
+    if status is not None:
+        say(f"run status: {status.cycles} measurements, {status.misses} misses, "
+            f"{status.rejected} rejected commands ({status.reason})")
     if failed:
         print(f"engine-mpc launch: error: {'; '.join(failed)}", file=sys.stderr)
         return 1
