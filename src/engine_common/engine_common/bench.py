@@ -6,6 +6,7 @@ import sys
 
 TARGETS = {
     "nmpc": "nmpc_node.bench:main",
+    "imitation": "imitation_node.bench:main",
 }
 
 

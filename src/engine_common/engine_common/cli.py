@@ -23,6 +23,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("engine_common.bench:main", "benchmarks (bench nmpc: solver comparison)"),
     "calibrate-ecu": ("benchmark_ecu_node.calibrate:main",
                       "calibrate the benchmark ECU's feed-forward maps on the ESM"),
+    "collect-imitation": ("imitation_node.collect:main",
+                          "run the NMPC graph on random references, record bags, export the table"),
+    "train-imitation": ("imitation_node.train:main",
+                        "train the imitation policy (an LSTM clone of the NMPC)"),
+    "eval-imitation": ("imitation_node.evaluate:main",
+                       "NRMSE of the imitation policy; closed loop against the NMPC"),
 }
 
 
