@@ -8,6 +8,7 @@ Ctrl-C (or SIGTERM) also closes the bag cleanly.
 from __future__ import annotations
 
 import signal
+import sys
 import time
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -164,8 +165,11 @@ class BagRecorder(GraphNode):
         self.closing = True
         if self.writer is not None and not self.writer.closed:
             info = self.writer.close()
-            self.get_logger().info(f"bag '{self.writer.dir}' closed ({why}): "
-                                   f"{info['message_count']} messages")
+            text = f"bag '{self.writer.dir}' closed ({why}): {info['message_count']} messages"
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:   # after Ctrl-C the context is gone, and with it /rosout
+                print(f"[bag_recorder] {text}", file=sys.stderr, flush=True)
 
     def destroy_node(self):
         try:
