@@ -29,6 +29,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
                         "train the imitation policy (an LSTM clone of the NMPC)"),
     "eval-imitation": ("imitation_node.evaluate:main",
                        "NRMSE of the imitation policy; closed loop against the NMPC"),
+    "compare": ("engine_common.compare:main",
+                "the paper's comparison tables and figures from closed-loop bags"),
+    "run": ("engine_common.runner:main",
+            "the main job: closed-loop runs of every controller on each profile, then compare"),
+    "reproduce": ("engine_common.reproduce:main",
+                  "rebuild every artifact from nothing: data, model, ECU maps, runs (resumable)"),
 }
 
 

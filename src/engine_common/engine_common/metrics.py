@@ -30,3 +30,43 @@ def change_vs_benchmark_pct(x, x_bm) -> float:
 def load_error_change_points(load_err_pct, load_err_bm_pct) -> float:
     """Load error change in percentage points, BM - X, as the paper's table gives it."""
     return float(load_err_bm_pct - load_err_pct)
+
+
+# -- closed-loop comparison (DESIGN "Metrics"); cycles 1..N, one value per cycle -------------
+
+def cumulative_nox_ppm(nox_ppm) -> float:
+    return float(np.sum(np.asarray(nox_ppm, float)))
+
+
+def cumulative_fq_g(fq_mg) -> float:
+    """Main injection per cylinder per cycle, summed, in g."""
+    return float(np.sum(np.asarray(fq_mg, float)) / 1000.0)
+
+
+def exec_time_ms(solve_time_ms) -> dict:
+    """Controller compute per cycle: mean, p99 (nearest rank) and max [ms]; NaN when none."""
+    t = np.sort(np.asarray(solve_time_ms, float))
+    if t.size == 0:
+        return {"mean": float("nan"), "p99": float("nan"), "max": float("nan")}
+    p99 = t[min(t.size - 1, int(np.ceil(0.99 * t.size)) - 1)]
+    return {"mean": float(t.mean()), "p99": float(p99), "max": float(t[-1])}
+
+
+def closed_loop_summary(torque_nm, torque_ref_nm, nox_ppm, fq_mg, solve_time_ms) -> dict:
+    """The paper's table row (Table "Proposed MPC and Imitative MPC results") for one run."""
+    nox = np.asarray(nox_ppm, float)
+    fq = np.asarray(fq_mg, float)
+    ex = exec_time_ms(solve_time_ms)
+    return {"cycles": int(nox.size),
+            "cum_nox_ppm": cumulative_nox_ppm(nox), "avg_nox_ppm": float(nox.mean()),
+            "load_error_pct": load_error_pct(torque_nm, torque_ref_nm),
+            "cum_fq_g": cumulative_fq_g(fq), "avg_fq_mg": float(fq.mean()),
+            "exec_mean_ms": ex["mean"], "exec_p99_ms": ex["p99"], "exec_max_ms": ex["max"]}
+
+
+def change_vs_benchmark(row: dict, bm: dict) -> dict:
+    """The paper's improvement table: NOx and FQ in % of BM, load error in points (BM - X)."""
+    return {"nox_pct": change_vs_benchmark_pct(row["cum_nox_ppm"], bm["cum_nox_ppm"]),
+            "fq_pct": change_vs_benchmark_pct(row["cum_fq_g"], bm["cum_fq_g"]),
+            "load_error_points": load_error_change_points(row["load_error_pct"],
+                                                          bm["load_error_pct"])}

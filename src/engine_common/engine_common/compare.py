@@ -1,0 +1,300 @@
+"""`engine-mpc compare BAG...`: the paper's closed-loop comparison tables and figures, from bags only.
+
+Each bag is one run (one controller on one profile). Controller identity comes from the commands'
+`source` field, the profile from the references' `profile` field. One message per cycle (the
+first: lockstep re-sends duplicates); measurements 1..N against references 1..N (measurement 0
+is the initial steady state). Metrics are engine_common.metrics'.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics, topics
+from .bag import BagError, BagReader
+
+CONTROLLER_ORDER = ("ecu", "nmpc", "imitation")
+CONTROLLER_LABEL = {"ecu": "Benchmark ECU", "nmpc": "LSTM-NMPC", "imitation": "Imitative LSTM-NMPC"}
+CONTROLLER_COLOR = {"ecu": "black", "nmpc": "tab:blue", "imitation": "tab:orange"}
+STATUS_TOPIC = {"ecu": topics.ECU_STATUS, "nmpc": topics.NMPC_STATUS,
+                "imitation": topics.IMITATION_STATUS}
+# the paper's zoomed figures (cycles), around a torque step
+PAPER_ZOOM = {"paper_1500": (800, 1050), "paper_1200": (450, 650)}
+JSON_KEYS = ("controller", "profile", "avg_nox_ppm", "cum_nox_ppm", "load_error_pct", "cum_fq_g",
+             "avg_fq_mg", "exec_mean_ms", "exec_max_ms")
+NEEDED = (topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND)
+NOX_LIMIT_PPM = 500.0
+
+
+class CompareError(Exception):
+    """A bag that cannot be compared; the message names the bag."""
+
+
+@dataclass
+class Run:
+    bag: Path
+    controller: str
+    profile: str
+    speed_rpm: float
+    cycle: np.ndarray            # 0..N (0: the initial steady state)
+    torque_nm: np.ndarray
+    torque_ref_nm: np.ndarray    # NaN at cycle 0
+    nox_ppm: np.ndarray
+    p_man_pa: np.ndarray
+    fq_mg: np.ndarray
+    soi_cad_atdc: np.ndarray
+    vgt_pct: np.ndarray
+    solve_time_ms: np.ndarray    # cycles 1..N that have a status
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.cycle) - 1
+
+
+def read_run(path: str | Path) -> Run:
+    """One run from a bag; CompareError naming the bag when it is missing, corrupt or incomplete."""
+    path = Path(path)
+    try:
+        reader = BagReader(path)
+        missing = [t for t in NEEDED if t not in reader.topics]
+        if missing:
+            raise CompareError(f"bag '{path}' lacks topic(s) {', '.join(missing)} "
+                               f"(it holds: {', '.join(sorted(reader.topics)) or 'nothing'})")
+        meas = reader.by_cycle(topics.MEASUREMENT)
+        refs = reader.by_cycle(topics.REFERENCE)
+        cmds = reader.by_cycle(topics.COMMAND)
+        sources = sorted({c.source for c in cmds.values()})
+        if len(sources) != 1:
+            raise CompareError(f"bag '{path}': commands from {len(sources)} sources "
+                               f"({', '.join(sources) or 'none'}); one run is one controller")
+        controller = sources[0]
+        status_topic = STATUS_TOPIC.get(controller, topics.CONTROLLER_STATUS)
+        statuses = reader.by_cycle(status_topic) if status_topic in reader.topics else {}
+    except BagError as exc:
+        raise CompareError(f"bag '{path}' cannot be read: {exc}") from None
+    finals = [k for k, r in refs.items() if r.final]
+    if not finals:
+        raise CompareError(f"bag '{path}' holds an incomplete run: no final reference "
+                           f"(references up to cycle {max(refs, default=0)})")
+    n = min(finals)
+    lost = [k for k in range(0, n + 1) if k not in meas] + \
+           [k for k in range(1, n + 1) if k not in refs]
+    if lost:
+        raise CompareError(f"bag '{path}' holds an incomplete run: cycles {_ranges(lost)} of "
+                           f"0..{n} lack a measurement or reference")
+    profiles = sorted({refs[k].profile for k in range(1, n + 1)})
+    if len(profiles) != 1:
+        raise CompareError(f"bag '{path}': references of {len(profiles)} profiles {profiles}")
+    ks = range(0, n + 1)
+    col = lambda attr: np.array([getattr(meas[k], attr) for k in ks], float)   # noqa: E731
+    run = Run(bag=path, controller=controller, profile=profiles[0],
+              speed_rpm=float(np.median([refs[k].speed_rpm for k in range(1, n + 1)])),
+              cycle=np.arange(n + 1), torque_nm=col("torque_nm"),
+              torque_ref_nm=np.array([math.nan] + [refs[k].torque_ref_nm for k in range(1, n + 1)]),
+              nox_ppm=col("nox_ppm"), p_man_pa=col("p_man_pa"), fq_mg=col("fq_mg"),
+              soi_cad_atdc=col("soi_cad_atdc"), vgt_pct=col("vgt_pct"),
+              solve_time_ms=np.array([statuses[k].solve_time_ms for k in range(1, n + 1)
+                                      if k in statuses], float))
+    run.summary = metrics.closed_loop_summary(run.torque_nm[1:], run.torque_ref_nm[1:],
+                                              run.nox_ppm[1:], run.fq_mg[1:], run.solve_time_ms)
+    run.summary.update(controller=controller, profile=run.profile, speed_rpm=run.speed_rpm,
+                       bag=str(path), status_cycles=int(run.solve_time_ms.size))
+    return run
+
+
+def _ranges(ks: list[int]) -> str:
+    ks = sorted(set(ks))
+    out, start = [], ks[0]
+    for a, b in zip(ks, ks[1:] + [None]):
+        if b != a + 1:
+            out.append(f"{start}" if start == a else f"{start}-{a}")
+            start = b
+    return ", ".join(out[:5]) + (" ..." if len(out) > 5 else "")
+
+
+def _controller_key(c: str):
+    return (CONTROLLER_ORDER.index(c) if c in CONTROLLER_ORDER else len(CONTROLLER_ORDER), c)
+
+
+def load_runs(bags: list[str | Path]) -> list[Run]:
+    runs = [read_run(b) for b in bags]
+    seen: dict[tuple, Path] = {}
+    for r in runs:
+        key = (r.controller, r.profile)
+        if key in seen:
+            raise CompareError(f"bags '{seen[key]}' and '{r.bag}' are both {r.controller} on "
+                               f"{r.profile}: give one bag per controller and profile")
+        seen[key] = r.bag
+    profiles = list(dict.fromkeys(r.profile for r in runs))
+    return sorted(runs, key=lambda r: (profiles.index(r.profile), _controller_key(r.controller)))
+
+
+def changes(runs: list[Run]) -> list[dict]:
+    """Change vs the benchmark ECU of the same profile, for every other controller."""
+    bm = {r.profile: r.summary for r in runs if r.controller == "ecu"}
+    out = []
+    for r in runs:
+        if r.controller != "ecu" and r.profile in bm:
+            out.append(dict(controller=r.controller, profile=r.profile,
+                            **metrics.change_vs_benchmark(r.summary, bm[r.profile])))
+    return out
+
+
+def _f(x: float, digits: int) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def markdown(runs: list[Run]) -> str:
+    lines = ["### Closed-loop results (Table \"Proposed MPC and Imitative MPC results\")", ""]
+    for profile in dict.fromkeys(r.profile for r in runs):
+        rs = [r for r in runs if r.profile == profile]
+        lines += [f"**{profile}** ({rs[0].speed_rpm:.0f} rpm, {rs[0].n} cycles)", "",
+                  "| controller | cumulative NOx [ppm] | average NOx [ppm] | load error [%] | "
+                  "cumulative FQ [g] | average FQ [mg] | exec mean [ms] | exec p99 [ms] | "
+                  "exec max [ms] |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in rs:
+            s = r.summary
+            lines.append(f"| {CONTROLLER_LABEL.get(r.controller, r.controller)} | "
+                         f"{_f(s['cum_nox_ppm'], 1)} | {_f(s['avg_nox_ppm'], 1)} | "
+                         f"{_f(s['load_error_pct'], 2)} | {_f(s['cum_fq_g'], 1)} | "
+                         f"{_f(s['avg_fq_mg'], 1)} | {_f(s['exec_mean_ms'], 3)} | "
+                         f"{_f(s['exec_p99_ms'], 3)} | {_f(s['exec_max_ms'], 3)} |")
+        lines.append("")
+    ch = changes(runs)
+    if ch:
+        lines += ["### Change vs the benchmark ECU (Table \"Percentage of improvement\")", "",
+                  "NOx and FQ: 100 (X − BM) / BM [%]; load error: BM − X [percentage points].", ""]
+        for profile in dict.fromkeys(c["profile"] for c in ch):
+            lines += [f"**{profile}**", "", "| controller | NOx [%] | FQ [%] | load error [points] |",
+                      "|---|---:|---:|---:|"]
+            for c in (c for c in ch if c["profile"] == profile):
+                lines.append(f"| {CONTROLLER_LABEL.get(c['controller'], c['controller'])} | "
+                             f"{c['nox_pct']:+.2f} | {c['fq_pct']:+.2f} | "
+                             f"{c['load_error_points']:+.2f} |")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def json_rows(runs: list[Run]) -> list[dict]:
+    return [{k: r.summary[k] for k in JSON_KEYS} for r in runs]
+
+
+def write_csv(runs: list[Run], out: Path) -> list[Path]:
+    keys = ["controller", "profile", "speed_rpm", "cycles", "cum_nox_ppm", "avg_nox_ppm",
+            "load_error_pct", "cum_fq_g", "avg_fq_mg", "exec_mean_ms", "exec_p99_ms",
+            "exec_max_ms", "bag"]
+    p1 = out / "results.csv"
+    with open(p1, "w", newline="") as f:
+        w = csv.DictWriter(f, keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(r.summary for r in runs)
+    p2 = out / "change_vs_benchmark.csv"
+    with open(p2, "w", newline="") as f:
+        w = csv.DictWriter(f, ["controller", "profile", "nox_pct", "fq_pct", "load_error_points"])
+        w.writeheader()
+        w.writerows(changes(runs))
+    return [p1, p2]
+
+
+def zoom_window(profile: str, torque_ref_nm: np.ndarray) -> tuple[int, int]:
+    """The paper's window where it fits the run, else around the largest torque step."""
+    n = len(torque_ref_nm) - 1
+    if profile in PAPER_ZOOM and PAPER_ZOOM[profile][1] <= n:
+        return PAPER_ZOOM[profile]
+    ref = np.nan_to_num(torque_ref_nm, nan=torque_ref_nm[1] if n else 0.0)
+    k = int(np.argmax(np.abs(np.diff(ref)))) + 1 if n > 1 else 0
+    lo = max(0, k - max(10, n // 12))
+    return lo, min(n, lo + max(40, n // 6))
+
+
+def figure(runs: list[Run], path: Path, window: tuple[int, int] | None = None) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    panels = [("a) NOx [ppm]", "nox_ppm", 1.0), ("b) P_man [bar]", "p_man_pa", 1e-5),
+              ("c) T_out [N m]", "torque_nm", 1.0), ("d) FQ [mg]", "fq_mg", 1.0),
+              ("e) SOI [CAD aTDC]", "soi_cad_atdc", 1.0), ("f) VGT [%]", "vgt_pct", 1.0)]
+    fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
+    lo, hi = window if window else (0, max(r.n for r in runs))
+    for ax, (title, attr, scale) in zip(axes.flat, panels):
+        for r in runs:
+            sl = slice(lo, hi + 1)
+            ax.plot(r.cycle[sl], getattr(r, attr)[sl] * scale, lw=1.0,
+                    color=CONTROLLER_COLOR.get(r.controller), label=CONTROLLER_LABEL.get(
+                        r.controller, r.controller))
+        if attr == "torque_nm":
+            r = runs[0]
+            ax.plot(r.cycle[lo:hi + 1], r.torque_ref_nm[lo:hi + 1], "--", color="tab:red",
+                    lw=1.0, label="reference")
+        if attr == "nox_ppm":
+            ax.axhline(NOX_LIMIT_PPM, ls=":", color="tab:red", lw=0.8)
+        ax.set_ylabel(title)
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("engine cycle")
+    axes[0, 0].legend(fontsize=8, loc="upper left")
+    axes[1, 0].legend(fontsize=8, loc="lower right")
+    r = runs[0]
+    fig.suptitle(f"Controller comparison, {r.profile} ({r.speed_rpm:.0f} rpm)"
+                 + (f", cycles {lo}–{hi}" if window else ""))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_outputs(runs: list[Run], out: Path) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "results.md"]
+    files[0].write_text(markdown(runs) + "\n")
+    files += write_csv(runs, out)
+    (out / "results.json").write_text(json.dumps(json_rows(runs), indent=1) + "\n")
+    files.append(out / "results.json")
+    for profile in dict.fromkeys(r.profile for r in runs):
+        rs = [r for r in runs if r.profile == profile]
+        stem = Path(profile).stem
+        files.append(figure(rs, out / f"{stem}.png"))
+        files.append(figure(rs, out / f"{stem}_zoom.png", zoom_window(profile, rs[0].torque_ref_nm)))
+    return files
+
+
+def compare(bags: list[str | Path], out: str | Path | None) -> tuple[list[Run], list[Path]]:
+    runs = load_runs(bags)
+    files = write_outputs(runs, Path(out)) if out is not None else []
+    return runs, files
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="engine-mpc compare", description=__doc__.split("\n\n")[0],
+                                 epilog="Writes results.md, results.csv, change_vs_benchmark.csv, "
+                                        "results.json and per profile PROFILE.png and "
+                                        "PROFILE_zoom.png into --out.")
+    ap.add_argument("bags", nargs="+", metavar="BAG", help="bag folders (or .mcap files), one run each")
+    ap.add_argument("--out", default=None,
+                    help="folder for the tables and figures (default: comparison/ beside the "
+                         "first bag)")
+    ap.add_argument("--no-files", action="store_true", help="print only, write nothing")
+    ap.add_argument("--json", action="store_true", help="print the rows as JSON instead of markdown")
+    args = ap.parse_args(argv)
+    out = None if args.no_files else Path(args.out or Path(args.bags[0]).resolve().parent / "comparison")
+    try:
+        runs, files = compare(args.bags, out)
+    except CompareError as exc:
+        print(f"engine-mpc compare: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(json_rows(runs), indent=1))
+    else:
+        print(markdown(runs))
+        if files:
+            print(f"wrote {len(files)} files to {out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,174 @@
+"""`engine-mpc reproduce`: the paper's pipeline from nothing, resumable. Steps: datagen ->
+train-model -> calibrate-ecu -> (imitation data and training, once available) -> run + compare.
+
+A step is skipped when its outputs exist and its stamp (a hash of its command, its input files
+and the source code of the package that implements it) is current. Without --quick the steps
+write the committed artifacts (LSTM model, ECU maps, bags/); --quick uses tiny sizes and writes
+only into a scratch folder.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[3]
+SRC = REPO / "src"
+QUICK_OUT = REPO / "build" / "reproduce-quick"
+
+
+@dataclass
+class Step:
+    name: str
+    argv: list[str]                                   # engine-mpc subcommand and its arguments
+    outputs: list[Path]
+    inputs: list[Path] = field(default_factory=list)  # files whose content the result depends on
+    code: list[Path] = field(default_factory=list)    # source folders whose change invalidates it
+
+
+def _hash_path(h, p: Path) -> None:
+    if p.is_dir():
+        for f in sorted(q for q in p.rglob("*") if q.is_file() and "__pycache__" not in q.parts
+                        and not q.name.endswith(".pyc")):
+            h.update(str(f.relative_to(p)).encode())
+            h.update(f.read_bytes())
+    elif p.exists():
+        h.update(p.read_bytes())
+    else:
+        h.update(b"<missing>")
+
+
+def stamp_of(step: Step) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps(step.argv).encode())
+    for p in step.inputs + step.code:
+        h.update(str(p).encode())
+        _hash_path(h, p)
+    return h.hexdigest()[:16]
+
+
+def plan(quick: bool, out: Path) -> list[Step]:
+    """The pipeline's steps; quick: tiny sizes, everything under out."""
+    from engine_common.cli import COMMANDS
+    esm_code = [SRC / "engine_sim_node" / "engine_sim_node"]
+    lstm_code = [SRC / "nmpc_node" / "nmpc_node" / "lstm"]
+    ecu_code = [SRC / "benchmark_ecu_node" / "benchmark_ecu_node" / p
+                for p in ("calibrate.py", "ecu.py", "maps.py")] + [
+        SRC / "engine_sim_node" / "engine_sim_node" / "esm"]
+    graph_code = [SRC / "engine_common" / "engine_common", REPO / "ros_ws" / "launch",
+                  SRC / "engine_sim_node" / "engine_sim_node",
+                  SRC / "benchmark_ecu_node" / "benchmark_ecu_node", SRC / "nmpc_node" / "nmpc_node"]
+    if quick:
+        data, art = out / "esm_dataset.npz", out / "lstm"
+        maps, bags = out / "ecu_maps.yaml", out / "bags"
+        datagen = ["datagen", "--cycles", "2000", "--segment-cycles", "500", "--seed", "0",
+                   "--out", str(data), "--no-progress"]
+        train = ["train-model", "--data", str(data), "--out", str(art), "--epochs", "3",
+                 "--window", "100", "--stride", "50", "--warmup", "20", "--threads", "1",
+                 "--no-progress"]
+        calib = ["calibrate-ecu", "--coarse", "--out", str(maps), "--no-png"]
+        run = ["run", "--cycles", "60", "--out", str(bags), "--artifact", str(art),
+               "--maps-file", str(maps)]
+    else:
+        from benchmark_ecu_node.maps import default_maps_path
+        from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+        data, art = REPO / "data" / "esm_dataset.npz", Path(DEFAULT_ARTIFACT)
+        maps, bags = default_maps_path(), REPO / "bags"
+        datagen = ["datagen", "--seed", "0", "--out", str(data), "--no-progress"]
+        train = ["train-model", "--data", str(data), "--out", str(art), "--threads", "2"]
+        calib = ["calibrate-ecu"]
+        run = ["run", "--out", str(bags)]
+    steps = [Step("datagen", datagen, [data], [], esm_code),
+             Step("train-model", train, [art / "model.json"], [data], lstm_code),
+             Step("calibrate-ecu", calib, [maps], [], ecu_code)]
+    # the imitation pipeline (src/imitation_node): NMPC runs on random references, then training
+    if "collect-imitation" in COMMANDS and "train-imitation" in COMMANDS:
+        idir = out / "imitation" if quick else REPO / "bags" / "imitation"
+        table = idir / "imitation_table.npz"
+        if quick:
+            policy = out / "policy"
+            collect = ["collect-imitation", "--seconds", "16", "--segment-seconds", "8",
+                       "--out", str(idir), "--artifact", str(art), "--no-progress"]
+            train_i = ["train-imitation", "--data", str(table), "--out", str(policy),
+                       "--epochs", "3", "--window", "50", "--stride", "20", "--no-progress"]
+        else:
+            from imitation_node.policy import DEFAULT_POLICY
+            policy = Path(DEFAULT_POLICY)
+            collect = ["collect-imitation", "--out", str(idir), "--artifact", str(art)]
+            train_i = ["train-imitation", "--data", str(table), "--out", str(policy)]
+        imit_code = [SRC / "imitation_node" / "imitation_node"]
+        steps += [Step("collect-imitation", collect, [table],
+                       [art / "model.json", art / "weights.npz"], imit_code + graph_code),
+                  Step("train-imitation", train_i, [policy / "policy.json"], [table], imit_code)]
+        run += ["--policy", str(policy)]
+        run_inputs = [policy / "policy.json", policy / "weights.npz"]
+    else:
+        run_inputs = []
+    steps.append(Step("run", run, [bags / "comparison" / "results.md"],
+                      [art / "model.json", art / "weights.npz", maps] + run_inputs, graph_code))
+    return steps
+
+
+def execute(steps: list[Step], stamps: Path, force: bool = False, out=sys.stderr) -> int:
+    stamps.mkdir(parents=True, exist_ok=True)
+    exe = str(Path(sys.executable).parent / "engine-mpc")
+    t_all = time.monotonic()
+    for i, s in enumerate(steps, start=1):
+        stamp_file = stamps / f"{s.name}.stamp"
+        want = stamp_of(s)
+        current = stamp_file.exists() and stamp_file.read_text().strip() == want
+        if current and all(p.exists() for p in s.outputs) and not force:
+            print(f"[reproduce] {i}/{len(steps)} {s.name}: current, skipped", file=out, flush=True)
+            continue
+        print(f"[reproduce] {i}/{len(steps)} {s.name}: engine-mpc {' '.join(s.argv)}", file=out,
+              flush=True)
+        t0 = time.monotonic()
+        stamp_file.unlink(missing_ok=True)
+        rc = subprocess.call([exe, *s.argv])
+        if rc != 0:
+            print(f"engine-mpc reproduce: error: step {s.name} failed (exit code {rc})",
+                  file=sys.stderr)
+            return 1
+        missing = [str(p) for p in s.outputs if not p.exists()]
+        if missing:
+            print(f"engine-mpc reproduce: error: step {s.name} did not write {', '.join(missing)}",
+                  file=sys.stderr)
+            return 1
+        stamp_file.write_text(stamp_of(s) + "\n")   # inputs may be outputs of this very step
+        print(f"[reproduce] {s.name}: done in {time.monotonic() - t0:.0f} s", file=out, flush=True)
+    print(f"[reproduce] pipeline complete in {time.monotonic() - t_all:.0f} s", file=out)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="engine-mpc reproduce", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true",
+                    help="tiny sizes (2,000 cycles, 3 epochs, coarse maps, 60-cycle runs) into a "
+                         "scratch folder")
+    ap.add_argument("--out", default=None,
+                    help=f"scratch folder of --quick (default: {QUICK_OUT.relative_to(REPO)}); the "
+                         "full pipeline keeps its stamps here (default: build/reproduce)")
+    ap.add_argument("--force", action="store_true", help="rerun every step")
+    ap.add_argument("--dry-run", action="store_true", help="show the steps and whether each is current")
+    args = ap.parse_args(argv)
+    out = Path(args.out or (QUICK_OUT if args.quick else REPO / "build" / "reproduce")).resolve()
+    if args.quick:
+        committed = [REPO / "src", REPO / "bags" / "reference", REPO / "docs"]
+        if any(out == c or c in out.parents for c in committed):
+            print(f"engine-mpc reproduce: error: --quick writes into a scratch folder, not into "
+                  f"{out}", file=sys.stderr)
+            return 2
+    out.mkdir(parents=True, exist_ok=True)
+    steps = plan(args.quick, out)
+    if args.dry_run:
+        for s in steps:
+            f = out / ".stamps" / f"{s.name}.stamp"
+            ok = f.exists() and f.read_text().strip() == stamp_of(s) and all(p.exists() for p in s.outputs)
+            print(f"{s.name:15s} {'current' if ok else 'to run':8s} engine-mpc {' '.join(s.argv)}")
+        return 0
+    return execute(steps, out / ".stamps", args.force)
