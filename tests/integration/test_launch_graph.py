@@ -110,6 +110,7 @@ def test_a_run_with_a_miss_ends_the_launch_non_zero(domain_id, tmp_path):
     proc = launch(domain_id, "cycles:=20", "record:=false",
                   "--set", "engine_sim_node.lockstep_timeout_s=0.3",
                   "--set", "engine_sim_node.resend_period_s=5.0",
+                  "--set", "engine_sim_node.linger_s=3.0",   # time for the launcher to hear it
                   "--set", "fixed_command_node.drop_cycles=['10']")
     out, err = proc.communicate(timeout=90)
     assert proc.returncode == 1, out[-2000:] + err

@@ -26,7 +26,7 @@ def graph_node():
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     ctx = Context()
-    rclpy.init(context=ctx)
+    rclpy.init(args=[], context=ctx)
     node = rclpy.create_node(f"_engine_mpc_cli_{os.getpid()}", context=ctx,
                              start_parameter_services=False)
     ex = SingleThreadedExecutor(context=ctx)

@@ -327,7 +327,7 @@ class RunStatusWatch:
         self.status = None
         self.context = Context()
         kwargs = {} if domain_id is None else {"domain_id": domain_id}
-        rclpy.init(context=self.context, **kwargs)
+        rclpy.init(args=[], context=self.context, **kwargs)
         self.node = rclpy.create_node(f"_launch_{os.getpid()}", context=self.context,
                                       start_parameter_services=False)
         self.node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status, qos.LATCHED)
@@ -419,6 +419,8 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
     if status is not None and (status.misses or not status.reproducible):
         failed.append(f"the run ended with {status.misses} miss(es)"
                       f"{'' if status.reproducible else ', not reproducible'} ({status.reason})")
+    if status is None and watch is not None and shutdown_on:
+        say("the plant's final run status was not heard (misses not checked)")
     if status is not None:
         say(f"run status: {status.cycles} measurements, {status.misses} misses, "
             f"{status.rejected} rejected commands ({status.reason})")

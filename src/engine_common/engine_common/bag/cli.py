@@ -113,7 +113,7 @@ def play(args) -> int:
 
     from .. import qos as project_qos
     ctx = Context()
-    rclpy.init(context=ctx)
+    rclpy.init(args=[], context=ctx)
     node = rclpy.create_node("rosbag2_player", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
