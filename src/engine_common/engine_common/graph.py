@@ -9,12 +9,22 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from engine_interfaces.msg import NodeReady, RunStatus
 
 from . import qos, topics
+
+
+_STEADY = Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def steady_timer(node: Node, period_s: float, callback):
+    """A wall-clock timer: with use_sim_time a ROS-time timer stops with /clock (before the
+    run starts, and after it ends)."""
+    return node.create_timer(period_s, callback, clock=_STEADY)
 
 
 class ReadyAnnouncer:
@@ -28,7 +38,7 @@ class ReadyAnnouncer:
         self.ready = False
         self._pub = node.create_publisher(NodeReady, topics.READY, qos.LATCHED)
         self._last_waiting: list[str] | None = None
-        self._timer = node.create_timer(period_s, self._check)
+        self._timer = steady_timer(node, period_s, self._check)
         self._check()
 
     def _check(self) -> None:
@@ -84,7 +94,7 @@ class GraphNode(Node):
     def exit_when_run_done(self, linger_s: float = 0.5) -> RunDoneWatcher:
         """Leave the graph shortly after the plant reports the end of the run."""
         def done(_status: RunStatus) -> None:
-            self.create_timer(linger_s, lambda: self.finish(0))
+            steady_timer(self, linger_s, lambda: self.finish(0))
         return RunDoneWatcher(self, done)
 
 

@@ -50,7 +50,9 @@ class NmpcConfig:
     qp_solver: str = "qrqp"
     max_sqp_iter: int = 5            # lockstep cap: results never depend on compute speed
     sqp_tol: float = 1e-6            # on the step's infinity norm (scaled inputs)
-    compile: str = "auto"            # auto | jit | none  (C code generation of the model functions)
+    # C code generation of the model functions: auto | jit | none. Off by default: for the MX
+    # problem the CasADi VM's dense kernels beat the generated C (see BENCHMARKS.md)
+    compile: str = "none"
 
     def __post_init__(self):
         problems = []

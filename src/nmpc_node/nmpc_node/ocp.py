@@ -83,6 +83,7 @@ class OcpProblem:
         self.gn, self.compiled_how = compiled(gn, cfg.compile)
         self.predict = ca.Function("nmpc_predict", [w, p], [J, gv, ca.vertcat(*torque),
                                                             ca.vertcat(*nox)])
+        self.mu = 10.0 * (cfg.w_slack_lin + 2.0 * cfg.w_slack_quad) + 1.0
         lo = np.array(cfg.u_lo * M + (0.0,))
         hi = np.array(cfg.u_hi * M + (math.inf,))
         self.lbw, self.ubw = lo, hi
@@ -102,10 +103,15 @@ class OcpProblem:
         up = np.zeros(3) if u_prev is None else np.asarray(u_prev, dtype=float)
         return np.concatenate([np.asarray(x0, float), up, t, b, [du_on, float(speed_rpm)]])
 
-    def evaluate(self, w, p) -> tuple[float, float, np.ndarray, np.ndarray]:
-        """True (nonlinear) cost, worst constraint violation, predicted torque and NOx at w."""
+    def merit_from(self, J: float, g: np.ndarray) -> float:
+        """l1 exact-penalty merit of the SQP line search."""
+        return J + self.mu * max(0.0, float(np.max(g)))
+
+    def evaluate(self, w, p):
+        """(true cost, worst violation, predicted torque, predicted NOx, g) at w."""
         J, g, tq, nx = self.predict(w, p)
-        return (float(J), float(max(0.0, g.full().max())), tq.full().ravel(), nx.full().ravel())
+        g = g.full().ravel()
+        return (float(J), float(max(0.0, g.max())), tq.full().ravel(), nx.full().ravel(), g)
 
 
 def initial_guess(prob: OcpProblem, w_prev: np.ndarray | None, u_prev) -> np.ndarray:
@@ -140,6 +146,8 @@ class SqpSolver:
             opts = {"error_on_fail": False, "hpipm": {"iter_max": 50}}
         self.qp = ca.conic("nmpc_qp", cfg.qp_solver, {"h": H, "a": A}, opts)
         self.w_prev: np.ndarray | None = None
+        self.last_eval = None
+        self.max_backtrack = 6
 
     def reset(self) -> None:
         self.w_prev = None
@@ -150,19 +158,34 @@ class SqpSolver:
         t0 = time.perf_counter()
         iters, status = 0, "max_iter"
         n_iter = 1 if self.rti else max_iter
+        self.last_eval = None
         for it in range(n_iter):
             r, Jr, g, Jg = (a.full() for a in prob.gn(w, p))
+            r, g = r.ravel(), g.ravel()
             H = 2.0 * Jr.T @ Jr + 1e-8 * np.eye(prob.n_w)
-            grad = 2.0 * Jr.T @ r.ravel() + prob.c_lin
-            sol = self.qp(h=H, g=grad, a=Jg, lba=-np.inf, uba=-g.ravel(),
+            grad = 2.0 * Jr.T @ r + prob.c_lin
+            sol = self.qp(h=H, g=grad, a=Jg, lba=-np.inf, uba=-g,
                           lbx=prob.lbw - w, ubx=prob.ubw - w)
             stats = self.qp.stats()
             iters = it + 1
             dw = sol["x"].full().ravel()
             if not stats.get("success", True) or not np.all(np.isfinite(dw)):
                 return w, iters, "failed", f"QP failed: {stats.get('return_status', '?')}"
-            w = np.clip(w + dw, prob.lbw, prob.ubw)
-            if np.max(np.abs(dw) / prob.w_scale) < prob.cfg.sqp_tol:
+            # backtracking on an exact-penalty merit: full GN steps overshoot where the LSTM bends
+            phi0 = prob.merit_from(float(r @ r) + prob.c_lin @ w, g)
+            alpha, accepted = 1.0, None
+            for _ in range(self.max_backtrack):
+                w_try = np.clip(w + alpha * dw, prob.lbw, prob.ubw)
+                ev = prob.evaluate(w_try, p)
+                if self.rti or prob.merit_from(ev[0], ev[4]) <= phi0:
+                    accepted = (w_try, ev)
+                    break
+                alpha *= 0.5
+            if accepted is None:
+                status = "converged"     # no decrease along the QP step: w is stationary
+                break
+            w, self.last_eval = accepted
+            if np.max(np.abs(alpha * dw) / prob.w_scale) < prob.cfg.sqp_tol:
                 status = "converged"
                 break
             if budget_s is not None and time.perf_counter() - t0 > budget_s:
@@ -185,6 +208,7 @@ class IpoptSolver:
             "ipopt.acceptable_tol": tol * 100, "ipopt.max_iter": 3000, "error_on_fail": False,
             "ipopt.mu_strategy": "adaptive", "ipopt.sb": "yes"})
         self.w_prev = None
+        self.last_eval = None
 
     def reset(self) -> None:
         self.w_prev = None
@@ -194,7 +218,8 @@ class IpoptSolver:
         sol = self.solver(x0=np.clip(w0, prob.lbw, prob.ubw), p=p, lbx=prob.lbw, ubx=prob.ubw,
                           lbg=-np.inf, ubg=0.0)
         st = self.solver.stats()
-        w = sol["x"].full().ravel()
+        # IPOPT relaxes bounds by ~1e-8: clip so that commands lie in the box exactly
+        w = np.clip(sol["x"].full().ravel(), prob.lbw, prob.ubw)
         ok = st.get("success", False) or st.get("return_status") == "Solved_To_Acceptable_Level"
         return w, int(st.get("iter_count", 0)), "converged" if ok else "failed", \
             "" if ok else f"IPOPT: {st.get('return_status')}"
@@ -236,6 +261,7 @@ class NmpcCore:
             return NmpcResult(np.full(3, math.nan), False, "failed", reason or "non-finite solution",
                               iters, solve_time_ms=1e3 * (time.perf_counter() - t0))
         self.solver.w_prev = w
-        J, _, tq, nx = self.prob.evaluate(w, p)
+        # the SQP's last accepted line-search evaluation is at w already
+        J, _, tq, nx, _ = self.solver.last_eval or self.prob.evaluate(w, p)
         return NmpcResult(w[:3].copy(), True, status, reason, iters, J, float(w[-1]), tq, nx,
                           1e3 * (time.perf_counter() - t0), w)
