@@ -68,8 +68,9 @@ def plan(quick: bool, out: Path) -> list[Step]:
         maps, bags = out / "ecu_maps.yaml", out / "bags"
         datagen = ["datagen", "--cycles", "2000", "--segment-cycles", "500", "--seed", "0",
                    "--out", str(data), "--no-progress"]
-        train = ["train-model", "--data", str(data), "--out", str(art), "--epochs", "3",
-                 "--window", "100", "--stride", "50", "--warmup", "20", "--threads", "1",
+        train = ["train-model", "--data", str(data), "--out", str(art), "--epochs", "40",
+                 "--window", "100", "--stride", "25", "--warmup", "20", "--lr", "0.005",
+                 "--threads", "1",
                  "--no-progress"]
         calib = ["calibrate-ecu", "--coarse", "--out", str(maps), "--no-png"]
         run = ["run", "--cycles", "60", "--out", str(bags), "--artifact", str(art),
@@ -92,10 +93,11 @@ def plan(quick: bool, out: Path) -> list[Step]:
         table = idir / "imitation_table.npz"
         if quick:
             policy = out / "policy"
-            collect = ["collect-imitation", "--seconds", "16", "--segment-seconds", "8",
+            collect = ["collect-imitation", "--seconds", "40", "--segment-seconds", "10",
                        "--out", str(idir), "--artifact", str(art), "--no-progress"]
             train_i = ["train-imitation", "--data", str(table), "--out", str(policy),
-                       "--epochs", "3", "--window", "50", "--stride", "20", "--no-progress"]
+                       "--epochs", "3", "--window", "40", "--stride", "10", "--warmup", "10",
+                       "--no-progress"]
         else:
             from imitation_node.policy import DEFAULT_POLICY
             policy = Path(DEFAULT_POLICY)
@@ -148,7 +150,7 @@ def execute(steps: list[Step], stamps: Path, force: bool = False, out=sys.stderr
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="engine-mpc reproduce", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true",
-                    help="tiny sizes (2,000 cycles, 3 epochs, coarse maps, 60-cycle runs) into a "
+                    help="tiny sizes (2,000 cycles, 40 short epochs, coarse maps, 60-cycle runs) into a "
                          "scratch folder")
     ap.add_argument("--out", default=None,
                     help=f"scratch folder of --quick (default: {QUICK_OUT.relative_to(REPO)}); the "
