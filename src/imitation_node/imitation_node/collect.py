@@ -25,7 +25,11 @@ from engine_common.units import cycle_period_s
 from .features import FEATURE_NAMES, OUTPUT_NAMES, features
 
 START = (40.0, 4.0, 85.0)       # the plant's initial steady state, as the NMPC graph tests use
-PREVIEW = 4                     # horizon 5: reference k+1 and 4 more
+PREVIEW = 4                     # the NMPC graph's preview in closed loop: reference k+1 and 4 more
+# The teacher gets what the policy gets: reference k+1 only (no preview). With a preview the NMPC
+# moves up to 4 cycles before a torque step, which no function of the policy's inputs can
+# reproduce (docs/imitation.md: the clone's error concentrates there).
+COLLECT_PREVIEW = 0
 RECORDED = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.NMPC_STATUS,
             topics.RUN_STATUS]
 TABLE = "imitation_table.npz"
@@ -51,17 +55,19 @@ def profile_for_seconds(seconds: float, seed: int):
     return prof, float(np.sum(120.0 / prof.speed_rpm[1:]))
 
 
-def graph_specs(bag_dir: Path, cycles: int, seed: int, speed0: float):
+def graph_specs(bag_dir: Path, cycles: int, seed: int, speed0: float, artifact: str = "",
+                preview: int = COLLECT_PREVIEW):
     from engine_common.procgraph import NodeSpec
+    model = {"artifact": artifact} if artifact else {}
     plant = dict(expected_nodes=["reference_node", "state_estimator_node", "nmpc_node",
                                  "bag_recorder"],
                  command_source="nmpc", initial_fq_mg=START[0], initial_soi_cad_atdc=START[1],
                  initial_vgt_pct=START[2], initial_speed_rpm=speed0)
     return [NodeSpec("engine_sim_node", "engine_sim_node", plant),
             NodeSpec("reference_node", "reference_node",
-                     dict(profile="random", cycles=cycles, seed=seed, preview=PREVIEW)),
-            NodeSpec("state_estimator_node", "state_estimator_node"),
-            NodeSpec("nmpc_node", "nmpc_node"),
+                     dict(profile="random", cycles=cycles, seed=seed, preview=preview)),
+            NodeSpec("state_estimator_node", "state_estimator_node", dict(model)),
+            NodeSpec("nmpc_node", "nmpc_node", dict(model)),
             NodeSpec("bag_recorder", "bag_recorder", dict(output=str(bag_dir), topics=RECORDED))]
 
 
@@ -77,7 +83,8 @@ def bag_is_complete(bag_dir: Path, cycles: int) -> bool:
 
 
 def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain: int,
-                   timeout_s: float, progress: bool) -> float:
+                   timeout_s: float, progress: bool, artifact: str = "",
+                   preview: int = COLLECT_PREVIEW) -> float:
     """Run one segment's graph; returns its wall time. Raises RuntimeError on a failed run."""
     from engine_common.monitor import Collector
     from engine_common.procgraph import ProcessGraph
@@ -85,7 +92,7 @@ def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain:
     from tqdm import tqdm
     if bag_dir.exists():
         shutil.rmtree(bag_dir)
-    specs = graph_specs(bag_dir, cycles, seed, speed0)
+    specs = graph_specs(bag_dir, cycles, seed, speed0, artifact, preview)
     t0 = time.monotonic()
     bar = tqdm(total=cycles, desc=bag_dir.name, unit="cycle", disable=not progress,
                file=sys.stderr)
@@ -167,6 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="bags/imitation", help="folder for the bags and the table")
     ap.add_argument("--export-only", action="store_true", help="only export the table from the "
                     "bags already recorded")
+    ap.add_argument("--artifact", default="", help="the NMPC's LSTM model folder (default: the "
+                    "nodes' default, nmpc_node/models/lstm)")
+    ap.add_argument("--preview", type=int, default=COLLECT_PREVIEW,
+                    help="reference preview sent to the NMPC (default 0: the teacher sees what "
+                    "the policy sees)")
     ap.add_argument("--domain-id", type=int, default=None)
     ap.add_argument("--timeout", type=float, default=7200.0, help="per segment [s]")
     ap.add_argument("--no-progress", action="store_true")
@@ -185,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         prof, dur = profile_for_seconds(secs, a.seed + i)
         plan.append((out / f"seg_{i:02d}", prof, dur, a.seed + i))
     log = {"seconds": a.seconds, "segment_seconds": a.segment_seconds, "seed": a.seed,
-           "segments": []}
+           "preview": a.preview, "segments": []}
     for bag, prof, dur, seed in plan:
         entry = dict(bag=bag.name, seed=seed, cycles=prof.cycles, engine_seconds=round(dur, 2))
         if bag_is_complete(bag, prof.cycles):
@@ -199,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             try:
                 wall = record_segment(bag, prof.cycles, seed, float(prof.speed_rpm[0]), domain,
-                                      a.timeout, not a.no_progress)
+                                      a.timeout, not a.no_progress, a.artifact, a.preview)
             except RuntimeError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 1

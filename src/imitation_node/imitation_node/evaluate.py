@@ -62,8 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     print("| split | FQ | SOI | VGT |\n|---|---|---|---|")
     for split in ("train", "validation"):
         r, p = res[split], PAPER[split]
-        print(f"| {split} | " + " | ".join(f"{r[k]:.2f} ({p[k]:.2f})" for k in ("fq", "soi", "vgt"))
-              + " |")
+        cells = [("constant" if r[k] is None else f"{r[k]:.2f}") + f" ({p[k]:.2f})"
+                 for k in ("fq", "soi", "vgt")]
+        print(f"| {split} | " + " | ".join(cells) + " |")
     if a.closed_loop:
         c = out["closed_loop"]
         print(f"\nclosed loop on {c['profile']} ({c['imitation']['cycles']} cycles)")

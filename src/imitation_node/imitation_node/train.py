@@ -76,7 +76,10 @@ def split_nrmse(art: PolicyArtifact, table: Table) -> dict:
     for name, rows in (("train", ~table.validation), ("validation", table.validation)):
         pred, idx = open_loop(art, table, rows)
         err = nrmse_pct(table.y[idx], pred)
-        res[name] = {k: float(err[i]) for i, k in enumerate(OUTPUT_KEYS)}
+        # an output the NMPC held constant over the split (e.g. SOI on its bound) has no range
+        # to normalise by: None, not a meaningless huge number
+        flat = np.ptp(table.y[idx], axis=0) < 1e-9 * (1.0 + np.abs(table.y[idx]).max(axis=0))
+        res[name] = {k: None if flat[i] else float(err[i]) for i, k in enumerate(OUTPUT_KEYS)}
     return res
 
 
@@ -189,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     v = art.metrics["nrmse_pct"]["validation"]
+    f = lambda x: "constant" if x is None else f"{x:.2f} %"  # noqa: E731
     print(f"wrote {a.out} (policy {art.identity}): best epoch {art.training['best_epoch']}, "
-          f"{art.training['wall_time_s']} s; validation NRMSE FQ {v['fq']:.2f} %, "
-          f"SOI {v['soi']:.2f} %, VGT {v['vgt']:.2f} %")
+          f"{art.training['wall_time_s']} s; validation NRMSE FQ {f(v['fq'])}, "
+          f"SOI {f(v['soi'])}, VGT {f(v['vgt'])}")
     return 0
