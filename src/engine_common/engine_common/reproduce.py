@@ -171,6 +171,6 @@ def main(argv: list[str] | None = None) -> int:
         for s in steps:
             f = out / ".stamps" / f"{s.name}.stamp"
             ok = f.exists() and f.read_text().strip() == stamp_of(s) and all(p.exists() for p in s.outputs)
-            print(f"{s.name:15s} {'current' if ok else 'to run':8s} engine-mpc {' '.join(s.argv)}")
+            print(f"{s.name:18s} {'current' if ok else 'to run':8s} engine-mpc {' '.join(s.argv)}")
         return 0
     return execute(steps, out / ".stamps", args.force)
