@@ -161,6 +161,26 @@ def export_table(bags: list[Path], train_seconds: float) -> dict[str, np.ndarray
                 validation=val, held=np.concatenate(HELD))
 
 
+def teacher_identity(artifact: str = "") -> dict:
+    """What the recorded commands depend on: the LSTM model and the NMPC's source and settings
+    (a re-run with the same identity records the same data: the lockstep graph is deterministic)."""
+    import hashlib
+
+    import nmpc_node
+    from nmpc_node.lstm.artifact import load_artifact
+    from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+    h = hashlib.sha256()
+    root = Path(nmpc_node.__file__).parent
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode())
+        h.update(f.read_bytes())
+    try:
+        lstm = load_artifact(artifact or DEFAULT_ARTIFACT).identity
+    except ValueError:
+        lstm = ""
+    return {"lstm": lstm, "nmpc_source_sha256": h.hexdigest()[:16]}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="engine-mpc collect-imitation", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -197,10 +217,16 @@ def main(argv: list[str] | None = None) -> int:
         prof, dur = profile_for_seconds(secs, a.seed + i)
         plan.append((out / f"seg_{i:02d}", prof, dur, a.seed + i))
     log = {"seconds": a.seconds, "segment_seconds": a.segment_seconds, "seed": a.seed,
-           "preview": a.preview, "segments": []}
+           "preview": a.preview, "teacher": teacher_identity(a.artifact), "segments": []}
+    prev = out / "collect.json"
+    old = json.loads(prev.read_text()) if prev.exists() else {}
+    same_teacher = old.get("teacher") == log["teacher"] and old.get("preview") == a.preview
+    if old and not same_teacher and not a.export_only:
+        print(f"the NMPC or its model changed since {prev} ({old.get('teacher')} -> "
+              f"{log['teacher']}): recording every segment again", file=sys.stderr)
     for bag, prof, dur, seed in plan:
         entry = dict(bag=bag.name, seed=seed, cycles=prof.cycles, engine_seconds=round(dur, 2))
-        if bag_is_complete(bag, prof.cycles):
+        if (same_teacher or a.export_only) and bag_is_complete(bag, prof.cycles):
             entry["kept"] = True
             print(f"{bag.name}: complete ({prof.cycles} cycles), kept", file=sys.stderr)
         elif a.export_only:
@@ -226,8 +252,6 @@ def main(argv: list[str] | None = None) -> int:
                     rows=int(len(table["x"])), validation_rows=int(table["validation"].sum()),
                     held_commands=int(table["held"].sum()))
     np.savez(out / TABLE, settings_json=json.dumps(settings), **table)
-    prev = out / "collect.json"
-    old = json.loads(prev.read_text()) if prev.exists() else {}
     for e_new, e_old in zip(settings["segments"], old.get("segments", [])):
         if e_new.get("kept") and e_old.get("bag") == e_new["bag"] and "wall_s" in e_old:
             e_new.update(wall_s=e_old["wall_s"], ms_per_cycle=e_old["ms_per_cycle"])
