@@ -35,24 +35,21 @@ RECORDED = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.NMPC_ST
 TABLE = "imitation_table.npz"
 
 
-def profile_for_seconds(seconds: float, seed: int):
+def profile_for_seconds(seconds: float, seed: int, search: int = 80):
     """The `random` profile (seed) whose cycles add up to `seconds` of engine time.
 
-    The profile's draws depend on its length, so the cycle count is found by iteration:
-    N = ceil(seconds / mean period of profile(N)) until it settles (a few rounds)."""
+    The profile's draws depend on its length, so the cycle counts near seconds / (mean period)
+    are tried and the one whose engine time comes closest wins."""
     from engine_sim_node.reference import load
-    n = max(1, int(round(seconds / cycle_period_s(1500.0))))
-    seen = set()
-    while n not in seen:
-        seen.add(n)
+
+    def duration(n):
         prof = load("random", cycles=n, seed=seed)
-        periods = 120.0 / prof.speed_rpm[1:]
-        n_new = max(1, int(np.ceil(seconds / periods.mean())))
-        if n_new == n:
-            break
-        n = n_new
-    prof = load("random", cycles=n, seed=seed)
-    return prof, float(np.sum(120.0 / prof.speed_rpm[1:]))
+        return prof, float(np.sum(120.0 / prof.speed_rpm[1:]))
+    prof, dur = duration(max(1, int(round(seconds / cycle_period_s(1500.0)))))
+    n0 = max(1, int(round(seconds / (dur / prof.cycles))))
+    best = min((duration(n) for n in range(max(1, n0 - search), n0 + search + 1)),
+               key=lambda pd: abs(pd[1] - seconds))
+    return best
 
 
 def graph_specs(bag_dir: Path, cycles: int, seed: int, speed0: float, artifact: str = "",
