@@ -79,8 +79,11 @@ class ImitationNode(GraphNode):
         key = r.reason.split(":")[0]
         if key != self.last_reason:   # log on changes only
             self.last_reason = key
-            (self.get_logger().warn if level else self.get_logger().info)(
-                f"cycle {k1}: {r.reason or 'running normally'}")
+            # one call site per severity: rclpy refuses to change a call site's severity
+            if level:
+                self.get_logger().warn(f"cycle {k1}: {r.reason}")
+            else:
+                self.get_logger().info(f"cycle {k1}: running normally")
 
 
 def main(args=None) -> int:
