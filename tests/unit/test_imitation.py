@@ -164,3 +164,15 @@ def test_profile_for_seconds_matches_the_engine_time():
     assert abs(dur - 100.0) < 0.2
     assert prof.speed_rpm.min() >= 1200 and prof.speed_rpm.max() <= 1800
     assert prof.torque_ref_nm.min() >= 120 and prof.torque_ref_nm.max() <= 320
+
+
+def test_node_help_and_refusal_of_a_bad_policy_folder(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+    exe = str(Path(sys.executable).parent / "imitation_node")
+    out = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "parameters:" in out.stdout and "policy" in out.stdout
+    out = subprocess.run([exe, "--ros-args", "-p", f"policy:={tmp_path}"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2 and "policy refused" in out.stdout + out.stderr
