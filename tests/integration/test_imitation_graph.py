@@ -81,7 +81,8 @@ def test_node_holds_on_a_nan_measurement_answers_duplicates_and_stays_up(domain_
             pub_r.publish(msgs.reference(k + 1, 260.0, 1500.0, False, "t"))
 
         def status(k1):
-            got = lambda: [s for s in mon.messages[topics.IMITATION_STATUS] if s.cycle == k1]  # noqa
+            got = lambda: [s for s in mon.messages[topics.IMITATION_STATUS]  # noqa: E731
+                           if s.cycle == k1]
             assert mon.spin_until(lambda: bool(got()), 20.0), f"no status for {k1}"
             return got()[-1]
 

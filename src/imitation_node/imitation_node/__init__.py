@@ -1,2 +1,2 @@
 """Imitative LSTM-NMPC (paper section "NMPC Imitative Controller"): data from the running NMPC,
-an FC-LSTM-FC-FC policy trained to clone it, and the node that runs the policy. docs/imitation.md."""
+an FC-LSTM-FC-FC policy trained to clone it, and the node that runs it. See docs/imitation.md."""

@@ -17,11 +17,41 @@ PAPER = {"train": {"fq": 2.12, "soi": 4.55, "vgt": 4.90},
          "validation": {"fq": 2.47, "soi": 9.98, "vgt": 12.46}}
 
 
+def core_loop(profile: str, cycles: int | None, use_preview: bool) -> dict:
+    """The NMPC's closed loop of the pure cores (nmpc_node.closed_loop; the graph's cycle
+    convention and cores, no DDS)."""
+    import numpy as np
+
+    from engine_common.metrics import load_error_pct
+    from engine_sim_node.reference import load
+    from nmpc_node.closed_loop import NmpcLoop
+    from nmpc_node.config import NmpcConfig
+    from nmpc_node.lstm.artifact import load_artifact
+    from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+    prof = load(profile, cycles=cycles)
+    log = NmpcLoop(load_artifact(DEFAULT_ARTIFACT), NmpcConfig(use_preview=use_preview),
+                   prof).run().arrays()
+    return {"cycles": prof.cycles, "avg_nox_ppm": float(log["nox"].mean()),
+            "cum_nox_ppm": float(log["nox"].sum()),
+            "load_error_pct": load_error_pct(log["torque"], log["torque_ref"]),
+            "avg_fq_mg": float(log["u"][:, 0].mean()),
+            "cum_fq_g": float(log["u"][:, 0].sum() / 1e3),
+            "exec_mean_ms": float(np.mean(log["solve_ms"])), "how": "pure-core loop"}
+
+
 def closed_loop(profile: str, cycles: int | None, domain: int, policy: str) -> dict:
     from .graphs import run_graph
     imi, *_ = run_graph("imitation", profile, cycles, domain, policy=policy)
-    nmpc, *_ = run_graph("nmpc", profile, cycles, domain + 1)
-    return {"profile": profile, "imitation": imi, "nmpc": nmpc,
+    imi["how"] = "lockstep graph"
+    try:
+        nmpc, *_ = run_graph("nmpc", profile, cycles, domain + 1)
+        nmpc["how"] = "lockstep graph"
+    except RuntimeError as exc:   # the graph failed: the same cores without DDS, and say so
+        print(f"warning: {exc}; NMPC figures from the pure-core loop instead", file=sys.stderr)
+        nmpc = core_loop(profile, cycles, use_preview=True)
+        nmpc["how"] = f"pure-core loop (the graph failed: {str(exc)[:120]})"
+    teacher = core_loop(profile, cycles, use_preview=False)
+    return {"profile": profile, "imitation": imi, "nmpc": nmpc, "teacher_no_preview": teacher,
             "nox_change_pct": 100.0 * (imi["avg_nox_ppm"] - nmpc["avg_nox_ppm"])
             / nmpc["avg_nox_ppm"],
             "load_error_change_points": imi["load_error_pct"] - nmpc["load_error_pct"],
@@ -70,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nclosed loop on {c['profile']} ({c['imitation']['cycles']} cycles)")
         print("| controller | avg NOx ppm | load error % | avg FQ mg | exec mean ms |")
         print("|---|---|---|---|---|")
-        for name in ("nmpc", "imitation"):
+        for name in ("nmpc", "teacher_no_preview", "imitation"):
             m = c[name]
             print(f"| {name} | {m['avg_nox_ppm']:.1f} | {m['load_error_pct']:.2f} | "
                   f"{m['avg_fq_mg']:.2f} | {m['exec_mean_ms']:.3f} |")

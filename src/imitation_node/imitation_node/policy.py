@@ -98,7 +98,7 @@ class PolicyArtifact:
 
 
 def load_policy(folder: str | Path) -> PolicyArtifact:
-    """Read and check a policy folder (policy.json + weights.npz); PolicyError says what is wrong."""
+    """Read and check a policy folder (policy.json + weights.npz); PolicyError says why not."""
     folder = Path(folder)
     try:
         meta = json.loads((folder / "policy.json").read_text())
