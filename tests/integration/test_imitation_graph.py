@@ -83,7 +83,9 @@ def test_node_holds_on_a_nan_measurement_answers_duplicates_and_stays_up(domain_
         def status(k1):
             got = lambda: [s for s in mon.messages[topics.IMITATION_STATUS]  # noqa: E731
                            if s.cycle == k1]
-            assert mon.spin_until(lambda: bool(got()), 20.0), f"no status for {k1}"
+            cmd = lambda: [c for c in mon.messages[topics.COMMAND] if c.cycle == k1]  # noqa: E731
+            # the two topics arrive in either order: wait for both
+            assert mon.spin_until(lambda: bool(got()) and bool(cmd()), 20.0), f"nothing for {k1}"
             return got()[-1]
 
         def command(k1):
