@@ -15,9 +15,10 @@ import time
 import numpy as np
 
 SOLVERS = {
-    "sqp": dict(solver="sqp", qp_solver="qrqp"),
-    "sqp_osqp": dict(solver="sqp", qp_solver="osqp"),
-    "rti": dict(solver="rti", qp_solver="qrqp"),
+    "sqp": dict(solver="sqp", qp_solver="qrqp", hessian="gauss-newton"),
+    "sqp_exact_hessian": dict(solver="sqp", qp_solver="qrqp", hessian="exact"),
+    "sqp_osqp": dict(solver="sqp", qp_solver="osqp", hessian="gauss-newton"),
+    "rti": dict(solver="rti", qp_solver="qrqp", hessian="gauss-newton"),
     "ipopt": dict(solver="ipopt"),
 }
 
@@ -48,7 +49,11 @@ def run(profile: str, cycles: int, warmup: int, solvers: list[str], artifact: st
         for name, core in others.items():
             results[name] = core.solve(x, u_prev, t_ref, bias, speed)
         r_ref = results.get("ipopt") or ref.solve(x, u_prev, t_ref, bias, speed)
-        j_ipopt.append(r_ref.cost)
+        # the reference is the better of IPOPT from its own warm start and from the SQP's answer
+        # (the problem is non-convex; a gap must not come from IPOPT stopping in a worse point)
+        r_alt = ref.solve(x, u_prev, t_ref, bias, speed, w0=res.w) if res.ok else r_ref
+        costs = [r.cost for r in (r_ref, r_alt) if r.ok]
+        j_ipopt.append(min(costs) if costs else np.nan)
         for name in solvers:
             r = results[name]
             rec[name]["ms"].append(r.solve_time_ms)

@@ -30,9 +30,9 @@ class NmpcConfig:
     w_slack_quad: float = 100.0
     w_slack_lin: float = 10.0
     # fixed scales: zero stays zero (no pull toward training means)
-    torque_scale_nm: float = 20.0
+    torque_scale_nm: float = 10.0
     nox_scale_ppm: float = NOX_LIMIT_PPM
-    fq_scale_mg: float = FQ_MG.hi
+    fq_scale_mg: float = 12.0
     du_scale_fq_mg: float = FQ_MG.hi - FQ_MG.lo
     du_scale_soi_cad: float = SOI_CAD_ATDC.hi - SOI_CAD_ATDC.lo
     du_scale_vgt_pct: float = VGT_PCT.hi - VGT_PCT.lo
@@ -48,6 +48,7 @@ class NmpcConfig:
     # solver
     solver: str = "sqp"
     qp_solver: str = "qrqp"
+    hessian: str = "gauss-newton"    # gauss-newton | exact (Lagrangian, convexified): see BENCHMARKS.md
     max_sqp_iter: int = 5            # lockstep cap: results never depend on compute speed
     sqp_tol: float = 1e-6            # on the step's infinity norm (scaled inputs)
     # C code generation of the model functions: auto | jit | none. Off by default: for the MX
@@ -85,6 +86,8 @@ class NmpcConfig:
             problems.append(f"nox_max_ppm must be > 0, got {self.nox_max_ppm}")
         if self.solver not in SOLVERS:
             problems.append(f"solver must be one of {SOLVERS}, got '{self.solver}'")
+        if self.hessian not in ("exact", "gauss-newton"):
+            problems.append(f"hessian must be exact or gauss-newton, got '{self.hessian}'")
         if self.qp_solver not in QP_SOLVERS:
             problems.append(f"qp_solver must be one of {QP_SOLVERS}, got '{self.qp_solver}'")
         if not 1 <= self.max_sqp_iter <= 100:

@@ -81,6 +81,12 @@ class OcpProblem:
         self.sym = dict(w=w, p=p, r=r, g=gv, J=J)
         gn = ca.Function("nmpc_gn", [w, p], [r, ca.jacobian(r, w), gv, ca.jacobian(gv, w)])
         self.gn, self.compiled_how = compiled(gn, cfg.compile)
+        # exact Hessian of the Lagrangian: the NOx and fuel residuals stay large at the optimum
+        # ("zero stays zero"), where Gauss-Newton alone converges only linearly
+        lam = ca.MX.sym("lam", gv.shape[0])
+        H_L, _ = ca.hessian(J + ca.dot(lam, gv), w)
+        self.newton = ca.Function("nmpc_newton", [w, p, lam],
+                                  [H_L, ca.gradient(J, w), J, gv, ca.jacobian(gv, w)])
         self.predict = ca.Function("nmpc_predict", [w, p], [J, gv, ca.vertcat(*torque),
                                                             ca.vertcat(*nox)])
         self.mu = 10.0 * (cfg.w_slack_lin + 2.0 * cfg.w_slack_quad) + 1.0
@@ -114,6 +120,15 @@ class OcpProblem:
         return (float(J), float(max(0.0, g.max())), tq.full().ravel(), nx.full().ravel(), g)
 
 
+def convexify(H: np.ndarray, rel: float = 1e-4) -> np.ndarray:
+    """Symmetric H with negative eigenvalues mirrored and all lifted to a floor (a convex QP
+    whose step stays a descent direction of bounded length)."""
+    H = 0.5 * (H + H.T)
+    lam, V = np.linalg.eigh(H)
+    floor = rel * max(1.0, float(np.max(np.abs(lam))))
+    return (V * np.maximum(np.abs(lam), floor)) @ V.T
+
+
 def initial_guess(prob: OcpProblem, w_prev: np.ndarray | None, u_prev) -> np.ndarray:
     """The previous solution shifted by one cycle (last move repeated), or the previous command
     held over the horizon, or the middle of the box."""
@@ -132,6 +147,7 @@ class SqpSolver:
 
     def __init__(self, prob: OcpProblem, rti: bool = False):
         self.prob, self.rti = prob, rti
+        self.exact = prob.cfg.hessian == "exact"
         cfg = prob.cfg
         n, m = prob.n_w, cfg.horizon
         H = ca.DM.ones(n, n).sparsity()
@@ -152,6 +168,25 @@ class SqpSolver:
     def reset(self) -> None:
         self.w_prev = None
 
+    def _step(self, w, p, lam, exact: bool):
+        """QP step (dw, J(w), g(w), multipliers), or a failure reason."""
+        prob = self.prob
+        if exact:
+            H, grad, J0, g, Jg = (a.full() for a in prob.newton(w, p, lam))
+            H, grad, J0, g = convexify(H), grad.ravel(), float(J0.item()), g.ravel()
+        else:
+            r, Jr, g, Jg = (a.full() for a in prob.gn(w, p))
+            r, g = r.ravel(), g.ravel()
+            H = 2.0 * Jr.T @ Jr + 1e-8 * np.eye(prob.n_w)
+            grad = 2.0 * Jr.T @ r + prob.c_lin
+            J0 = float(r @ r) + prob.c_lin @ w
+        sol = self.qp(h=H, g=grad, a=Jg, lba=-np.inf, uba=-g, lbx=prob.lbw - w,
+                      ubx=prob.ubw - w)
+        dw = sol["x"].full().ravel()
+        if not self.qp.stats().get("success", True) or not np.all(np.isfinite(dw)):
+            return f"QP failed: {self.qp.stats().get('return_status', '?')}"
+        return dw, J0, g, np.maximum(sol["lam_a"].full().ravel(), 0.0)
+
     def solve(self, p: np.ndarray, w0: np.ndarray, max_iter: int, budget_s: float | None = None):
         prob = self.prob
         w = np.clip(w0, prob.lbw, prob.ubw)
@@ -159,30 +194,33 @@ class SqpSolver:
         iters, status = 0, "max_iter"
         n_iter = 1 if self.rti else max_iter
         self.last_eval = None
+        lam = np.zeros(prob.cfg.horizon)
         for it in range(n_iter):
-            r, Jr, g, Jg = (a.full() for a in prob.gn(w, p))
-            r, g = r.ravel(), g.ravel()
-            H = 2.0 * Jr.T @ Jr + 1e-8 * np.eye(prob.n_w)
-            grad = 2.0 * Jr.T @ r + prob.c_lin
-            sol = self.qp(h=H, g=grad, a=Jg, lba=-np.inf, uba=-g,
-                          lbx=prob.lbw - w, ubx=prob.ubw - w)
-            stats = self.qp.stats()
             iters = it + 1
-            dw = sol["x"].full().ravel()
-            if not stats.get("success", True) or not np.all(np.isfinite(dw)):
-                return w, iters, "failed", f"QP failed: {stats.get('return_status', '?')}"
-            # backtracking on an exact-penalty merit: full GN steps overshoot where the LSTM bends
-            phi0 = prob.merit_from(float(r @ r) + prob.c_lin @ w, g)
-            alpha, accepted = 1.0, None
-            for _ in range(self.max_backtrack):
-                w_try = np.clip(w + alpha * dw, prob.lbw, prob.ubw)
-                ev = prob.evaluate(w_try, p)
-                if self.rti or prob.merit_from(ev[0], ev[4]) <= phi0:
-                    accepted = (w_try, ev)
+            accepted, alpha, dw, failure = None, 0.0, None, ""
+            # the exact-Hessian step first; a Gauss-Newton step where its line search fails
+            for exact in ((True, False) if self.exact else (False,)):
+                step = self._step(w, p, lam, exact)
+                if isinstance(step, str):
+                    failure = step
+                    continue
+                dw, J0, g, lam_new = step
+                phi0 = prob.merit_from(J0, g)
+                alpha = 1.0
+                for _ in range(self.max_backtrack):
+                    w_try = np.clip(w + alpha * dw, prob.lbw, prob.ubw)
+                    ev = prob.evaluate(w_try, p)
+                    if self.rti or prob.merit_from(ev[0], ev[4]) <= phi0:
+                        accepted = (w_try, ev)
+                        break
+                    alpha *= 0.5
+                if accepted is not None:
+                    lam = lam_new
                     break
-                alpha *= 0.5
             if accepted is None:
-                status = "converged"     # no decrease along the QP step: w is stationary
+                if failure and dw is None:
+                    return w, iters, "failed", failure
+                status = "converged"     # no decrease along either step: w is stationary
                 break
             w, self.last_eval = accepted
             if np.max(np.abs(alpha * dw) / prob.w_scale) < prob.cfg.sqp_tol:
@@ -199,13 +237,14 @@ class SqpSolver:
 class IpoptSolver:
     """IPOPT on the same problem (exact Hessian): the converged reference."""
 
-    def __init__(self, prob: OcpProblem, tol: float = 1e-10):
+    def __init__(self, prob: OcpProblem, tol: float = 1e-9):
         s = prob.sym
         nlp = {"x": s["w"], "p": s["p"], "f": s["J"], "g": s["g"]}
         self.prob = prob
         self.solver = ca.nlpsol("nmpc_ipopt", "ipopt", nlp, {
             "ipopt.print_level": 0, "print_time": False, "ipopt.tol": tol,
-            "ipopt.acceptable_tol": tol * 100, "ipopt.max_iter": 3000, "error_on_fail": False,
+            "ipopt.acceptable_tol": 1e-7, "ipopt.acceptable_iter": 5, "ipopt.max_iter": 200,
+            "error_on_fail": False,
             "ipopt.mu_strategy": "adaptive", "ipopt.sb": "yes"})
         self.w_prev = None
         self.last_eval = None
