@@ -62,11 +62,11 @@ def test_sqp_converges_to_the_ipopt_cost(art, x0):
 
 def test_soft_nox_limit_is_exact_when_it_can_be_met(art, x0):
     # a tight NOx limit that the inputs can meet: the slack stays zero
-    core = NmpcCore(art, NmpcConfig(solver="ipopt", compile="none"))
+    core = NmpcCore(art, NmpcConfig(compile="none", max_sqp_iter=50, sqp_tol=1e-9))
     free = core.solve(x0, U0, [250.0] * 5)
     limit = float(np.max(free.predicted_nox_ppm)) * 0.97
-    tight = NmpcCore(art, NmpcConfig(solver="ipopt", compile="none", nox_max_ppm=limit,
-                                     w_slack_lin=1e3, w_slack_quad=1e3))
+    tight = NmpcCore(art, NmpcConfig(compile="none", nox_max_ppm=limit, max_sqp_iter=50,
+                                     sqp_tol=1e-9, w_slack_lin=1e3, w_slack_quad=1e3))
     r = tight.solve(x0, U0, [250.0] * 5)
     assert r.ok
     if r.slack < 1e-6:
