@@ -220,7 +220,7 @@ class SqpSolver:
             if accepted is None:
                 if failure and dw is None:
                     return w, iters, "failed", failure
-                status = "converged"     # no decrease along either step: w is stationary
+                status = "stalled"       # no decrease along either step
                 break
             w, self.last_eval = accepted
             if np.max(np.abs(alpha * dw) / prob.w_scale) < prob.cfg.sqp_tol:
@@ -299,8 +299,15 @@ class NmpcCore:
             self.reset_warm_start()
             return NmpcResult(np.full(3, math.nan), False, "failed", reason or "non-finite solution",
                               iters, solve_time_ms=1e3 * (time.perf_counter() - t0))
-        self.solver.w_prev = w
         # the SQP's last accepted line-search evaluation is at w already
-        J, _, tq, nx, _ = self.solver.last_eval or self.prob.evaluate(w, p)
+        ev = self.solver.last_eval or self.prob.evaluate(w, p)
+        if ev[1] > 0.0:
+            # the slack is an auxiliary variable: lift it to the NOx violation left at u, so
+            # that the reported cost and slack are those of the soft constraint
+            w = w.copy()
+            w[-1] += ev[1]
+            ev = self.prob.evaluate(w, p)
+        self.solver.w_prev = w
+        J, _, tq, nx, _ = ev
         return NmpcResult(w[:3].copy(), True, status, reason, iters, J, float(w[-1]), tq, nx,
                           1e3 * (time.perf_counter() - t0), w)
