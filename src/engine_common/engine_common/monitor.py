@@ -65,8 +65,11 @@ class Collector:
                 return True
         return False
 
-    def wait_done(self, timeout: float, poll=None) -> RunStatus | None:
-        self.spin_until(lambda: self.run_status is not None, timeout, poll)
+    def wait_done(self, timeout: float, poll=None, linger_s: float = 0.5) -> RunStatus | None:
+        """Spin until the run is done, then a little longer: the answers to the final
+        measurement (e.g. the estimator's last state) arrive after the plant's run status."""
+        if self.spin_until(lambda: self.run_status is not None, timeout, poll):
+            self.spin_until(lambda: False, linger_s, poll)
         return self.run_status
 
     def by_cycle(self, topic: str) -> dict[int, object]:

@@ -61,9 +61,11 @@ class StateEstimatorNode(GraphNode):
         out.torque_bias_nm, out.p_man_bias_pa, out.nox_bias_ppm = (float(v) for v in est.bias)
         self.join.answered(m.cycle, out)
         self.pub.publish(out)
-        if est.initialized or est.refused:
-            (self.get_logger().warn if est.refused else self.get_logger().info)(
-                f"cycle {m.cycle}: {est.reason}")
+        # rclpy fixes a call site's severity: one call site per level
+        if est.refused:
+            self.get_logger().warn(f"cycle {m.cycle}: {est.reason}")
+        elif est.initialized:
+            self.get_logger().info(f"cycle {m.cycle}: {est.reason}")
         self.pub_diag.publish(msgs.diagnostics(
             "state_estimator_node: LSTM", self.model_id, 1 if est.refused else 0,
             est.reason or "ok", {"cycle": m.cycle, "initializations": self.core.initializations,

@@ -76,15 +76,18 @@ class NmpcNode(GraphNode):
     def on_set_parameters(self, params) -> SetParametersResult:
         names = {f.name for f in fields(NmpcConfig)}
         changes = {q.name: q.value for q in params if q.name in names}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            cfg = self.cfg.replace(**changes)
-            core = self._core_cls(self.art, cfg)
-        except (ConfigError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.cfg, self.core = cfg, core
-        self.get_logger().info(f"NMPC settings changed: {changes}")
+        others = {q.name: q.value for q in params if q.name not in names and q.name in self.p}
+        if changes:
+            try:
+                cfg = self.cfg.replace(**changes)
+                core = self._core_cls(self.art, cfg)
+            except (ConfigError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.cfg, self.core = cfg, core
+            self.get_logger().info(f"NMPC settings changed: {changes}")
+        self.p.update(others)     # budget and safe command are read at every cycle
+        self.safe = np.array([self.p["safe_fq_mg"], self.p["safe_soi_cad_atdc"],
+                              self.p["safe_vgt_pct"]])
         return SetParametersResult(successful=True)
 
     def on_input(self, stream: str, msg) -> None:
@@ -139,8 +142,11 @@ class NmpcNode(GraphNode):
         key = (level, reason.split(" (")[0])
         if key != self.last_status:   # log on changes only
             self.last_status = key
-            log = self.get_logger().warn if held else self.get_logger().info
-            log(f"cycle {k1}: {reason or 'solving normally'}")
+            # rclpy fixes a call site's severity: one call site per level
+            if held:
+                self.get_logger().warn(f"cycle {k1}: {reason}")
+            else:
+                self.get_logger().info(f"cycle {k1}: solving normally")
         self.pub_diag.publish(msgs.diagnostics(
             "nmpc_node: LSTM-NMPC", self.art.identity, level, reason or "ok",
             {"cycle": k1, "solve_time_ms": f"{status.solve_time_ms:.3f}",
