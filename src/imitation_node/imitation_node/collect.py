@@ -3,8 +3,11 @@
 and export the policy's training table from the bags.
 
 The run is cut into segments of `--segment-seconds` engine time, one bag each, each from the
-plant's steady state: a segment whose bag is complete is kept on a re-run (resumable). Rows are
-split by engine time: the first 80 % (1600 of 2000 s) train, the rest validate, as in the paper.
+plant's steady state: a segment whose bag is complete and was recorded by the same teacher (LSTM
+hash, NMPC source hash, preview) is kept on a re-run (resumable; `collect.json` is written after
+every segment). A segment whose graph fails is re-run on another seed (`--retries`), and the
+failure is recorded. Rows are split by engine time: the first 80 % (1600 of 2000 s) train, the
+rest validate, as in the paper.
 """
 from __future__ import annotations
 
@@ -196,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preview", type=int, default=COLLECT_PREVIEW,
                     help="reference preview sent to the NMPC (default 0: the teacher sees what "
                     "the policy sees)")
+    ap.add_argument("--retries", type=int, default=2, help="a segment whose graph fails (a node "
+                    "died) is re-run this many times on another seed (seed + 1000 j)")
     ap.add_argument("--domain-id", type=int, default=None)
     ap.add_argument("--timeout", type=float, default=7200.0, help="per segment [s]")
     ap.add_argument("--no-progress", action="store_true")
@@ -208,28 +213,37 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     n_seg = int(np.ceil(a.seconds / a.segment_seconds - 1e-9))
     domain = a.domain_id if a.domain_id is not None else 150 + os.getpid() % 50
+    teacher = teacher_identity(a.artifact)
+    log = {"seconds": a.seconds, "segment_seconds": a.segment_seconds, "seed": a.seed,
+           "preview": a.preview, "teacher": teacher, "segments": []}
+    state = out / "collect.json"
+    old = json.loads(state.read_text()) if state.exists() else {}
+    done = {e["bag"]: e for e in old.get("segments", []) if "bag" in e}
     plan = []
     for i in range(n_seg):
         secs = min(a.segment_seconds, a.seconds - i * a.segment_seconds)
-        prof, dur = profile_for_seconds(secs, a.seed + i)
-        plan.append((out / f"seg_{i:02d}", prof, dur, a.seed + i))
-    log = {"seconds": a.seconds, "segment_seconds": a.segment_seconds, "seed": a.seed,
-           "preview": a.preview, "teacher": teacher_identity(a.artifact), "segments": []}
-    prev = out / "collect.json"
-    old = json.loads(prev.read_text()) if prev.exists() else {}
-    same_teacher = old.get("teacher") == log["teacher"] and old.get("preview") == a.preview
-    if old and not same_teacher and not a.export_only:
-        print(f"the NMPC or its model changed since {prev} ({old.get('teacher')} -> "
-              f"{log['teacher']}): recording every segment again", file=sys.stderr)
-    for bag, prof, dur, seed in plan:
-        entry = dict(bag=bag.name, seed=seed, cycles=prof.cycles, engine_seconds=round(dur, 2))
-        if (same_teacher or a.export_only) and bag_is_complete(bag, prof.cycles):
-            entry["kept"] = True
-            print(f"{bag.name}: complete ({prof.cycles} cycles), kept", file=sys.stderr)
-        elif a.export_only:
-            print(f"error: {bag} is missing or incomplete", file=sys.stderr)
-            return 1
-        else:
+        bag = out / f"seg_{i:02d}"
+        prev = done.get(bag.name, {})
+        # a segment the NMPC graph could not finish was re-run on another seed: keep that seed
+        seeds = [prev["seed"]] if prev.get("retried_from") is not None else []
+        seeds += [s for s in (a.seed + i + 1000 * j for j in range(a.retries + 1))
+                  if s not in seeds]
+        entry = None
+        for seed in seeds:
+            prof, dur = profile_for_seconds(secs, seed)
+            entry = dict(bag=bag.name, seed=seed, cycles=prof.cycles,
+                         engine_seconds=round(dur, 2), teacher=teacher, preview=a.preview)
+            if seed != a.seed + i:
+                entry["retried_from"] = a.seed + i
+            same = all(prev.get(k) == entry[k] for k in ("seed", "cycles", "teacher", "preview"))
+            if (same or a.export_only) and bag_is_complete(bag, prof.cycles):
+                entry.update(kept=True, **{k: prev[k] for k in ("wall_s", "ms_per_cycle")
+                                           if k in prev})
+                print(f"{bag.name}: complete ({prof.cycles} cycles), kept", file=sys.stderr)
+                break
+            if a.export_only:
+                print(f"error: {bag} is missing or incomplete", file=sys.stderr)
+                return 1
             print(f"{bag.name}: {prof.cycles} cycles = {dur:.1f} s engine time (seed {seed})",
                   file=sys.stderr)
             try:
@@ -237,11 +251,23 @@ def main(argv: list[str] | None = None) -> int:
                                       a.timeout, not a.no_progress, a.artifact, a.preview)
             except RuntimeError as exc:
                 print(f"error: {exc}", file=sys.stderr)
-                return 1
+                log.setdefault("failures", []).append(
+                    {"bag": bag.name, "seed": seed, "error": str(exc)[:300]})
+                entry = None
+                continue
             entry.update(wall_s=round(wall, 1), ms_per_cycle=round(1e3 * wall / prof.cycles, 2))
             print(f"{bag.name}: recorded in {wall:.0f} s ({entry['ms_per_cycle']} ms/cycle)",
                   file=sys.stderr)
+            break
+        rest = [e for e in old.get("segments", []) if e.get("bag", "") > bag.name]
+        if entry is None:
+            print(f"error: {bag.name}: the NMPC graph failed on every seed tried", file=sys.stderr)
+            state.write_text(json.dumps(dict(log, segments=log["segments"] + rest), indent=2))
+            return 1
         log["segments"].append(entry)
+        plan.append((bag, prof, dur, entry["seed"]))
+        # progress survives a crash: the next run keeps what is recorded
+        state.write_text(json.dumps(dict(log, segments=log["segments"] + rest), indent=2) + "\n")
     total = sum(d for _, _, d, _ in plan)
     table = export_table([b for b, *_ in plan], a.train_fraction * total)
     settings = dict(log, train_seconds=a.train_fraction * total, engine_seconds=total,
@@ -249,10 +275,7 @@ def main(argv: list[str] | None = None) -> int:
                     rows=int(len(table["x"])), validation_rows=int(table["validation"].sum()),
                     held_commands=int(table["held"].sum()))
     np.savez(out / TABLE, settings_json=json.dumps(settings), **table)
-    for e_new, e_old in zip(settings["segments"], old.get("segments", [])):
-        if e_new.get("kept") and e_old.get("bag") == e_new["bag"] and "wall_s" in e_old:
-            e_new.update(wall_s=e_old["wall_s"], ms_per_cycle=e_old["ms_per_cycle"])
-    prev.write_text(json.dumps(settings, indent=2) + "\n")
+    state.write_text(json.dumps(settings, indent=2) + "\n")
     print(f"wrote {out / TABLE}: {settings['rows']} rows ({total:.0f} s engine time), "
           f"{settings['validation_rows']} validation rows, {settings['held_commands']} held "
           f"NMPC commands")
