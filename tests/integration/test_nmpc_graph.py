@@ -158,3 +158,27 @@ def test_nmpc_faults_keep_the_node_up_and_say_why(domain_id):
         r = set_param(mon, "w_nox", 0.3)                  # a good weight takes effect live
         assert r.successful
         assert g.poll()["nmpc_node"] is None              # still up
+
+
+def test_nmpc_real_time_at_1800_rpm_has_no_deadline_miss(domain_id, tmp_path):
+    # 500 cycles of 66.7 ms in real time, torque steps as in the paper's profiles
+    prof = tmp_path / "steps_1800.csv"
+    rows = ["cycle,torque_ref_nm,speed_rpm"]
+    rows += [f"{k},{200.0 if (k // 100) % 2 == 0 else 280.0},1800" for k in range(501)]
+    prof.write_text("\n".join(rows) + "\n")
+    specs = [NodeSpec("engine_sim_node", "engine_sim_node", dict(
+                 expected_nodes=["reference_node", "state_estimator_node", "nmpc_node", "mon"],
+                 initial_fq_mg=START[0], initial_soi_cad_atdc=START[1], initial_vgt_pct=START[2],
+                 initial_speed_rpm=1800.0, command_source="nmpc", mode="realtime")),
+             NodeSpec("reference_node", "reference_node", dict(profile=str(prof), preview=4)),
+             NodeSpec("state_estimator_node", "state_estimator_node"),
+             NodeSpec("nmpc_node", "nmpc_node", dict(budget_ms=30.0))]
+    listen = {topics.MEASUREMENT: EngineMeasurement, topics.NMPC_STATUS: ControllerStatus}
+    with Collector(domain_id, "mon", listen) as mon, ProcessGraph(specs, domain_id) as g:
+        status = mon.wait_done(120.0, alive(g))
+        assert status is not None, g.output["engine_sim_node"][-5:]
+    assert status.mode == "realtime" and status.cycles == 501
+    missed = [m.cycle for m in mon.messages[topics.MEASUREMENT] if "deadline" in m.reason]
+    assert status.misses == 0, f"{status.misses} deadline misses at cycles {missed}"
+    held = [s for s in mon.messages[topics.NMPC_STATUS] if s.held]
+    assert not held, held[0].reason
