@@ -29,6 +29,8 @@ PARAMS = (
     Param("stall_warn_s", 5.0, "lockstep: warn, naming the awaited node, this often", (0.1, 600.0)),
     Param("startup_timeout_s", 30.0, "abort when the graph is not ready after this long",
           (0.5, 3600.0)),
+    Param("startup_settle_s", 0.5, "wait this long after the graph is ready before cycle 0",
+          (0.0, 10.0)),
     Param("expected_nodes", [], "nodes that must announce readiness before the run starts"),
     Param("command_source", "", "accept commands only with this source field (empty: any)"),
     Param("initial_fq_mg", 40.0, "initial steady state: main fuel quantity [mg]",
@@ -76,6 +78,7 @@ class EngineSimNode(GraphNode):
         self.watchdog = SilenceWatchdog(p["resend_period_s"], p["stall_warn_s"],
                                         p["lockstep_timeout_s"])
         self.t_start = time.monotonic()
+        self.t_ready: float | None = None
         self._publish_status(done=False, reason="waiting for the graph")
         self.startup_timer = self.create_timer(0.05, self.check_startup)
         self.get_logger().info(
@@ -96,9 +99,17 @@ class EngineSimNode(GraphNode):
     def check_startup(self) -> None:
         missing = self._startup_missing()
         if not missing:
+            # a node announces itself once it sees its publishers; the publishers' side of the
+            # match may lag a little: settle so that cycle 0's answers reach every listener
+            now = time.monotonic()
+            self.t_ready = self.t_ready or now
+            if now - self.t_ready < self.p["startup_settle_s"]:
+                return
             self.startup_timer.cancel()
             self.start_run()
-        elif time.monotonic() - self.t_start > self.p["startup_timeout_s"]:
+        else:
+            self.t_ready = None
+        if missing and time.monotonic() - self.t_start > self.p["startup_timeout_s"]:
             self.startup_timer.cancel()
             reason = "start-up timeout, graph not ready: missing " + ", ".join(missing)
             self.get_logger().error(reason)

@@ -82,6 +82,10 @@ def bag_is_complete(bag_dir: Path, cycles: int) -> bool:
     return len(meas) == cycles + 1 and max(meas) == cycles
 
 
+class _GraphEnded(Exception):
+    pass
+
+
 def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain: int,
                    timeout_s: float, progress: bool, artifact: str = "",
                    preview: int = COLLECT_PREVIEW) -> float:
@@ -99,6 +103,7 @@ def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain:
     with Collector(domain, "collect_progress", {topics.MEASUREMENT: EngineMeasurement},
                    needs=[]) as mon, ProcessGraph(specs, domain) as g:
         seen = [0]
+        ended_at = [None]
 
         def count():
             msgs = mon.messages[topics.MEASUREMENT]
@@ -110,7 +115,21 @@ def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain:
             if dead:
                 raise RuntimeError(f"node(s) died: {dead}: "
                                    + " | ".join(g.output[dead[0]][-5:]))
-        status = mon.wait_done(timeout_s, poll=count)
+            # every node gone but no run status heard (e.g. a missed latched sample): do not
+            # wait for the timeout; the bag check below decides whether the segment is whole
+            if all(c is not None for c in g.poll().values()):
+                ended_at[0] = ended_at[0] or time.monotonic()
+                if time.monotonic() - ended_at[0] > 5.0:
+                    raise _GraphEnded()
+        try:
+            status = mon.wait_done(timeout_s, poll=count)
+        except _GraphEnded:
+            status = None
+            if bag_is_complete(bag_dir, cycles):
+                bar.close()
+                return time.monotonic() - t0
+            raise RuntimeError(f"segment {bag_dir.name}: every node exited without a run "
+                               "status and the bag is incomplete")
         if status is None:
             raise RuntimeError(f"segment {bag_dir.name} did not finish in {timeout_s:.0f} s")
         codes = g.wait(60.0)
