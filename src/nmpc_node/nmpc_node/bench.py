@@ -15,10 +15,11 @@ import time
 import numpy as np
 
 SOLVERS = {
-    "sqp": dict(solver="sqp", qp_solver="qrqp", hessian="gauss-newton"),
-    "sqp_exact_hessian": dict(solver="sqp", qp_solver="qrqp", hessian="exact"),
+    "sqp": dict(solver="sqp", qp_solver="daqp", hessian="gauss-newton"),
+    "sqp_exact_hessian": dict(solver="sqp", qp_solver="daqp", hessian="exact"),
+    "sqp_qrqp": dict(solver="sqp", qp_solver="qrqp", hessian="gauss-newton"),
     "sqp_osqp": dict(solver="sqp", qp_solver="osqp", hessian="gauss-newton"),
-    "rti": dict(solver="rti", qp_solver="qrqp", hessian="gauss-newton"),
+    "rti": dict(solver="rti", qp_solver="daqp", hessian="gauss-newton"),
     "ipopt": dict(solver="ipopt"),
 }
 

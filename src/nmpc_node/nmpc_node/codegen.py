@@ -43,7 +43,7 @@ def compiled(f: ca.Function, mode: str = "auto", flags: str = "-O1") -> tuple[ca
             cg.add(f)
             cg.generate(tmp + os.sep)
             out = Path(tmp) / "f.so"
-            r = subprocess.run([cc, flags, "-shared", "-fPIC", "-o", str(out), str(src), "-lm"],
+            r = subprocess.run([cc, *flags.split(), "-shared", "-fPIC", "-o", str(out), str(src), "-lm"],
                                capture_output=True, text=True)
             if r.returncode != 0:
                 if mode == "jit":

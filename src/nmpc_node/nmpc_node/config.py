@@ -9,7 +9,9 @@ from dataclasses import asdict, dataclass, fields
 from engine_common.limits import FQ_MG, NOX_LIMIT_PPM, SOI_CAD_ATDC, VGT_PCT
 
 SOLVERS = ("sqp", "rti", "ipopt")
-QP_SOLVERS = ("qrqp", "osqp", "hpipm")
+# daqp: dual active set for small dense QPs (exact, ~0.07 ms here); qrqp returned 'success' with
+# violated rows on 14 % of random test QPs of this shape (bench/qp_check.py); osqp: ADMM
+QP_SOLVERS = ("daqp", "qrqp", "osqp")
 
 
 class ConfigError(ValueError):
@@ -45,12 +47,16 @@ class NmpcConfig:
     vgt_max_pct: float = VGT_PCT.hi
     offset_free: bool = True         # add the estimator's output bias to the predictions
     use_preview: bool = True         # use the reference preview over the horizon when sent
+    # the OCP's model: each ReLU of the network as softplus of this sharpness (0: the exact,
+    # kinked network). The kinks make the cost non-smooth: Newton-type solvers, IPOPT included,
+    # stall or run to their iteration limit there (see docs/nmpc.md)
+    relu_smoothing: float = 20.0
     # solver
     solver: str = "sqp"
-    qp_solver: str = "qrqp"
+    qp_solver: str = "daqp"
     hessian: str = "gauss-newton"    # gauss-newton | exact (Lagrangian, convexified): see BENCHMARKS.md
     max_sqp_iter: int = 5            # lockstep cap: results never depend on compute speed
-    sqp_tol: float = 1e-6            # on the step's infinity norm (scaled inputs)
+    sqp_tol: float = 1e-3            # on the step, per actuator range (0.07 mg, 0.013 CAD, 0.03 %)
     # C code generation of the model functions: auto | jit | none. Off by default: for the MX
     # problem the CasADi VM's dense kernels beat the generated C (see BENCHMARKS.md)
     compile: str = "none"
@@ -92,6 +98,9 @@ class NmpcConfig:
             problems.append(f"qp_solver must be one of {QP_SOLVERS}, got '{self.qp_solver}'")
         if not 1 <= self.max_sqp_iter <= 100:
             problems.append(f"max_sqp_iter must lie in 1..100, got {self.max_sqp_iter}")
+        if not 0 <= self.relu_smoothing <= 1e4 or 0 < self.relu_smoothing < 1:
+            problems.append(f"relu_smoothing must be 0 (off) or lie in 1..1e4, got "
+                            f"{self.relu_smoothing}")
         if self.sqp_tol <= 0:
             problems.append(f"sqp_tol must be > 0, got {self.sqp_tol}")
         if self.compile not in ("auto", "jit", "none"):

@@ -45,7 +45,7 @@ class OcpProblem:
         self.n_w = n_u * M + 1
         # MX keeps the LSTM's matrix products as dense kernels: its Jacobian costs a fraction of
         # the scalar (SX) expansion's, with no compile step
-        f = lstm_function(art, sym=ca.MX)
+        f = lstm_function(art, sym=ca.MX, relu_smoothing=cfg.relu_smoothing)
         w = ca.MX.sym("w", self.n_w)
         x0 = ca.MX.sym("x0", n_x)
         u_prev = ca.MX.sym("u_prev", n_u)
@@ -79,7 +79,13 @@ class OcpProblem:
         gv = ca.vertcat(*g)
         J = ca.sumsqr(r) + cfg.w_slack_lin * s
         self.sym = dict(w=w, p=p, r=r, g=gv, J=J)
-        gn = ca.Function("nmpc_gn", [w, p], [r, ca.jacobian(r, w), gv, ca.jacobian(gv, w)])
+        tq, nx = ca.vertcat(*torque), ca.vertcat(*nox)
+        # one call gives what an SQP iteration needs at a point: the merit (from r and g), the
+        # next QP's data (the Jacobians) and the predictions the status reports
+        # one Jacobian of [r; g]: two separate ones cost two sweeps through the LSTM
+        rg = ca.vertcat(r, gv)
+        gn = ca.Function("nmpc_gn", [w, p], [rg, ca.jacobian(rg, w), tq, nx])
+        self.n_r = r.shape[0]
         self.gn, self.compiled_how = compiled(gn, cfg.compile)
         # exact Hessian of the Lagrangian: the NOx and fuel residuals stay large at the optimum
         # ("zero stays zero"), where Gauss-Newton alone converges only linearly
@@ -87,9 +93,7 @@ class OcpProblem:
         H_L, _ = ca.hessian(J + ca.dot(lam, gv), w)
         self.newton = ca.Function("nmpc_newton", [w, p, lam],
                                   [H_L, ca.gradient(J, w), J, gv, ca.jacobian(gv, w)])
-        self.predict = ca.Function("nmpc_predict", [w, p], [J, gv, ca.vertcat(*torque),
-                                                            ca.vertcat(*nox)])
-        self.mu = 10.0 * (cfg.w_slack_lin + 2.0 * cfg.w_slack_quad) + 1.0
+        self.predict = ca.Function("nmpc_predict", [w, p], [J, gv, tq, nx])
         lo = np.array(cfg.u_lo * M + (0.0,))
         hi = np.array(cfg.u_hi * M + (math.inf,))
         self.lbw, self.ubw = lo, hi
@@ -109,15 +113,61 @@ class OcpProblem:
         up = np.zeros(3) if u_prev is None else np.asarray(u_prev, dtype=float)
         return np.concatenate([np.asarray(x0, float), up, t, b, [du_on, float(speed_rpm)]])
 
-    def merit_from(self, J: float, g: np.ndarray) -> float:
-        """l1 exact-penalty merit of the SQP line search."""
-        return J + self.mu * max(0.0, float(np.max(g)))
+    def lifted(self, w: np.ndarray, J: float, g: np.ndarray) -> tuple[np.ndarray, float]:
+        """(w with its slack raised to cover the NOx violation left at w, the cost there).
 
-    def evaluate(self, w, p):
-        """(true cost, worst violation, predicted torque, predicted NOx, g) at w."""
+        The slack is an auxiliary variable: for any moves u, the soft problem's best feasible
+        point has s >= the violation, so the lifted cost is the soft problem's own objective at
+        a feasible point. The SQP's line search uses it as its merit: exact for this problem and
+        free of a penalty parameter (a large l1 penalty refused every step that crossed the
+        linearised NOx limit, and the solver stalled on the previous command after load steps)."""
+        v = max(0.0, float(np.max(g)))
+        if v == 0.0:
+            return w, J
+        cfg = self.cfg
+        s = float(w[-1])
+        w = w.copy()
+        w[-1] = s + v
+        return w, J + cfg.w_slack_quad * ((s + v) ** 2 - s ** 2) + cfg.w_slack_lin * v
+
+    def evaluate(self, w, p) -> "Point":
+        """The point w (slack lifted) with its cost and predictions: no derivatives."""
         J, g, tq, nx = self.predict(w, p)
         g = g.full().ravel()
-        return (float(J), float(max(0.0, g.max())), tq.full().ravel(), nx.full().ravel(), g)
+        w, J = self.lifted(np.asarray(w, float), float(J), g)
+        return Point(w, J, tq.full().ravel(), nx.full().ravel())
+
+    def linearize(self, w, p) -> "Point":
+        """The point w with the Gauss-Newton data of the next QP (one fused call)."""
+        rg, J_rg, tq, nx = (a.full() for a in self.gn(w, p))
+        n = self.n_r
+        r, g, Jr, Jg = rg[:n, 0], rg[n:, 0], J_rg[:n], J_rg[n:]
+        w = np.asarray(w, float)
+        J = float(r @ r) + float(self.c_lin @ w)
+        w_l, J_l = self.lifted(w, J, g)
+        if w_l is not w:
+            # the lift moves only the slack: its residual and the constraints follow exactly
+            r = r.copy()
+            r[-1] = math.sqrt(self.cfg.w_slack_quad) * w_l[-1]
+            g = g - (w_l[-1] - w[-1])
+        return Point(w_l, J_l, tq.ravel(), nx.ravel(), r, Jr, g, Jg)
+
+
+@dataclass
+class Point:
+    """An evaluated decision vector (slack lifted: g <= 0) and, when linearised, its QP data."""
+    w: np.ndarray
+    J: float
+    torque: np.ndarray
+    nox: np.ndarray
+    r: np.ndarray | None = None
+    Jr: np.ndarray | None = None
+    g: np.ndarray | None = None
+    Jg: np.ndarray | None = None
+
+    @property
+    def slack(self) -> float:
+        return float(self.w[-1])
 
 
 def convexify(H: np.ndarray, rel: float = 1e-4) -> np.ndarray:
@@ -142,8 +192,20 @@ def initial_guess(prob: OcpProblem, w_prev: np.ndarray | None, u_prev) -> np.nda
 
 
 class SqpSolver:
-    """Gauss-Newton SQP, warm-started from the shifted previous solution; a QP per iteration
-    through CasADi's conic interface. rti=True: one SQP step per cycle (real-time iteration)."""
+    """SQP with a Gauss-Newton (or exact, convexified) Hessian, warm-started from the shifted
+    previous solution; a QP per iteration through CasADi's conic interface.
+
+    Globalised by a box trust region on the scaled moves (free in the QP: it only tightens the
+    bounds), judged on the soft problem's own cost (slack lifted, see `OcpProblem.lifted`): a
+    step is taken when the cost falls, and the radius follows the ratio of actual to predicted
+    decrease and is carried to the next cycle. After a load step the Gauss-Newton model
+    overshoots (NOx is strongly nonlinear in SOI); the radius learns that within one rejected
+    step, where a line search would re-learn it every iteration at the price of extra
+    evaluations. rti=True: one SQP step per cycle (real-time iteration), always taken."""
+
+    RADIUS_MAX = 1.0          # a whole actuator range: the box is then the only limit
+    RADIUS_MIN = 1e-6
+    RADIUS_START = 0.1
 
     def __init__(self, prob: OcpProblem, rti: bool = False):
         self.prob, self.rti = prob, rti
@@ -152,86 +214,102 @@ class SqpSolver:
         n, m = prob.n_w, cfg.horizon
         H = ca.DM.ones(n, n).sparsity()
         A = ca.DM.ones(m, n).sparsity()
-        opts = {}
+        opts = {"error_on_fail": False}
         if cfg.qp_solver == "qrqp":
-            opts = {"print_iter": False, "print_header": False, "error_on_fail": False}
+            opts.update(print_iter=False, print_header=False)
         elif cfg.qp_solver == "osqp":
-            opts = {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9,
-                             "polish": True}, "error_on_fail": False}
-        elif cfg.qp_solver == "hpipm":
-            opts = {"error_on_fail": False, "hpipm": {"iter_max": 50}}
+            opts["osqp"] = {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True}
         self.qp = ca.conic("nmpc_qp", cfg.qp_solver, {"h": H, "a": A}, opts)
         self.w_prev: np.ndarray | None = None
-        self.last_eval = None
-        self.max_backtrack = 6
+        self.last_eval: Point | None = None
+        # trust-region radius in units of each actuator's range (the slack is not limited)
+        self.radius = self.RADIUS_MAX
+        self.tr_scale = prob.w_scale.copy()
+        self.tr_scale[-1] = math.inf
 
     def reset(self) -> None:
         self.w_prev = None
+        self.radius = self.RADIUS_MAX
 
-    def _step(self, w, p, lam, exact: bool):
-        """QP step (dw, J(w), g(w), multipliers), or a failure reason."""
+    def _model(self, pt: Point, p, lam, exact: bool):
+        """(H, gradient) of the QP at pt."""
         prob = self.prob
         if exact:
-            H, grad, J0, g, Jg = (a.full() for a in prob.newton(w, p, lam))
-            H, grad, J0, g = convexify(H), grad.ravel(), float(J0.item()), g.ravel()
-        else:
-            r, Jr, g, Jg = (a.full() for a in prob.gn(w, p))
-            r, g = r.ravel(), g.ravel()
-            H = 2.0 * Jr.T @ Jr + 1e-8 * np.eye(prob.n_w)
-            grad = 2.0 * Jr.T @ r + prob.c_lin
-            J0 = float(r @ r) + prob.c_lin @ w
-        sol = self.qp(h=H, g=grad, a=Jg, lba=-np.inf, uba=-g, lbx=prob.lbw - w,
-                      ubx=prob.ubw - w)
+            H, grad, _, _, _ = (a.full() for a in prob.newton(pt.w, p, lam))
+            return convexify(H), grad.ravel()
+        H = 2.0 * pt.Jr.T @ pt.Jr + 1e-8 * np.eye(prob.n_w)
+        return H, 2.0 * pt.Jr.T @ pt.r + prob.c_lin
+
+    def _qp(self, pt: Point, H, grad, radius: float):
+        """QP step from the linearised point inside the box and the trust region:
+        (dw, multipliers) or a failure reason."""
+        prob = self.prob
+        tr = radius * self.tr_scale
+        sol = self.qp(h=H, g=grad, a=pt.Jg, lba=-np.inf, uba=-pt.g,
+                      lbx=np.maximum(prob.lbw - pt.w, -tr), ubx=np.minimum(prob.ubw - pt.w, tr))
         dw = sol["x"].full().ravel()
         if not self.qp.stats().get("success", True) or not np.all(np.isfinite(dw)):
             return f"QP failed: {self.qp.stats().get('return_status', '?')}"
-        return dw, J0, g, np.maximum(sol["lam_a"].full().ravel(), 0.0)
+        # a QP solver's 'success' is checked, not trusted (qrqp's was wrong on such QPs)
+        viol = float(np.max(pt.g + pt.Jg @ dw))
+        if viol > 1e-6:
+            return f"QP failed: its step violates the linearised NOx limit by {viol:.2g}"
+        return dw, np.maximum(sol["lam_a"].full().ravel(), 0.0)
 
     def solve(self, p: np.ndarray, w0: np.ndarray, max_iter: int, budget_s: float | None = None):
-        prob = self.prob
-        w = np.clip(w0, prob.lbw, prob.ubw)
+        prob, tol = self.prob, self.prob.cfg.sqp_tol
         t0 = time.perf_counter()
-        iters, status = 0, "max_iter"
-        n_iter = 1 if self.rti else max_iter
-        self.last_eval = None
+        pt = prob.linearize(np.clip(w0, prob.lbw, prob.ubw), p)
+        self.last_eval = pt
+        status = "max_iter"
         lam = np.zeros(prob.cfg.horizon)
-        for it in range(n_iter):
+        # a new cycle may need longer steps than the last one ended with: never start below a
+        # tenth of each range (a radius shrunk in one transient would stall the next cycles)
+        radius = min(self.RADIUS_MAX, max(self.RADIUS_START, 4.0 * self.radius))
+        H = grad = None
+        iters = 0
+        for it in range(1 if self.rti else max_iter):
             iters = it + 1
-            accepted, alpha, dw, failure = None, 0.0, None, ""
-            # the exact-Hessian step first; a Gauss-Newton step where its line search fails
-            for exact in ((True, False) if self.exact else (False,)):
-                step = self._step(w, p, lam, exact)
+            if H is None:
+                H, grad = self._model(pt, p, lam, self.exact)
+            step = self._qp(pt, H, grad, radius)
+            if isinstance(step, str):
+                if self.exact:        # an exact-Hessian QP that fails: Gauss-Newton's instead
+                    H, grad = self._model(pt, p, lam, False)
+                    step = self._qp(pt, H, grad, radius)
                 if isinstance(step, str):
-                    failure = step
-                    continue
-                dw, J0, g, lam_new = step
-                phi0 = prob.merit_from(J0, g)
-                alpha = 1.0
-                for _ in range(self.max_backtrack):
-                    w_try = np.clip(w + alpha * dw, prob.lbw, prob.ubw)
-                    ev = prob.evaluate(w_try, p)
-                    if self.rti or prob.merit_from(ev[0], ev[4]) <= phi0:
-                        accepted = (w_try, ev)
-                        break
-                    alpha *= 0.5
-                if accepted is not None:
-                    lam = lam_new
-                    break
-            if accepted is None:
-                if failure and dw is None:
-                    return w, iters, "failed", failure
-                status = "stalled"       # no decrease along either step
+                    return pt.w, iters, "failed", step
+            dw, lam_new = step
+            size = float(np.max(np.abs(dw[:-1]) / prob.w_scale[:-1]))
+            # a short step is convergence only where the trust region did not cut it short
+            free = size < 0.5 * radius
+            if size < tol and free:
+                status = "converged"          # a KKT point of the model: nothing left to take
                 break
-            w, self.last_eval = accepted
-            if np.max(np.abs(alpha * dw) / prob.w_scale) < prob.cfg.sqp_tol:
-                status = "converged"
+            trial = prob.linearize(np.clip(pt.w + dw, prob.lbw, prob.ubw), p)
+            predicted = -float(grad @ dw + 0.5 * dw @ H @ dw)
+            actual = pt.J - trial.J
+            rho = actual / predicted if predicted > 0 else (1.0 if actual > 0 else -1.0)
+            if rho < 0.25:
+                radius = max(self.RADIUS_MIN, 0.25 * size)
+            elif rho > 0.75 and size > 0.9 * radius:
+                radius = min(self.RADIUS_MAX, 2.0 * radius)
+            if self.rti or actual > 0:
+                pt = self.last_eval = trial
+                lam, H = lam_new, None
+                if size < tol and free:
+                    status = "converged"
+                    break
+            elif radius <= self.RADIUS_MIN:
+                status = "stalled"            # no decrease even in the smallest region
                 break
             if budget_s is not None and time.perf_counter() - t0 > budget_s:
                 status = "budget"
                 break
+        self.radius = radius
         if self.rti:
             status = "rti"
-        return w, iters, status, ""
+        return pt.w, iters, status, ""
 
 
 class IpoptSolver:
@@ -299,15 +377,10 @@ class NmpcCore:
             self.reset_warm_start()
             return NmpcResult(np.full(3, math.nan), False, "failed", reason or "non-finite solution",
                               iters, solve_time_ms=1e3 * (time.perf_counter() - t0))
-        # the SQP's last accepted line-search evaluation is at w already
-        ev = self.solver.last_eval or self.prob.evaluate(w, p)
-        if ev[1] > 0.0:
-            # the slack is an auxiliary variable: lift it to the NOx violation left at u, so
-            # that the reported cost and slack are those of the soft constraint
-            w = w.copy()
-            w[-1] += ev[1]
+        # the SQP's last accepted point is at w already (slack lifted)
+        ev = self.solver.last_eval
+        if ev is None or ev.w is not w:
             ev = self.prob.evaluate(w, p)
-        self.solver.w_prev = w
-        J, _, tq, nx, _ = ev
-        return NmpcResult(w[:3].copy(), True, status, reason, iters, J, float(w[-1]), tq, nx,
-                          1e3 * (time.perf_counter() - t0), w)
+        self.solver.w_prev = ev.w
+        return NmpcResult(ev.w[:3].copy(), True, status, reason, iters, ev.J, ev.slack, ev.torque,
+                          ev.nox, 1e3 * (time.perf_counter() - t0), ev.w)
