@@ -81,3 +81,27 @@ def test_sqp_and_ipopt_agree_along_a_closed_loop(art):
 
     NmpcLoop(art, cfg, prof).run(on_cycle=check)
     assert np.percentile(gaps, 95) < 0.01
+
+
+def test_a_qp_answer_that_violates_its_rows_is_a_failure_not_a_command(art, monkeypatch):
+    """qrqp once said 'success' with its NOx rows violated: answers are checked, not trusted."""
+    import casadi as ca
+    core = NmpcCore(art, NmpcConfig())
+    u = np.array([35.0, 5.0, 85.0])
+    x0 = NumpyLstm(art).steady_state(np.r_[u, 1500.0] if art.arch.speed_input else u)[0]
+    real = core.solver.qp
+
+    class Lying:
+        def __call__(self, **kw):
+            sol = real(**kw)
+            x = sol["x"].full().ravel()
+            x[-1] = kw["lbx"][-1]        # the slack dropped to zero, whatever the rows need
+            return {"x": ca.DM(x), "lam_a": sol["lam_a"]}
+
+        def stats(self):
+            return {"success": True, "return_status": "success"}
+
+    monkeypatch.setattr(core.solver, "qp", Lying())
+    # a NOx bias of +500 ppm puts every prediction above the limit: the rows need the slack
+    res = core.solve(x0, u, [250.0], np.array([0.0, 0.0, 500.0]), 1500.0)
+    assert not res.ok and "violates the linearised NOx limit" in res.reason
