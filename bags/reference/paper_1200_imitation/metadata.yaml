@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 11718209028
+    nanoseconds: 9637184977
   starting_time:
-    nanoseconds_since_epoch: 1797148630074074254
+    nanoseconds_since_epoch: 1797154376927355110
   message_count: 7390
   topics_with_message_count:
     - topic_metadata:
@@ -183,9 +183,9 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1200_imitation_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797148630074074254
+        nanoseconds_since_epoch: 1797154376927355110
       duration:
-        nanoseconds: 11718209028
+        nanoseconds: 9637184977
       message_count: 7390
   custom_data: ~
   ros_distro: jazzy

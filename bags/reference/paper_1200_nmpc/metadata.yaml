@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 27633694104
+    nanoseconds: 13176369172
   starting_time:
-    nanoseconds_since_epoch: 1797147653627727199
-  message_count: 7389
+    nanoseconds_since_epoch: 1797154361760389126
+  message_count: 7390
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -93,8 +93,23 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 4
+      message_count: 5
     - topic_metadata:
         name: /reference
         type: engine_interfaces/msg/TorqueReference
@@ -168,9 +183,9 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1200_nmpc_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797147653627727199
+        nanoseconds_since_epoch: 1797154361760389126
       duration:
-        nanoseconds: 27633694104
-      message_count: 7389
+        nanoseconds: 13176369172
+      message_count: 7390
   custom_data: ~
   ros_distro: jazzy

@@ -2,11 +2,55 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 12155407566
+    nanoseconds: 9696044300
   starting_time:
-    nanoseconds_since_epoch: 1797148615744517203
-  message_count: 7389
+    nanoseconds_since_epoch: 1797154337964169657
+  message_count: 7390
   topics_with_message_count:
+    - topic_metadata:
+        name: /lockstep/ready
+        type: engine_interfaces/msg/NodeReady
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
+      message_count: 5
+    - topic_metadata:
+        name: /reference
+        type: engine_interfaces/msg/TorqueReference
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_386150a2b7ada12a6df0312b66b1fc9c0fe371bc24ae32318737eb4fa6fa0c1e
+      message_count: 1476
     - topic_metadata:
         name: /clock
         type: rosgraph_msgs/msg/Clock
@@ -74,50 +118,6 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_e19f34c2b878280f518d357321d03c552abfd2fd9c23a6ba58249ec324b27aa4
       message_count: 3
     - topic_metadata:
-        name: /lockstep/ready
-        type: engine_interfaces/msg/NodeReady
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 4
-    - topic_metadata:
-        name: /reference
-        type: engine_interfaces/msg/TorqueReference
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_386150a2b7ada12a6df0312b66b1fc9c0fe371bc24ae32318737eb4fa6fa0c1e
-      message_count: 1476
-    - topic_metadata:
         name: /engine/command
         type: engine_interfaces/msg/ActuatorCommand
         serialization_format: cdr
@@ -168,9 +168,9 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_imitation_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797148615744517203
+        nanoseconds_since_epoch: 1797154337964169657
       duration:
-        nanoseconds: 12155407566
-      message_count: 7389
+        nanoseconds: 9696044300
+      message_count: 7390
   custom_data: ~
   ros_distro: jazzy

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 29781737398
+    nanoseconds: 16517593782
   starting_time:
-    nanoseconds_since_epoch: 1797147620778090856
+    nanoseconds_since_epoch: 1797154319248128600
   message_count: 7391
   topics_with_message_count:
     - topic_metadata:
@@ -183,9 +183,9 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_nmpc_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797147620778090856
+        nanoseconds_since_epoch: 1797154319248128600
       duration:
-        nanoseconds: 29781737398
+        nanoseconds: 16517593782
       message_count: 7391
   custom_data: ~
   ros_distro: jazzy
