@@ -79,10 +79,25 @@ def test_bias_shifts_the_predictions(art, x0):
     core = NmpcCore(art, NmpcConfig(solver="ipopt", compile="none"))
     a = core.solve(x0, U0, [250.0] * 5, bias=(0.0, 0.0, 0.0))
     b = core.solve(x0, U0, [250.0] * 5, bias=(0.0, 0.0, 0.0), w0=a.w)
-    c = NmpcCore(art, NmpcConfig(solver="ipopt", compile="none", offset_free=False)).solve(
-        x0, U0, [250.0] * 5, bias=(30.0, 0.0, 50.0))
+    plain = NmpcCore(art, NmpcConfig(solver="ipopt", compile="none", offset_free=False))
+    c = plain.solve(x0, U0, [250.0] * 5, bias=(30.0, 0.0, 50.0))
+    d = plain.solve(x0, U0, [250.0] * 5, bias=(0.0, 0.0, 0.0), w0=c.w)
     assert np.allclose(a.predicted_torque_nm, b.predicted_torque_nm)
-    assert np.allclose(c.predicted_torque_nm, a.predicted_torque_nm, atol=1e-4)
+    # without offset-free tracking the bias is ignored
+    assert np.allclose(c.predicted_torque_nm, d.predicted_torque_nm, atol=1e-4)
+
+
+@pytest.mark.parametrize("beta", [0.0, 5.0])
+def test_offset_free_prediction_is_the_exact_network_plus_the_bias(art, x0, beta):
+    """Holding the last command, the OCP's first prediction is the trained network's plus the
+    estimator's bias, whether or not the OCP's copy of the network has smoothed ReLUs."""
+    core = NmpcCore(art, NmpcConfig(relu_smoothing=beta))
+    bias = np.array([5.0, 0.0, 20.0])
+    p = core.prob.params(x0, U0, [250.0], bias, 1500.0)
+    pt = core.prob.evaluate(np.r_[U0, 0.0], p)
+    y = NumpyLstm(art).step(x0, U0)[1]
+    assert pt.torque[0] == pytest.approx(y[0] + 5.0, abs=1e-9)
+    assert pt.nox[0] == pytest.approx(y[2] + 20.0, abs=1e-9)
 
 
 def test_non_finite_state_fails_cleanly_and_resets_the_warm_start(art, x0):

@@ -128,6 +128,8 @@ class NmpcNode(GraphNode):
             u = result.u
             self.last_good = u
             level = ControllerStatus.OK
+            if result.reason:          # a usable answer with a caveat (e.g. a later QP failed)
+                level, reason = ControllerStatus.WARN, result.reason
         cmd = msgs.command(k1, *u, "nmpc", t)
         status = msgs.controller_status(
             k1, "nmpc", level, reason, t, held=held, calibration=self.art.identity,

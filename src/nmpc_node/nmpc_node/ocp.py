@@ -24,7 +24,7 @@ from .lstm.casadi_model import lstm_function
 class NmpcResult:
     u: np.ndarray                  # command for the next cycle (fq, soi, vgt)
     ok: bool
-    status: str                    # converged | max_iter | budget | failed
+    status: str                    # converged | max_iter | budget | stalled | qp_failed | rti | failed
     reason: str = ""
     iterations: int = 0
     cost: float = math.nan
@@ -46,6 +46,17 @@ class OcpProblem:
         # MX keeps the LSTM's matrix products as dense kernels: its Jacobian costs a fraction of
         # the scalar (SX) expansion's, with no compile step
         f = lstm_function(art, sym=ca.MX, relu_smoothing=cfg.relu_smoothing)
+        # the estimator's bias is measured minus the exact network's prediction; the OCP predicts
+        # with the smoothed one, so the gap between the two (one step from x0 with the last
+        # command) joins the bias: at steady state the OCP's prediction is then the exact
+        # network's plus the bias, and offset-free tracking holds for the smoothed model too
+        self.smoothing_gap = None
+        if cfg.relu_smoothing > 0 and cfg.offset_free:
+            f_exact = lstm_function(art, sym=ca.MX)
+            xs = ca.MX.sym("x", art.arch.n_x)
+            us = ca.MX.sym("u", art.arch.n_u)
+            self.smoothing_gap = ca.Function("nmpc_smoothing_gap", [xs, us],
+                                             [f_exact(xs, us)[1] - f(xs, us)[1]])
         w = ca.MX.sym("w", self.n_w)
         x0 = ca.MX.sym("x0", n_x)
         u_prev = ca.MX.sym("u_prev", n_u)
@@ -81,8 +92,8 @@ class OcpProblem:
         self.sym = dict(w=w, p=p, r=r, g=gv, J=J)
         tq, nx = ca.vertcat(*torque), ca.vertcat(*nox)
         # one call gives what an SQP iteration needs at a point: the merit (from r and g), the
-        # next QP's data (the Jacobians) and the predictions the status reports
-        # one Jacobian of [r; g]: two separate ones cost two sweeps through the LSTM
+        # next QP's data (one Jacobian of [r; g]: two separate ones cost two sweeps through the
+        # LSTM) and the predictions the status reports
         rg = ca.vertcat(r, gv)
         gn = ca.Function("nmpc_gn", [w, p], [rg, ca.jacobian(rg, w), tq, nx])
         self.n_r = r.shape[0]
@@ -109,26 +120,31 @@ class OcpProblem:
         if len(t_ref) < P and len(t_ref):
             t[len(t_ref):] = t_ref[-1]          # hold the last known demand
         b = np.asarray(bias, dtype=float) if self.cfg.offset_free else np.zeros(3)
+        if self.smoothing_gap is not None and u_prev is not None:
+            u_in = np.r_[np.asarray(u_prev, float), [float(speed_rpm)]] \
+                if self.art.arch.speed_input else np.asarray(u_prev, float)
+            b = b + self.smoothing_gap(np.asarray(x0, float), u_in).full().ravel()
         du_on = 0.0 if u_prev is None else 1.0
         up = np.zeros(3) if u_prev is None else np.asarray(u_prev, dtype=float)
         return np.concatenate([np.asarray(x0, float), up, t, b, [du_on, float(speed_rpm)]])
 
     def lifted(self, w: np.ndarray, J: float, g: np.ndarray) -> tuple[np.ndarray, float]:
-        """(w with its slack raised to cover the NOx violation left at w, the cost there).
+        """(w with its slack set to the NOx violation left at w, the cost there).
 
-        The slack is an auxiliary variable: for any moves u, the soft problem's best feasible
-        point has s >= the violation, so the lifted cost is the soft problem's own objective at
-        a feasible point. The SQP's line search uses it as its merit: exact for this problem and
-        free of a penalty parameter (a large l1 penalty refused every step that crossed the
-        linearised NOx limit, and the solver stalled on the previous command after load steps)."""
-        v = max(0.0, float(np.max(g)))
-        if v == 0.0:
+        The slack is an auxiliary variable: for any moves u, the soft problem's best s is the
+        violation max(0, max_i N_i / N_max - 1), so the cost with s set there is the soft
+        problem's own objective as a function of u. The SQP judges its steps on it: exact for
+        this problem and free of a penalty parameter (a line search on an l1 merit with a large
+        penalty refused every step that crossed the linearised NOx limit, and the solver stalled
+        on the previous command after load steps)."""
+        s = float(w[-1])
+        s_new = max(0.0, s + float(np.max(g)))
+        if s_new == s:
             return w, J
         cfg = self.cfg
-        s = float(w[-1])
         w = w.copy()
-        w[-1] = s + v
-        return w, J + cfg.w_slack_quad * ((s + v) ** 2 - s ** 2) + cfg.w_slack_lin * v
+        w[-1] = s_new
+        return w, J + cfg.w_slack_quad * (s_new ** 2 - s ** 2) + cfg.w_slack_lin * (s_new - s)
 
     def evaluate(self, w, p) -> "Point":
         """The point w (slack lifted) with its cost and predictions: no derivatives."""
@@ -155,7 +171,8 @@ class OcpProblem:
 
 @dataclass
 class Point:
-    """An evaluated decision vector (slack lifted: g <= 0) and, when linearised, its QP data."""
+    """An evaluated decision vector (slack at the violation: g <= 0) and, when linearised,
+    its QP data (r, Jr, g, Jg; None after `evaluate`)."""
     w: np.ndarray
     J: float
     torque: np.ndarray
@@ -278,7 +295,10 @@ class SqpSolver:
                     H, grad = self._model(pt, p, lam, False)
                     step = self._qp(pt, H, grad, radius)
                 if isinstance(step, str):
-                    return pt.w, iters, "failed", step
+                    if it == 0:
+                        return pt.w, iters, "failed", step
+                    # the point reached is feasible and better than the warm start: keep it
+                    return pt.w, iters, "qp_failed", f"stopped at iteration {iters}: {step}"
             dw, lam_new = step
             size = float(np.max(np.abs(dw[:-1]) / prob.w_scale[:-1]))
             # a short step is convergence only where the trust region did not cut it short
@@ -289,7 +309,10 @@ class SqpSolver:
             trial = prob.linearize(np.clip(pt.w + dw, prob.lbw, prob.ubw), p)
             predicted = -float(grad @ dw + 0.5 * dw @ H @ dw)
             actual = pt.J - trial.J
-            rho = actual / predicted if predicted > 0 else (1.0 if actual > 0 else -1.0)
+            if not math.isfinite(actual):
+                actual, rho = -math.inf, -1.0     # a non-finite trial: reject, shrink
+            else:
+                rho = actual / predicted if predicted > 0 else (1.0 if actual > 0 else -1.0)
             if rho < 0.25:
                 radius = max(self.RADIUS_MIN, 0.25 * size)
             elif rho > 0.75 and size > 0.9 * radius:
@@ -297,9 +320,6 @@ class SqpSolver:
             if self.rti or actual > 0:
                 pt = self.last_eval = trial
                 lam, H = lam_new, None
-                if size < tol and free:
-                    status = "converged"
-                    break
             elif radius <= self.RADIUS_MIN:
                 status = "stalled"            # no decrease even in the smallest region
                 break
