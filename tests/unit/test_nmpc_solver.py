@@ -105,3 +105,23 @@ def test_a_qp_answer_that_violates_its_rows_is_a_failure_not_a_command(art, monk
     # a NOx bias of +500 ppm puts every prediction above the limit: the rows need the slack
     res = core.solve(x0, u, [250.0], np.array([0.0, 0.0, 500.0]), 1500.0)
     assert not res.ok and "violates the linearised NOx limit" in res.reason
+
+
+def test_a_qp_failure_after_progress_keeps_the_point_reached(art, monkeypatch):
+    core = NmpcCore(art, NmpcConfig())
+    u = np.array([35.0, 5.0, 85.0])
+    x0 = NumpyLstm(art).steady_state(np.r_[u, 1500.0] if art.arch.speed_input else u)[0]
+    real, calls = core.solver._qp, []
+
+    def second_fails(*a):
+        calls.append(1)
+        return real(*a) if len(calls) == 1 else "QP failed: injected"
+
+    monkeypatch.setattr(core.solver, "_qp", second_fails)
+    res = core.solve(x0, u, [300.0], np.zeros(3), 1500.0)    # a load step: the first QP moves
+    assert res.ok and res.status == "qp_failed" and "injected" in res.reason
+    assert res.u[0] > u[0] + 1.0                              # more fuel for the step
+    monkeypatch.setattr(core.solver, "_qp", lambda *a: "QP failed: injected")
+    core.reset_warm_start()
+    first = core.solve(x0, u, [300.0], np.zeros(3), 1500.0)
+    assert not first.ok and "injected" in first.reason
