@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 13176369172
+    nanoseconds: 14685673459
   starting_time:
-    nanoseconds_since_epoch: 1797154361760389126
+    nanoseconds_since_epoch: 1797156327347596605
   message_count: 7390
   topics_with_message_count:
     - topic_metadata:
@@ -78,21 +78,6 @@ rosbag2_bagfile_information:
         type: engine_interfaces/msg/NodeReady
         serialization_format: cdr
         offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
           - history: unknown
             depth: 0
             reliability: reliable
@@ -183,9 +168,9 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1200_nmpc_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797154361760389126
+        nanoseconds_since_epoch: 1797156327347596605
       duration:
-        nanoseconds: 13176369172
+        nanoseconds: 14685673459
       message_count: 7390
   custom_data: ~
   ros_distro: jazzy

@@ -2,55 +2,11 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 9696044300
+    nanoseconds: 9252590789
   starting_time:
-    nanoseconds_since_epoch: 1797154337964169657
+    nanoseconds_since_epoch: 1797156304506728502
   message_count: 7390
   topics_with_message_count:
-    - topic_metadata:
-        name: /lockstep/ready
-        type: engine_interfaces/msg/NodeReady
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 5
-    - topic_metadata:
-        name: /reference
-        type: engine_interfaces/msg/TorqueReference
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_386150a2b7ada12a6df0312b66b1fc9c0fe371bc24ae32318737eb4fa6fa0c1e
-      message_count: 1476
     - topic_metadata:
         name: /clock
         type: rosgraph_msgs/msg/Clock
@@ -73,6 +29,28 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
       message_count: 1477
+    - topic_metadata:
+        name: /engine/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_ee488183d5d4861b72685d57f4f7417fd25407e9c16aab194618a05dc13e1826
+      message_count: 1476
     - topic_metadata:
         name: /engine/measurement
         type: engine_interfaces/msg/EngineMeasurement
@@ -118,28 +96,6 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_e19f34c2b878280f518d357321d03c552abfd2fd9c23a6ba58249ec324b27aa4
       message_count: 3
     - topic_metadata:
-        name: /engine/command
-        type: engine_interfaces/msg/ActuatorCommand
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_ee488183d5d4861b72685d57f4f7417fd25407e9c16aab194618a05dc13e1826
-      message_count: 1476
-    - topic_metadata:
         name: /imitation/status
         type: engine_interfaces/msg/ControllerStatus
         serialization_format: cdr
@@ -161,6 +117,50 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f16b2a3063867b38363e0e3fd193f91bdca1968b0f3664c6c051c219ac987c94
       message_count: 1476
+    - topic_metadata:
+        name: /lockstep/ready
+        type: engine_interfaces/msg/NodeReady
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
+      message_count: 5
+    - topic_metadata:
+        name: /reference
+        type: engine_interfaces/msg/TorqueReference
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_386150a2b7ada12a6df0312b66b1fc9c0fe371bc24ae32318737eb4fa6fa0c1e
+      message_count: 1476
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -168,9 +168,9 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_imitation_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797154337964169657
+        nanoseconds_since_epoch: 1797156304506728502
       duration:
-        nanoseconds: 9696044300
+        nanoseconds: 9252590789
       message_count: 7390
   custom_data: ~
   ros_distro: jazzy

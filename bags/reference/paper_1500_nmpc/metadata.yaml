@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 16517593782
+    nanoseconds: 13555225904
   starting_time:
-    nanoseconds_since_epoch: 1797154319248128600
-  message_count: 7391
+    nanoseconds_since_epoch: 1797156288913856223
+  message_count: 7390
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -93,23 +93,8 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 6
+      message_count: 5
     - topic_metadata:
         name: /reference
         type: engine_interfaces/msg/TorqueReference
@@ -183,9 +168,9 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_nmpc_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797154319248128600
+        nanoseconds_since_epoch: 1797156288913856223
       duration:
-        nanoseconds: 16517593782
-      message_count: 7391
+        nanoseconds: 13555225904
+      message_count: 7390
   custom_data: ~
   ros_distro: jazzy
