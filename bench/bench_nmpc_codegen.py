@@ -1,6 +1,8 @@
 """The NMPC's per-iteration function (residuals, NOx rows, their Jacobian, predictions) in each
 form, side by side in one run: CasADi MX in the VM (the default), MX compiled to C, the SX
-expansion in the VM and compiled. Best of 5 runs of N calls each.
+expansion in the VM and compiled; and the once-per-cycle parameter set-up (`OcpProblem.params`,
+which evaluates the smoothing gap of the bias: exact minus smoothed network, one step). Best of 5
+runs of N calls each.
 
 `python bench/bench_nmpc_codegen.py [--calls 300] [--flags "-O3 -march=native"] [--json]`"""
 from __future__ import annotations
@@ -53,6 +55,13 @@ def main():
         forms[f"{name}, compiled ({a.flags}, {time.perf_counter() - t0:.1f} s incl. cache)"
               if how == "compiled" else f"{name}, {how}"] = fc
     res = {name: per_call_ms(f, args, a.calls) for name, f in forms.items()}
+    gap = prob.smoothing_gap
+    res["params() per cycle, with the smoothing gap"] = per_call_ms(
+        prob.params, (x0, u, [250.0], np.zeros(3), 1500.0), a.calls)
+    prob.smoothing_gap = None
+    res["params() per cycle, without it"] = per_call_ms(
+        prob.params, (x0, u, [250.0], np.zeros(3), 1500.0), a.calls)
+    prob.smoothing_gap = gap
     if a.json:
         print(json.dumps({"ms_per_call": res}, indent=2))
         return
