@@ -10,9 +10,9 @@ import casadi as ca
 import numpy as np
 
 from nmpc_node.codegen import compiled
-from nmpc_node.lstm import NumpyLstm, load_artifact
-from nmpc_node.lstm.casadi_model import lstm_function
-from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+from engine_lstm import NumpyLstm, load_artifact
+from engine_lstm.casadi_model import lstm_function
+from engine_lstm.artifact import DEFAULT_ARTIFACT
 
 
 def per_call_us(f, n: int) -> float:

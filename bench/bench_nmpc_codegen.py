@@ -15,9 +15,9 @@ import numpy as np
 
 from nmpc_node.codegen import compiled
 from nmpc_node.config import NmpcConfig
-from nmpc_node.lstm import load_artifact
-from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
-from nmpc_node.lstm.numpy_model import NumpyLstm
+from engine_lstm import load_artifact
+from engine_lstm.artifact import DEFAULT_ARTIFACT
+from engine_lstm.numpy_model import NumpyLstm
 from nmpc_node.ocp import OcpProblem
 
 

@@ -12,9 +12,9 @@ import json
 import casadi as ca
 import numpy as np
 
-from nmpc_node.lstm import NumpyLstm, load_artifact
-from nmpc_node.lstm.casadi_model import lstm_function
-from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+from engine_lstm import NumpyLstm, load_artifact
+from engine_lstm.casadi_model import lstm_function
+from engine_lstm.artifact import DEFAULT_ARTIFACT
 
 
 def predictions(f, X, U, starts, P):

@@ -14,8 +14,8 @@ from engine_sim_node.esm import EngineModel
 from engine_sim_node.reference import load
 from nmpc_node.closed_loop import NmpcLoop
 from nmpc_node.config import NmpcConfig
-from nmpc_node.lstm import load_artifact
-from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+from engine_lstm import load_artifact
+from engine_lstm.artifact import DEFAULT_ARTIFACT
 
 
 def ecu_run(prof):

@@ -63,8 +63,10 @@ if [ "$(cat "$STAMPS/interfaces" 2>/dev/null)" != "$msg_hash" ]; then
 fi
 
 # 3. the project's Python packages, editable so that a checkout edit takes effect at once
-pkgs=(src/engine_common src/engine_sim_node src/nmpc_node src/benchmark_ecu_node src/imitation_node)
-pkg_hash=$(hash_of "${pkgs[@]/%//setup.py}")
+#    (every ament_python package under src/; a new package needs no change here)
+pkgs=()
+for f in src/*/setup.py; do pkgs+=("$(dirname "$f")"); done
+pkg_hash=$(hash_of "${pkgs[@]/%//setup.py}" "${pkgs[@]/%//setup.cfg}")
 if [ "$(cat "$STAMPS/packages" 2>/dev/null)" != "$pkg_hash" ]; then
   say "installing the project's packages (editable)"
   args=()

@@ -2,8 +2,8 @@
 import numpy as np
 import torch
 
-from nmpc_node.lstm.artifact import Architecture, Artifact
-from nmpc_node.lstm.torch_model import TwoLevelLstm
+from engine_lstm.artifact import Architecture, Artifact
+from engine_lstm.torch_model import TwoLevelLstm
 
 
 def random_artifact(seed=0, arch=Architecture(), gain=2.0):

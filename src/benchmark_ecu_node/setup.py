@@ -21,5 +21,11 @@ setup(
         "console_scripts": [
             "benchmark_ecu_node = benchmark_ecu_node.ecu_node:main",
         ],
+        "engine-mpc.controllers": [
+            "ecu = benchmark_ecu_node.spec:ECU",
+        ],
+        "engine-mpc.commands": [
+            "calibrate-ecu = benchmark_ecu_node.calibrate:main",
+        ],
     },
 )

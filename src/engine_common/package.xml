@@ -3,16 +3,18 @@
 <package format="3">
   <name>engine_common</name>
   <version>0.1.0</version>
-  <description>Topic names, QoS, units, limits, message helpers, the lockstep protocol and the engine-mpc CLI shared by every package.</description>
+  <description>The ground layer every node shares: topic names, QoS, units, limits, message helpers, the lockstep protocol, node and controller scaffolding, the closed-loop graph builder, metrics, the bag reader/writer and recorder, and the graph tools (launch, topic, node, param, bag).</description>
   <maintainer email="maintainers@engine-mpc.dev">engine-mpc maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>engine_interfaces</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-mcap</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -10,16 +10,22 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools"],
+    install_requires=["setuptools", "numpy", "PyYAML", "mcap"],
     zip_safe=True,
     maintainer="engine-mpc maintainers",
     maintainer_email="maintainers@engine-mpc.dev",
-    description="Shared topic names, QoS, message helpers, lockstep protocol and the engine-mpc CLI.",
+    description="The ground layer: topic names, QoS, units, limits, message helpers, the lockstep protocol, node scaffolding, metrics, bags and the graph tools.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "engine-mpc = engine_common.cli:main",
             "bag_recorder = engine_common.recorder:main",
+        ],
+        "engine-mpc.commands": [
+            "launch = engine_common.launch:main",
+            "topic = engine_common.introspect:topic_main",
+            "node = engine_common.introspect:node_main",
+            "param = engine_common.introspect:param_main",
+            "bag = engine_common.bag.cli:main",
         ],
     },
 )

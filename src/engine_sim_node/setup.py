@@ -23,5 +23,13 @@ setup(
             "reference_node = engine_sim_node.reference_node:main",
             "fixed_command_node = engine_sim_node.fixed_command_node:main",
         ],
+        "engine-mpc.controllers": [
+            "fixed = engine_sim_node.spec:FIXED",
+        ],
+        "engine-mpc.commands": [
+            "esm-map = engine_sim_node.esm_map:main",
+            "datagen = engine_sim_node.datagen:main",
+            "demo = engine_sim_node.demo:main",
+        ],
     },
 )

@@ -9,6 +9,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>engine_interfaces</exec_depend>
   <exec_depend>engine_common</exec_depend>
+  <exec_depend>engine_lstm</exec_depend>
   <exec_depend>engine_sim_node</exec_depend>
   <exec_depend>nmpc_node</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -21,5 +21,16 @@ setup(
         "console_scripts": [
             "imitation_node = imitation_node.imitation_node:main",
         ],
+        "engine-mpc.controllers": [
+            "imitation = imitation_node.spec:IMITATION",
+        ],
+        "engine-mpc.bench": [
+            "imitation = imitation_node.bench:main",
+        ],
+        "engine-mpc.commands": [
+            "collect-imitation = imitation_node.collect:main",
+            "train-imitation = imitation_node.train:main",
+            "eval-imitation = imitation_node.evaluate:main",
+        ],
     },
 )

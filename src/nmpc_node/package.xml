@@ -3,12 +3,13 @@
 <package format="3">
   <name>nmpc_node</name>
   <version>0.1.0</version>
-  <description>LSTM engine model (training, numpy and CasADi forms), LSTM state estimator and LSTM-NMPC.</description>
+  <description>The LSTM state estimator and the LSTM-NMPC (on the engine_lstm model).</description>
   <maintainer email="maintainers@engine-mpc.dev">engine-mpc maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>engine_interfaces</exec_depend>
   <exec_depend>engine_common</exec_depend>
+  <exec_depend>engine_lstm</exec_depend>
   <exec_depend>engine_sim_node</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <test_depend>python3-pytest</test_depend>

@@ -6,7 +6,6 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={package_name: ["models/*/*.json", "models/*/*.npz"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -15,12 +14,18 @@ setup(
     zip_safe=False,
     maintainer="engine-mpc maintainers",
     maintainer_email="maintainers@engine-mpc.dev",
-    description="LSTM engine model, LSTM state estimator and LSTM-NMPC.",
+    description="The LSTM state estimator and the LSTM-NMPC.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "state_estimator_node = nmpc_node.estimator_node:main",
             "nmpc_node = nmpc_node.nmpc_node:main",
+        ],
+        "engine-mpc.controllers": [
+            "nmpc = nmpc_node.spec:NMPC",
+        ],
+        "engine-mpc.bench": [
+            "nmpc = nmpc_node.bench:main",
         ],
     },
 )

@@ -10,7 +10,7 @@ import pytest
 from engine_common import topics
 from engine_common.bag import BagReader
 from engine_common.procgraph import NodeSpec, ProcessGraph, isolated_env
-from engine_sim_node.demo import demo_graph
+from engine_common.loopgraph import closed_loop_graph
 
 BIN = Path(sys.executable).parent
 CYCLES = 100
@@ -40,8 +40,9 @@ def play(domain, bag, *args, timeout=60):
 def recorded(tmp_path_factory):
     bag = tmp_path_factory.mktemp("bags") / "run"
     domain = 100 + int(time.time()) % 40
-    specs = demo_graph("paper_1500", CYCLES, (46.0, 2.0, 85.0), 1500.0, monitor="bag_recorder")
-    specs.append(NodeSpec("bag_recorder", "bag_recorder", dict(output=str(bag), topics=RECORDED)))
+    specs = closed_loop_graph("fixed", "paper_1500", (1500.0, 46.0, 2.0, 85.0), cycles=CYCLES,
+                              bag=str(bag), record=RECORDED, node_params={"fixed_command_node": dict(
+                                  fq_mg=46.0, soi_cad_atdc=2.0, vgt_pct=85.0)}).nodes
     with ProcessGraph(specs, domain) as graph:
         codes = graph.wait(90.0)
         out = dict(graph.output)

@@ -36,7 +36,7 @@ def test_ecu_closed_loop_completes_with_every_command_in_bounds(domain_id, profi
     assert {s.calibration for s in res.statuses.values()} == {maps.hash}
     assert all(0.0 < s.solve_time_ms < 5.0 and s.controller == "ecu" for s in res.statuses.values())
     s = res.summary()
-    assert s["load_error_pct"] < 5.0 and s["average_nox_ppm"] < 600.0
+    assert s["load_error_pct"] < 5.0 and s["avg_nox_ppm"] < 600.0
 
 
 def test_ecu_node_refuses_a_broken_map_file(domain_id, tmp_path):

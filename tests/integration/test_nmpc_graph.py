@@ -10,12 +10,13 @@ from rcl_interfaces.srv import SetParameters
 
 from engine_common import msgs, qos, topics
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
+from engine_common.loopgraph import closed_loop_graph
 from engine_common.metrics import load_error_pct, nrmse_pct
 from engine_common.monitor import Collector
 from engine_common.procgraph import NodeSpec, ProcessGraph
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                    LstmState, TorqueReference)
-from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+from engine_lstm.artifact import DEFAULT_ARTIFACT
 
 pytestmark = pytest.mark.skipif(not (DEFAULT_ARTIFACT / "model.json").exists(),
                                 reason="no committed LSTM artifact")
@@ -60,11 +61,7 @@ def test_estimator_predictions_track_the_plant(domain_id):
 
 
 def test_nmpc_closed_loop_on_paper_1500(domain_id):
-    specs = [plant(["reference_node", "state_estimator_node", "nmpc_node", "mon"],
-                   command_source="nmpc"),
-             NodeSpec("reference_node", "reference_node", dict(profile="paper_1500", preview=4)),
-             NodeSpec("state_estimator_node", "state_estimator_node"),
-             NodeSpec("nmpc_node", "nmpc_node")]
+    specs = closed_loop_graph("nmpc", "paper_1500", (1500.0, *START), monitors=["mon"]).nodes
     listen = {topics.MEASUREMENT: EngineMeasurement, topics.REFERENCE: TorqueReference,
               topics.COMMAND: ActuatorCommand, topics.NMPC_STATUS: ControllerStatus}
     with Collector(domain_id, "mon", listen) as mon, ProcessGraph(specs, domain_id) as g:
@@ -123,7 +120,7 @@ def set_param(mon: Collector, name: str, value: float, timeout=20.0):
 
 
 def test_nmpc_faults_keep_the_node_up_and_say_why(domain_id):
-    from nmpc_node.lstm import NumpyLstm, load_artifact
+    from engine_lstm import NumpyLstm, load_artifact
     x0, _ = NumpyLstm(load_artifact(DEFAULT_ARTIFACT)).steady_state(np.array(START))
     listen = {topics.NMPC_STATUS: ControllerStatus, topics.COMMAND: ActuatorCommand}
     with Collector(domain_id, "mon", listen, needs=[]) as mon, ProcessGraph(
@@ -161,13 +158,9 @@ def test_nmpc_faults_keep_the_node_up_and_say_why(domain_id):
 
 
 def _real_time_run(domain_id, prof):
-    specs = [NodeSpec("engine_sim_node", "engine_sim_node", dict(
-                 expected_nodes=["reference_node", "state_estimator_node", "nmpc_node", "mon"],
-                 initial_fq_mg=START[0], initial_soi_cad_atdc=START[1], initial_vgt_pct=START[2],
-                 initial_speed_rpm=1800.0, command_source="nmpc", mode="realtime")),
-             NodeSpec("reference_node", "reference_node", dict(profile=str(prof), preview=4)),
-             NodeSpec("state_estimator_node", "state_estimator_node"),
-             NodeSpec("nmpc_node", "nmpc_node", dict(budget_ms=30.0))]
+    specs = closed_loop_graph("nmpc", str(prof), (1800.0, *START), monitors=["mon"],
+                              plant=dict(mode="realtime"),
+                              node_params={"nmpc_node": dict(budget_ms=30.0)}).nodes
     listen = {topics.MEASUREMENT: EngineMeasurement, topics.NMPC_STATUS: ControllerStatus}
     with Collector(domain_id, "mon", listen) as mon, ProcessGraph(specs, domain_id) as g:
         status = mon.wait_done(120.0, alive(g))

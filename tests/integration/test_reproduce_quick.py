@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from engine_common.procgraph import isolated_env
-from engine_common.reproduce import REPO
+from engine_mpc.reproduce import REPO
 
 BIN = Path(sys.executable).parent
 

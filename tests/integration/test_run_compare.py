@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from engine_common.procgraph import isolated_env
-from engine_common.runner import CONTROLLERS, unavailable
+from engine_mpc.runner import main_job_controllers, unavailable
+
+CONTROLLERS = main_job_controllers()
 
 BIN = Path(sys.executable).parent
 CYCLES = 120

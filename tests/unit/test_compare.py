@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
-from engine_common import compare, metrics, topics
+from engine_common import metrics, topics
+from engine_mpc import compare
 from engine_common.bag import BagWriter
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                    TorqueReference)

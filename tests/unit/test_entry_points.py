@@ -5,7 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from engine_common.cli import COMMANDS
+from engine_mpc.cli import commands
+
+COMMANDS = commands()
 
 BIN = Path(sys.executable).parent
 

@@ -5,7 +5,7 @@ import numpy as np
 
 from helpers import random_artifact
 from nmpc_node.estimator import LstmEstimator
-from nmpc_node.lstm.numpy_model import NumpyLstm
+from engine_lstm.numpy_model import NumpyLstm
 
 U0 = (46.0, 2.0, 85.0)
 

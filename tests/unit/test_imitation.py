@@ -81,7 +81,7 @@ def _corrupt(folder, how):
             arrays["fc_out_b"][0] += 1.0
         np.savez(npz_path, **arrays)
         if how != "hash":   # keep the hash right, so the deeper check is what refuses
-            from nmpc_node.lstm.artifact import file_sha256
+            from engine_lstm.artifact import file_sha256
             meta = json.loads(meta_path.read_text())
             meta["weights_sha256"] = file_sha256(npz_path)
             meta_path.write_text(json.dumps(meta))

@@ -25,7 +25,7 @@ def test_plant_demo_graph():
     assert list(nodes) == ["engine_sim_node", "reference_node", "fixed_command_node", "bag_recorder"]
     plant = nodes["engine_sim_node"]
     assert plant.shutdown_on_exit and plant.package == "engine_sim_node"
-    assert plant.spec.params["expected_nodes"] == ["reference_node", "fixed_command_node", "bag_recorder"]
+    assert plant.spec.params["expected_roles"] == ["reference", "controller", "recorder"]
     assert plant.spec.params["initial_fq_mg"] == 46.0
     assert plant.spec.params_files == [str((ROOT / "ros_ws/config/engine_sim_node.yaml").resolve())] \
         or Path(plant.spec.params_files[0]).resolve() == (ROOT / "ros_ws/config/engine_sim_node.yaml").resolve()
@@ -36,7 +36,7 @@ def test_plant_demo_graph():
     without = load(DEMO, {"record": "false"})
     assert [n.spec.name for n in without.nodes] == ["engine_sim_node", "reference_node",
                                                     "fixed_command_node"]
-    assert without.nodes[0].spec.params["expected_nodes"] == ["reference_node", "fixed_command_node"]
+    assert without.nodes[0].spec.params["expected_roles"] == ["reference", "controller"]
 
 
 def test_substitutions_conditions_remaps(tmp_path, monkeypatch):

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from nmpc_node.lstm.artifact import Architecture, ArtifactError, load_artifact
-from nmpc_node.lstm.casadi_model import lstm_function
-from nmpc_node.lstm.numpy_model import NumpyLstm
-from nmpc_node.lstm.torch_model import state_to_x, x_to_state
+from engine_lstm.artifact import Architecture, ArtifactError, load_artifact
+from engine_lstm.casadi_model import lstm_function
+from engine_lstm.numpy_model import NumpyLstm
+from engine_lstm.torch_model import state_to_x, x_to_state
 
 from helpers import random_artifact, random_inputs
 

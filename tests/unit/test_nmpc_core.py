@@ -7,7 +7,7 @@ import pytest
 
 from helpers import random_artifact
 from nmpc_node.config import ConfigError, NmpcConfig
-from nmpc_node.lstm.numpy_model import NumpyLstm
+from engine_lstm.numpy_model import NumpyLstm
 from nmpc_node.ocp import NmpcCore
 
 U0 = np.array([46.0, 2.0, 85.0])

@@ -6,10 +6,10 @@ import pytest
 from engine_sim_node.reference import Profile
 from nmpc_node.closed_loop import NmpcLoop
 from nmpc_node.config import ConfigError, NmpcConfig
-from nmpc_node.lstm.artifact import load_artifact
-from nmpc_node.lstm.casadi_model import lstm_function
-from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
-from nmpc_node.lstm.numpy_model import NumpyLstm
+from engine_lstm.artifact import load_artifact
+from engine_lstm.casadi_model import lstm_function
+from engine_lstm.artifact import DEFAULT_ARTIFACT
+from engine_lstm.numpy_model import NumpyLstm
 from nmpc_node.ocp import NmpcCore
 
 

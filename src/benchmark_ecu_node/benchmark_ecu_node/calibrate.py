@@ -488,8 +488,8 @@ def write_pngs(doc: dict, folder: Path) -> list[Path]:
 
 
 def _repo_docs() -> Path | None:
-    root = Path(__file__).resolve().parents[3]
-    return root / "docs" / "ecu" if (root / "docs").is_dir() else None
+    """docs/ecu of the workspace it runs in (the repository root), if it has docs/."""
+    return Path("docs") / "ecu" if Path("docs").is_dir() else None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -504,13 +504,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--coarse", action="store_true",
                     help="coarse grid (3 speeds x 8 FQ nodes, a subset of the full grid) for tests")
     ap.add_argument("--png-dir", metavar="DIR", default=None,
-                    help="folder of the map PNGs (default: docs/ecu for the full grid, none for "
-                         "--coarse)")
+                    help="folder of the map PNGs (default: ./docs/ecu for the full grid when "
+                         "./docs exists, none for --coarse)")
     ap.add_argument("--no-png", action="store_true", help="write no PNGs")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
+    """calibrate the benchmark ECU's feed-forward maps on the ESM"""
     args = build_parser().parse_args(argv)
     s = COARSE if args.coarse else FULL
     out = Path(args.out) if args.out else (Path("ecu_maps_coarse.yaml") if args.coarse

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
+from engine_common.limits import clamp_command
 
 from .maps import EcuMaps
 
@@ -55,7 +55,4 @@ class BenchmarkEcu:
         if corr.intake_temperature and t_man_k is not None and t_man_k == t_man_k:
             soi += corr.soi_per_k * (t_man_k - self._tref(speed_rpm, fq))
         # the tables lie inside the actuator box; a correction may push SOI/FQ out of it
-        fq = min(max(fq, FQ_MG.lo), FQ_MG.hi)
-        soi = min(max(soi, SOI_CAD_ATDC.lo), SOI_CAD_ATDC.hi)
-        vgt = min(max(vgt, VGT_PCT.lo), VGT_PCT.hi)
-        return fq, soi, vgt
+        return clamp_command((fq, soi, vgt))[0]

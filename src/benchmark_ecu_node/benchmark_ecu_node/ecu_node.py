@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import time
 
-from engine_common import msgs, qos, topics
-from engine_common.graph import GraphNode, Param, ReadyAnnouncer, declare_params, run_node
-from engine_common.lockstep import LockstepJoin
-from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
-                                   TorqueReference)
+from engine_common import topics
+from engine_common.controller import Control, LockstepController, Stream
+from engine_common.graph import Param, declare_params, run_node
+from engine_interfaces.msg import EngineMeasurement, TorqueReference
 
 from .ecu import P_AMB_REF_PA, SOI_PER_K, BenchmarkEcu, Corrections
 from .maps import MapError, load_maps
@@ -32,9 +31,11 @@ PARAMS = (
 )
 
 
-class BenchmarkEcuNode(GraphNode):
+class BenchmarkEcuNode(LockstepController):
     def __init__(self):
-        super().__init__("benchmark_ecu_node")
+        super().__init__("benchmark_ecu_node", "ecu", {
+            "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
+            "reference": Stream(topics.REFERENCE, TorqueReference, 0)}, what="feed-forward maps")
         p = declare_params(self, PARAMS)
         try:
             maps = load_maps(p["maps_file"] or None)
@@ -48,45 +49,23 @@ class BenchmarkEcuNode(GraphNode):
         self.core = BenchmarkEcu(maps, corr)
         self.p_amb = p["ambient_pressure_pa"]
         self.source = p["source"]
-        self.join = LockstepJoin({"measurement": 1, "reference": 0})
-        self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
-        self.pub_status = self.create_publisher(ControllerStatus, topics.ECU_STATUS, qos.LOCKSTEP)
-        self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
-                                              qos.DIAGNOSTICS)
-        self.create_subscription(EngineMeasurement, topics.MEASUREMENT,
-                                 lambda m: self.on_input("measurement", m), qos.LOCKSTEP)
-        self.create_subscription(TorqueReference, topics.REFERENCE,
-                                 lambda m: self.on_input("reference", m), qos.LOCKSTEP)
-        self.announcer = ReadyAnnouncer(self, "controller", [topics.MEASUREMENT, topics.REFERENCE])
-        self.exit_when_run_done()
+        self.calibration = self.core.calibration
+        self.start_lockstep()
         on = [n for n, f in (("intake temperature", corr.intake_temperature),
                              ("ambient pressure", corr.ambient_pressure)) if f]
         # printed, not only logged: every result names the calibration it was measured against
         print(f"benchmark ECU: calibration {maps.hash} ({maps.path}); corrections: "
               f"{', '.join(on) or 'off'}", flush=True)
 
-    def on_input(self, stream: str, msg) -> None:
-        res = self.join.offer(stream, msg.cycle, msg)
-        if res.action == "repeat":
-            self.pub.publish(res.output)
-        elif res.action == "compute":
-            meas, ref = res.inputs["measurement"], res.inputs["reference"]
-            t0 = time.perf_counter()
-            fq, soi, vgt = self.core.command(ref.speed_rpm, ref.torque_ref_nm, meas.t_man_k,
-                                             self.p_amb)
-            solve_ms = (time.perf_counter() - t0) * 1e3
-            t = msgs.seconds(meas.header.stamp)
-            cmd = msgs.command(res.cycle, fq, soi, vgt, self.source, t)
-            self.join.answered(res.cycle, cmd)
-            self.pub.publish(cmd)
-            self.pub_status.publish(msgs.controller_status(
-                res.cycle, "ecu", ControllerStatus.OK, "", t, solve_time_ms=solve_ms,
-                calibration=self.core.calibration))
-            self.pub_diag.publish(msgs.diagnostics(
-                "benchmark_ecu_node: feed-forward maps", "ecu", 0, "ok",
-                {"cycle": res.cycle, "calibration": self.core.calibration,
-                 "solve_time_ms": f"{solve_ms:.4f}", "fq_mg": f"{fq:.3f}",
-                 "soi_cad_atdc": f"{soi:.3f}", "vgt_pct": f"{vgt:.3f}"}, t))
+    def compute(self, cycle: int, inputs: dict) -> Control:
+        meas, ref = inputs["measurement"], inputs["reference"]
+        t0 = time.perf_counter()
+        fq, soi, vgt = self.core.command(ref.speed_rpm, ref.torque_ref_nm, meas.t_man_k,
+                                         self.p_amb)
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        return Control((fq, soi, vgt), status=dict(solve_time_ms=solve_ms),
+                       diagnostics={"solve_time_ms": f"{solve_ms:.4f}", "fq_mg": f"{fq:.3f}",
+                                    "soi_cad_atdc": f"{soi:.3f}", "vgt_pct": f"{vgt:.3f}"})
 
 
 def main(args=None) -> int:

@@ -30,7 +30,7 @@ def steady_timer(node: Node, period_s: float, callback):
 class ReadyAnnouncer:
     """Announces this node on the latched /lockstep/ready topic once it sees the publishers it needs.
 
-    `needs` are topic names whose publishers must be discovered first (DESIGN start-up, item 1).
+    `needs` are topic names whose publishers must be discovered first (docs/design.md, "Lockstep protocol", start-up).
     """
 
     def __init__(self, node: Node, role: str, needs: Iterable[str], period_s: float = 0.1):

@@ -90,6 +90,7 @@ def _qos_for(node, topic: str, depth: int = 100):
 
 # -- topic -------------------------------------------------------------------------------
 def topic_main(argv: list[str] | None = None) -> int:
+    """list, inspect, echo and time topics"""
     ap = argparse.ArgumentParser(prog="engine-mpc topic", description="Topics of the graph "
                                  "(as `ros2 topic`)")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
@@ -271,6 +272,7 @@ def _nodes(node, include_hidden: bool) -> list[str]:
 
 
 def node_main(argv: list[str] | None = None) -> int:
+    """list the nodes of the graph"""
     ap = argparse.ArgumentParser(prog="engine-mpc node", description="Nodes of the graph "
                                  "(as `ros2 node`)")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
@@ -308,6 +310,7 @@ def _call(node, srv_type, name: str, request, timeout: float):
 
 
 def param_main(argv: list[str] | None = None) -> int:
+    """list, get and set node parameters"""
     ap = argparse.ArgumentParser(prog="engine-mpc param", description="Node parameters over the "
                                  "standard parameter services (as `ros2 param`)")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")

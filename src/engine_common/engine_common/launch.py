@@ -21,6 +21,7 @@ from pathlib import Path
 
 import yaml
 
+from .ament import PackageNotFound, package_share
 from .procgraph import NodeSpec, ProcessGraph, resolve_executable
 
 NODE_KEYS = {"pkg", "exec", "name", "namespace", "param", "remap", "args", "output", "on_exit",
@@ -77,11 +78,9 @@ class _Ctx:
             if kind == "dirname":
                 return str(self.path.parent.resolve())
             if kind == "find-pkg-share":
-                from .bag.errors import BagError
-                from .bag.typesupport import _share
                 try:
-                    return str(_share(rest))
-                except BagError:
+                    return str(package_share(rest))
+                except PackageNotFound:
                     self.fail(node, f"package '{rest}' not found for $(find-pkg-share)")
             if kind == "eval":
                 try:
@@ -250,7 +249,7 @@ def _node(ctx: _Ctx, body) -> LaunchNode | None:
     pkg = ctx.scalar(a["pkg"][1], "pkg")
     exe = ctx.scalar(a["exec"][1], "exec")
     name = ctx.scalar(a["name"][1], "name") if "name" in a else exe
-    spec = NodeSpec(name=name, executable=exe)
+    spec = NodeSpec(name=name, executable=exe, package=pkg)
     if "namespace" in a:
         spec.namespace = ctx.scalar(a["namespace"][1], "namespace")
     if "args" in a:
@@ -287,6 +286,14 @@ def _node(ctx: _Ctx, body) -> LaunchNode | None:
     return LaunchNode(spec, pkg, on_exit == "shutdown", body.start_mark.line + 1)
 
 
+def from_specs(specs: list[NodeSpec], origin: str | Path,
+               shutdown_on: tuple[str, ...] = ("engine_sim_node",)) -> LaunchDescription:
+    """A description of nodes built in code (engine_common.loopgraph), supervised as a launch
+    file's: the graph ends when a node of `shutdown_on` (the plant) exits."""
+    return LaunchDescription(Path(origin), nodes=[
+        LaunchNode(s, s.package, s.name in shutdown_on) for s in specs])
+
+
 def apply_overrides(desc: LaunchDescription, sets: list[str]) -> None:
     names = {n.spec.name: n for n in desc.nodes}
     for item in sets:
@@ -313,8 +320,8 @@ def _describe_exit(code: int) -> str:
 
 
 class RunStatusWatch:
-    """The launcher's ear on the plant's latched /engine/run_status (DESIGN end of run: a run
-    with misses ends the launch non-zero). A hidden node in its own context; `poll()` spins it."""
+    """The launcher's ear on the plant's latched /engine/run_status (end of run: a run with
+    misses ends the launch non-zero). A hidden node in its own context; `poll()` spins it."""
 
     def __init__(self, domain_id: int | None):
         import rclpy
@@ -431,6 +438,7 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
 
 
 def main(argv: list[str] | None = None) -> int:
+    """run a graph from a ROS 2 launch YAML file"""
     ap = argparse.ArgumentParser(prog="engine-mpc launch", description=__doc__.split("\n\n")[0],
                                  epilog="launch arguments are given as NAME:=VALUE")
     ap.add_argument("file", help="launch YAML file (e.g. ros_ws/launch/plant_demo.launch.yaml)")

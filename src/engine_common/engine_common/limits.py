@@ -1,4 +1,4 @@
-"""Actuator and operating limits of the engine, defined once (DESIGN, paper Table "MPC constraints")."""
+"""Actuator and operating limits of the engine, defined once (the paper's Table "MPC constraints")."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -32,3 +32,14 @@ PILOT_FQ_MG = 9.0
 PILOT_ADVANCE_CAD = 8.0
 
 ACTUATORS = {"fq_mg": FQ_MG, "soi_cad_atdc": SOI_CAD_ATDC, "vgt_pct": VGT_PCT}
+
+
+def clamp_command(values) -> tuple[tuple[float, float, float], list[str]]:
+    """(FQ, SOI, VGT) clamped to the actuator box, and a note for every actuator that moved."""
+    out, notes = [], []
+    for (name, rng), v in zip(ACTUATORS.items(), values):
+        c = rng.clamp(v)
+        if c != v:
+            notes.append(f"{name} {v:g} clamped to {c:g}")
+        out.append(c)
+    return (out[0], out[1], out[2]), notes

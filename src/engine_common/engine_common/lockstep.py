@@ -1,4 +1,4 @@
-"""The lockstep protocol's pure logic (DESIGN "Lockstep protocol"), shared by every node.
+"""The lockstep protocol's pure logic (docs/design.md, "Lockstep protocol"), shared by every node.
 
 No rclpy here: the join of per-cycle inputs, the reply cache that answers re-sent inputs, and the
 silence watchdog are plain objects that unit tests drive directly. `engine_common.graph` wires them
@@ -139,3 +139,17 @@ def missing_nodes(expected: list[str], ready: Mapping[str, bool]) -> list[str]:
     """Expected node names (with or without a leading '/') not yet announced ready."""
     have = {n.lstrip("/") for n, ok in ready.items() if ok}
     return [n for n in expected if n.lstrip("/") not in have]
+
+
+def missing_roles(expected: list[str], ready: Mapping[str, bool],
+                  roles: Mapping[str, str]) -> list[str]:
+    """Roles of the graph (a role listed twice needs two nodes) not yet announced by enough ready
+    nodes; a graph declares what it is made of, not what its nodes are called."""
+    have: dict[str, int] = {}
+    for node, ok in ready.items():
+        if ok:
+            have[roles.get(node, "")] = have.get(roles.get(node, ""), 0) + 1
+    need: dict[str, int] = {}
+    for r in expected:
+        need[r] = need.get(r, 0) + 1
+    return [r for r, n in need.items() for _ in range(n - have.get(r, 0))]

@@ -1,4 +1,7 @@
-"""Metrics, defined once (DESIGN "Metrics"), used by evaluation, comparison and tests."""
+"""Metrics, defined once (docs/design.md, "Metrics"), used by evaluation, comparison and tests.
+
+Every summary of a closed-loop run, from a bag, from what a monitor heard or from a loop of the
+pure cores, is `closed_loop_summary`: one set of keys, one p99 rule."""
 from __future__ import annotations
 
 import numpy as np
@@ -32,7 +35,7 @@ def load_error_change_points(load_err_pct, load_err_bm_pct) -> float:
     return float(load_err_bm_pct - load_err_pct)
 
 
-# -- closed-loop comparison (DESIGN "Metrics"); cycles 1..N, one value per cycle -------------
+# -- closed-loop comparison; cycles 1..N (0 is the initial steady state), one value per cycle --
 
 def cumulative_nox_ppm(nox_ppm) -> float:
     return float(np.sum(np.asarray(nox_ppm, float)))
@@ -60,8 +63,26 @@ def closed_loop_summary(torque_nm, torque_ref_nm, nox_ppm, fq_mg, solve_time_ms)
     return {"cycles": int(nox.size),
             "cum_nox_ppm": cumulative_nox_ppm(nox), "avg_nox_ppm": float(nox.mean()),
             "load_error_pct": load_error_pct(torque_nm, torque_ref_nm),
+            "max_nox_ppm": float(nox.max()) if nox.size else float("nan"),
             "cum_fq_g": cumulative_fq_g(fq), "avg_fq_mg": float(fq.mean()),
             "exec_mean_ms": ex["mean"], "exec_p99_ms": ex["p99"], "exec_max_ms": ex["max"]}
+
+
+def run_summary(measurements: dict, references: dict, statuses: dict,
+                cycles: int | None = None) -> dict:
+    """`closed_loop_summary` of messages by cycle (EngineMeasurement, TorqueReference,
+    ControllerStatus): cycles 1..N, N the last cycle with both a measurement and a reference
+    unless given."""
+    n = cycles if cycles is not None else max(
+        (k for k in measurements if k in references), default=0)
+    ks = range(1, n + 1)
+    lost = [k for k in ks if k not in measurements or k not in references]
+    if lost:
+        raise ValueError(f"cycles {lost[:10]} of 1..{n} lack a measurement or a reference")
+    m = [measurements[k] for k in ks]
+    return closed_loop_summary([x.torque_nm for x in m], [references[k].torque_ref_nm for k in ks],
+                               [x.nox_ppm for x in m], [x.fq_mg for x in m],
+                               [statuses[k].solve_time_ms for k in ks if k in statuses])
 
 
 def change_vs_benchmark(row: dict, bm: dict) -> dict:

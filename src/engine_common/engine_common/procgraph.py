@@ -28,6 +28,7 @@ class NodeSpec:
     params_file: str = ""
     params_files: list = field(default_factory=list)   # more --params-file, in order
     args: list = field(default_factory=list)           # arguments before --ros-args
+    package: str = ""                                  # the package that installs `executable`
 
 
 def param_value(v) -> str:

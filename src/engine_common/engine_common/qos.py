@@ -1,4 +1,4 @@
-"""QoS profiles of the graph (DESIGN lockstep protocol, item 5)."""
+"""QoS profiles of the graph (docs/design.md, "Lockstep protocol", item 5)."""
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 # Lockstep topics: nothing may be dropped while a slow node catches up.

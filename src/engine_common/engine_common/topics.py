@@ -1,4 +1,4 @@
-"""Topic names of the graph, defined once (DESIGN "The graph")."""
+"""Topic names of the graph, defined once (docs/design.md, "Topics")."""
 
 CLOCK = "/clock"
 REFERENCE = "/reference"
@@ -6,9 +6,16 @@ MEASUREMENT = "/engine/measurement"
 COMMAND = "/engine/command"
 RUN_STATUS = "/engine/run_status"
 NMPC_STATE = "/nmpc/state"
-NMPC_STATUS = "/nmpc/status"
-ECU_STATUS = "/ecu/status"
-IMITATION_STATUS = "/imitation/status"
-CONTROLLER_STATUS = "/controller/status"
 DIAGNOSTICS = "/diagnostics"
 READY = "/lockstep/ready"
+
+
+def controller_status(controller: str) -> str:
+    """Each controller publishes its ControllerStatus on /<name>/status (name: its command source)."""
+    return f"/{controller}/status"
+
+
+NMPC_STATUS = controller_status("nmpc")
+ECU_STATUS = controller_status("ecu")
+IMITATION_STATUS = controller_status("imitation")
+CONTROLLER_STATUS = "/controller/status"

@@ -145,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """APRBS data set from the engine simulation model"""
     args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
     data = generate(cycles=args.cycles, seed=args.seed, speed_rpm=args.speed_rpm,

@@ -7,26 +7,28 @@ import os
 import sys
 
 from engine_common import topics
+from engine_common.loopgraph import closed_loop_graph
 from engine_common.monitor import Collector
 from engine_common.procgraph import NodeSpec, ProcessGraph
+
+from .spec import FIXED
 
 
 def demo_graph(profile: str, cycles: int, command: tuple[float, float, float], speed_rpm: float,
                extra_plant: dict | None = None, extra_fixed: dict | None = None,
                monitor: str = "demo_monitor") -> list[NodeSpec]:
+    """The closed loop of engine_common.loopgraph with the fixed-command controller, started
+    settled at `command`, heard by one monitor."""
     fq, soi, vgt = command
-    plant = dict(expected_nodes=["reference_node", "fixed_command_node", monitor],
-                 initial_fq_mg=fq, initial_soi_cad_atdc=soi, initial_vgt_pct=vgt,
-                 initial_speed_rpm=speed_rpm, command_source="fixed", **(extra_plant or {}))
-    return [
-        NodeSpec("engine_sim_node", "engine_sim_node", plant),
-        NodeSpec("reference_node", "reference_node", dict(profile=profile, cycles=cycles)),
-        NodeSpec("fixed_command_node", "fixed_command_node",
-                 dict(fq_mg=fq, soi_cad_atdc=soi, vgt_pct=vgt, **(extra_fixed or {}))),
-    ]
+    return closed_loop_graph(FIXED, profile, (speed_rpm, fq, soi, vgt), cycles=cycles,
+                             monitors=[monitor], plant=extra_plant, node_params={
+                                 "fixed_command_node": dict(fq_mg=fq, soi_cad_atdc=soi,
+                                                            vgt_pct=vgt, **(extra_fixed or {}))}
+                             ).nodes
 
 
 def main(argv: list[str] | None = None) -> int:
+    """short closed-loop demo of the plant with a fixed command"""
     ap = argparse.ArgumentParser(prog="engine-mpc demo", description=__doc__)
     ap.add_argument("--cycles", type=int, default=300, help="cycles to run (default 300)")
     ap.add_argument("--profile", default="paper_1500", help="reference profile (default paper_1500)")
@@ -84,5 +86,6 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         print(f"run done: {status.cycles} measurements, {status.misses} misses, "
               f"{status.rejected} rejected commands ({status.reason})")
-        print("This is the plant demo; the closed-loop controller comparison is not built yet.")
+        print("This is the plant alone on a fixed command; `engine-mpc run` compares the "
+              "controllers.")
         return 0 if status.misses == 0 and "final" in status.reason else 1

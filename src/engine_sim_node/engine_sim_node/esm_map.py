@@ -78,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """steady-state map of the engine simulation model"""
     args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
     table = steady_map(args.speeds, args.fq, args.soi, args.vgt)

@@ -8,9 +8,9 @@ exercise the plant's checks and the lost-message re-send.
 from __future__ import annotations
 
 from engine_common import msgs, qos, topics
-from engine_common.graph import GraphNode, Param, ReadyAnnouncer, declare_params, run_node
+from engine_common.controller import LockstepNode, Stream
+from engine_common.graph import Param, declare_params, run_node
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
-from engine_common.lockstep import LockstepJoin
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, TorqueReference
 
 INJECT_KINDS = ("nan", "inf", "out_of_range", "stale", "future", "conflicting")
@@ -37,9 +37,11 @@ def parse_inject(items: list[str]) -> dict[int, str]:
     return out
 
 
-class FixedCommandNode(GraphNode):
+class FixedCommandNode(LockstepNode):
     def __init__(self):
-        super().__init__("fixed_command_node")
+        super().__init__("fixed_command_node", "controller", {
+            "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
+            "reference": Stream(topics.REFERENCE, TorqueReference, 0)})
         p = declare_params(self, PARAMS)
         try:
             self.inject = parse_inject(list(p["inject"]))
@@ -56,36 +58,26 @@ class FixedCommandNode(GraphNode):
             from .datagen import aprbs_inputs
             self.aprbs = aprbs_inputs(100_000, np.random.default_rng(p["aprbs_seed"]))
         self.source = p["source"]
-        self.join = LockstepJoin({"measurement": 1, "reference": 0})
         self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
-        self.create_subscription(EngineMeasurement, topics.MEASUREMENT,
-                                 lambda m: self.on_input("measurement", m), qos.LOCKSTEP)
-        self.create_subscription(TorqueReference, topics.REFERENCE,
-                                 lambda m: self.on_input("reference", m), qos.LOCKSTEP)
-        self.announcer = ReadyAnnouncer(self, "controller", [topics.MEASUREMENT, topics.REFERENCE])
-        self.exit_when_run_done()
+        self.start_lockstep()
 
-    def on_input(self, stream: str, msg) -> None:
-        res = self.join.offer(stream, msg.cycle, msg)
-        if res.action == "repeat":
-            self.pub.publish(res.output)
-        elif res.action == "compute":
-            k1 = res.cycle
-            t = msgs.seconds(res.inputs["measurement"].header.stamp)
-            values = self.values if self.aprbs is None else self.aprbs[k1 % len(self.aprbs)]
-            good = msgs.command(k1, *values, self.source, t)
-            self.join.answered(k1, good)
+    def answer(self, k1: int, inputs: dict) -> ActuatorCommand:
+        t = msgs.seconds(inputs["measurement"].header.stamp)
+        values = self.values if self.aprbs is None else self.aprbs[k1 % len(self.aprbs)]
+        return msgs.command(k1, *values, self.source, t)
+
+    def publish(self, good: ActuatorCommand, repeat: bool) -> None:
+        k1 = good.cycle
+        if not repeat:
             kind = self.inject.get(k1)
             if kind:
-                self.send_bad(kind, k1, t)
-            if kind in ("nan", "inf"):
+                self.send_bad(kind, k1, msgs.seconds(good.header.stamp))
+            if kind in ("nan", "inf", "out_of_range"):
                 return            # only the bad one: the plant must hold the last valid command
-            if kind == "out_of_range":
-                return
             if k1 in self.drop:
                 self.drop.discard(k1)   # lost on the way: the plant's re-send brings it again
                 return
-            self.pub.publish(good)
+        self.pub.publish(good)
 
     def send_bad(self, kind: str, k1: int, t: float) -> None:
         fq, soi, vgt = self.values

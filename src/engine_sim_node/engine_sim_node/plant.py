@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from engine_common.limits import ACTUATORS, SPEED_RPM
+from engine_common import limits
+from engine_common.limits import SPEED_RPM
 from engine_common.units import cycle_period_s
 
 Command = tuple[float, float, float]   # fq_mg, soi_cad_atdc, vgt_pct
@@ -22,13 +23,8 @@ class CommandCheck:
 
 def clamp_command(values: Command) -> tuple[Command, str]:
     """Clamp to the actuator box; the reason names every clamped actuator."""
-    out, notes = [], []
-    for (name, rng), v in zip(ACTUATORS.items(), values):
-        c = rng.clamp(v)
-        if c != v:
-            notes.append(f"{name} {v:g} clamped to {c:g}")
-        out.append(c)
-    return (out[0], out[1], out[2]), "; ".join(notes)
+    clamped, notes = limits.clamp_command(values)
+    return clamped, "; ".join(notes)
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 Publishes /clock and /engine/measurement once per cycle, /engine/run_status (latched) and
 /diagnostics; takes commands from /engine/command and its speed from /reference. Lockstep mode
-(default) follows DESIGN's protocol; real-time mode steps on a wall-clock timer with a zero-order
+(default) follows the lockstep protocol of docs/design.md; real-time mode steps on a wall-clock timer with a zero-order
 hold and counts late commands as deadline misses.
 """
 from __future__ import annotations
@@ -12,7 +12,7 @@ import time
 from engine_common import msgs, qos, topics
 from engine_common.graph import GraphNode, Param, ReadinessMonitor, declare_params, run_node
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
-from engine_common.lockstep import SilenceWatchdog, missing_nodes
+from engine_common.lockstep import SilenceWatchdog, missing_nodes, missing_roles
 from engine_common.units import cycle_period_s
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, RunStatus, TorqueReference
 from rosgraph_msgs.msg import Clock
@@ -31,7 +31,11 @@ PARAMS = (
           (0.5, 3600.0)),
     Param("startup_settle_s", 0.5, "wait this long after the graph is ready before cycle 0",
           (0.0, 10.0)),
-    Param("expected_nodes", [], "nodes that must announce readiness before the run starts"),
+    Param("expected_roles", [], "lockstep roles that must announce readiness before the run "
+          "starts (reference, controller, estimator, recorder, monitor, ...; a role listed "
+          "twice needs two nodes)"),
+    Param("expected_nodes", [], "node names that must announce readiness before the run starts "
+          "(besides expected_roles)"),
     Param("command_source", "", "accept commands only with this source field (empty: any)"),
     Param("initial_fq_mg", 40.0, "initial steady state: main fuel quantity [mg]",
           (FQ_MG.lo, FQ_MG.hi)),
@@ -82,12 +86,16 @@ class EngineSimNode(GraphNode):
         self._publish_status(done=False, reason="waiting for the graph")
         self.startup_timer = self.create_timer(0.05, self.check_startup)
         self.get_logger().info(
-            f"plant in {p['mode']} mode, waiting for {list(p['expected_nodes']) or 'no named nodes'}")
+            f"plant in {p['mode']} mode, waiting for roles {list(p['expected_roles']) or 'none'}"
+            f" and nodes {list(p['expected_nodes']) or 'none'}")
 
     # -- start-up ------------------------------------------------------------------------
     def _startup_missing(self) -> list[str]:
-        missing = [f"node {n}" for n in missing_nodes(list(self.p["expected_nodes"]),
-                                                      self.readiness.ready)]
+        missing = [f"a {r} node" for r in missing_roles(list(self.p["expected_roles"]),
+                                                        self.readiness.ready,
+                                                        self.readiness.roles)]
+        missing += [f"node {n}" for n in missing_nodes(list(self.p["expected_nodes"]),
+                                                       self.readiness.ready)]
         if self.count_publishers(topics.COMMAND) == 0:
             missing.append(f"a publisher of {topics.COMMAND}")
         if self.count_publishers(topics.REFERENCE) == 0:

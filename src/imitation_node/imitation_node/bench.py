@@ -25,7 +25,7 @@ def run(profile: str, cycles: int | None, warmup: int, policy: str, artifact: st
     from engine_sim_node.reference import load
     from nmpc_node.closed_loop import NmpcLoop
     from nmpc_node.config import NmpcConfig
-    from nmpc_node.lstm.artifact import load_artifact
+    from engine_lstm.artifact import load_artifact
 
     from .core import ImitationCore
     from .policy import load_policy
@@ -98,7 +98,8 @@ def run(profile: str, cycles: int | None, warmup: int, policy: str, artifact: st
 
 
 def main(argv: list[str] | None = None) -> int:
-    from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+    """per-cycle execution time of the imitation core against the NMPC's"""
+    from engine_lstm.artifact import DEFAULT_ARTIFACT
 
     from .policy import DEFAULT_POLICY, PolicyError
     ap = argparse.ArgumentParser(prog="engine-mpc bench imitation", description=__doc__)

@@ -28,7 +28,6 @@ from engine_common.units import cycle_period_s
 from .features import FEATURE_NAMES, OUTPUT_NAMES, features
 
 START = (40.0, 4.0, 85.0)       # the plant's initial steady state, as the NMPC graph tests use
-PREVIEW = 4                     # the NMPC graph's preview in closed loop: reference k+1 and 4 more
 # The teacher gets what the policy gets: reference k+1 only (no preview). With a preview the NMPC
 # moves up to 4 cycles before a torque step, which no function of the policy's inputs can
 # reproduce (docs/imitation.md: the clone's error concentrates there).
@@ -57,18 +56,11 @@ def profile_for_seconds(seconds: float, seed: int, search: int = 80):
 
 def graph_specs(bag_dir: Path, cycles: int, seed: int, speed0: float, artifact: str = "",
                 preview: int = COLLECT_PREVIEW):
-    from engine_common.procgraph import NodeSpec
-    model = {"artifact": artifact} if artifact else {}
-    plant = dict(expected_nodes=["reference_node", "state_estimator_node", "nmpc_node",
-                                 "bag_recorder"],
-                 command_source="nmpc", initial_fq_mg=START[0], initial_soi_cad_atdc=START[1],
-                 initial_vgt_pct=START[2], initial_speed_rpm=speed0)
-    return [NodeSpec("engine_sim_node", "engine_sim_node", plant),
-            NodeSpec("reference_node", "reference_node",
-                     dict(profile="random", cycles=cycles, seed=seed, preview=preview)),
-            NodeSpec("state_estimator_node", "state_estimator_node", dict(model)),
-            NodeSpec("nmpc_node", "nmpc_node", dict(model)),
-            NodeSpec("bag_recorder", "bag_recorder", dict(output=str(bag_dir), topics=RECORDED))]
+    """engine_common.loopgraph's NMPC closed loop on the seeded `random` profile, recorded."""
+    from engine_common.loopgraph import closed_loop_graph
+    return closed_loop_graph("nmpc", "random", (speed0, *START), cycles=cycles, bag=str(bag_dir),
+                             record=RECORDED, options={"artifact": artifact}, preview=preview,
+                             reference={"seed": seed}).nodes
 
 
 def bag_is_complete(bag_dir: Path, cycles: int) -> bool:
@@ -180,19 +172,26 @@ def export_table(bags: list[Path], train_seconds: float) -> dict[str, np.ndarray
                 validation=val, held=np.concatenate(HELD))
 
 
-def teacher_identity(artifact: str = "") -> dict:
-    """What the recorded commands depend on: the LSTM model and the NMPC's source and settings
-    (a re-run with the same identity records the same data: the lockstep graph is deterministic)."""
-    import hashlib
+# What shapes the NMPC's commands: the OCP, its settings and fault policy, the estimator, and the
+# model's numpy and CasADi forms (not the node wrappers, benches or CLIs)
+TEACHER_CODE = {"nmpc_node": ("ocp.py", "config.py", "controller.py", "estimator.py"),
+                "engine_lstm": ("artifact.py", "casadi_model.py", "numpy_model.py")}
 
-    import nmpc_node
-    from nmpc_node.lstm.artifact import load_artifact
-    from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+
+def teacher_identity(artifact: str = "") -> dict:
+    """What the recorded commands depend on: the LSTM model and the source of what computes the
+    NMPC's commands (a re-run with the same identity records the same data: the lockstep graph
+    is deterministic)."""
+    import hashlib
+    import importlib.util
+
+    from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
     h = hashlib.sha256()
-    root = Path(nmpc_node.__file__).parent
-    for f in sorted(root.rglob("*.py")):
-        h.update(f.relative_to(root).as_posix().encode())
-        h.update(f.read_bytes())
+    for pkg, files in TEACHER_CODE.items():
+        root = Path(importlib.util.find_spec(pkg).origin).parent
+        for name in files:
+            h.update(f"{pkg}/{name}".encode())
+            h.update((root / name).read_bytes())
     try:
         lstm = load_artifact(artifact or DEFAULT_ARTIFACT).identity
     except ValueError:
@@ -201,6 +200,7 @@ def teacher_identity(artifact: str = "") -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """run the NMPC graph on random references, record bags, export the table"""
     ap = argparse.ArgumentParser(prog="engine-mpc collect-imitation", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=2000.0, help="engine time to run [s]")
@@ -214,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--export-only", action="store_true", help="only export the table from the "
                     "bags already recorded")
     ap.add_argument("--artifact", default="", help="the NMPC's LSTM model folder (default: the "
-                    "nodes' default, nmpc_node/models/lstm)")
+                    "committed model)")
     ap.add_argument("--preview", type=int, default=COLLECT_PREVIEW,
                     help="reference preview sent to the NMPC (default 0: the teacher sees what "
                     "the policy sees)")

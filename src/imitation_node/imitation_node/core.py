@@ -5,12 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
+from engine_common.limits import clamp_command
 
 from .features import OUTPUT_NAMES, features
 from .policy import NumpyPolicy, PolicyArtifact
-
-BOUNDS = (FQ_MG, SOI_CAD_ATDC, VGT_PCT)
 
 
 @dataclass
@@ -29,8 +27,6 @@ class ImitationCore:
         self.identity = art.identity
         self.safe = tuple(float(v) for v in safe)
         self.last: tuple[float, float, float] | None = None
-        self.lo = tuple(b.lo for b in BOUNDS)
-        self.hi = tuple(b.hi for b in BOUNDS)
 
     def reset(self) -> None:
         self.policy.reset()
@@ -49,13 +45,10 @@ class ImitationCore:
             return ImitationResult(u, held=True,
                                    reason=f"non-finite input ({', '.join(bad)}): holding the "
                                           f"{what} command")
-        fq, soi, vgt = self.policy.step(x).tolist()
-        lo, hi = self.lo, self.hi
-        u = (min(max(fq, lo[0]), hi[0]), min(max(soi, lo[1]), hi[1]),
-             min(max(vgt, lo[2]), hi[2]))
+        raw = tuple(self.policy.step(x).tolist())
+        u, _ = clamp_command(raw)
         self.last = u
-        if u != (fq, soi, vgt):
-            parts = [f"{n} {r:.3g} -> {c:g}" for n, r, c in zip(OUTPUT_NAMES, (fq, soi, vgt), u)
-                     if r != c]
+        if u != raw:
+            parts = [f"{n} {r:.3g} -> {c:g}" for n, r, c in zip(OUTPUT_NAMES, raw, u) if r != c]
             return ImitationResult(u, clipped=True, reason="clipped to bounds: " + ", ".join(parts))
         return ImitationResult(u)

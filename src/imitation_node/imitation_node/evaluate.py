@@ -19,24 +19,18 @@ PAPER = {"train": {"fq": 2.12, "soi": 4.55, "vgt": 4.90},
 
 def core_loop(profile: str, cycles: int | None, use_preview: bool) -> dict:
     """The NMPC's closed loop of the pure cores (nmpc_node.closed_loop; the graph's cycle
-    convention and cores, no DDS)."""
-    import numpy as np
-
-    from engine_common.metrics import load_error_pct
+    convention and cores, no DDS), summarised as every closed-loop run is."""
+    from engine_common.metrics import closed_loop_summary
+    from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
     from engine_sim_node.reference import load
     from nmpc_node.closed_loop import NmpcLoop
     from nmpc_node.config import NmpcConfig
-    from nmpc_node.lstm.artifact import load_artifact
-    from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
     prof = load(profile, cycles=cycles)
     log = NmpcLoop(load_artifact(DEFAULT_ARTIFACT), NmpcConfig(use_preview=use_preview),
                    prof).run().arrays()
-    return {"cycles": prof.cycles, "avg_nox_ppm": float(log["nox"].mean()),
-            "cum_nox_ppm": float(log["nox"].sum()),
-            "load_error_pct": load_error_pct(log["torque"], log["torque_ref"]),
-            "avg_fq_mg": float(log["u"][:, 0].mean()),
-            "cum_fq_g": float(log["u"][:, 0].sum() / 1e3),
-            "exec_mean_ms": float(np.mean(log["solve_ms"])), "how": "pure-core loop"}
+    s = closed_loop_summary(log["torque"], log["torque_ref"], log["nox"], log["u"][:, 0],
+                            log["solve_ms"])
+    return dict(s, how="pure-core loop")
 
 
 def closed_loop(profile: str, cycles: int | None, domain: int, policy: str) -> dict:
@@ -59,6 +53,7 @@ def closed_loop(profile: str, cycles: int | None, domain: int, policy: str) -> d
 
 
 def main(argv: list[str] | None = None) -> int:
+    """NRMSE of the imitation policy; closed loop against the NMPC"""
     ap = argparse.ArgumentParser(prog="engine-mpc eval-imitation", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(DEFAULT_TABLE), help="table from collect-imitation")

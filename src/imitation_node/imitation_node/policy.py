@@ -2,7 +2,7 @@
 
 The network is FC(n_fc)+ReLU -> LSTM(n_lstm) -> FC(n_fc)+ReLU -> FC(3), linear output, on
 z-scored features, predicting z-scored commands. Weights are stored as torch names them (gates
-i, f, g, o; FC weights out x in, z = W @ v + b), like nmpc_node.lstm's artifact.
+i, f, g, o; FC weights out x in, z = W @ v + b), like engine_lstm's artifact.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nmpc_node.lstm.artifact import file_sha256
+from engine_lstm.artifact import file_sha256
 
 from .features import FEATURE_NAMES, OUTPUT_NAMES
 

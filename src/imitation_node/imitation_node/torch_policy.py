@@ -1,11 +1,11 @@
-"""torch form of the imitation policy, for training; the layer is nmpc_node's LSTM `Level`
+"""torch form of the imitation policy, for training; the layer is engine_lstm's LSTM `Level`
 (FC+ReLU -> LSTM -> FC+ReLU -> FC), so both networks share one definition and one export."""
 from __future__ import annotations
 
 import torch
 from torch import nn
 
-from nmpc_node.lstm.torch_model import Level
+from engine_lstm.torch_model import Level
 
 from .policy import PolicyArchitecture, PolicyArtifact
 

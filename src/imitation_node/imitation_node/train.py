@@ -9,16 +9,13 @@ with the lowest validation loss.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from nmpc_node.lstm.artifact import file_sha256
-from nmpc_node.lstm.data import windows
+from engine_lstm.artifact import file_sha256
 
 from .policy import DEFAULT_POLICY, PolicyArchitecture, PolicyArtifact
 
@@ -88,88 +85,38 @@ def train(data: str, out: str, arch: PolicyArchitecture, epochs: int, batch: int
           window: int, stride: int, warmup: int, seed: int, max_minutes: float = 0.0,
           progress: bool = True, threads: int = 0) -> PolicyArtifact:
     import torch
-    from tqdm import tqdm
+    from engine_lstm.sequence_training import check_warmup, fit_sequences, split_windows, zscore
 
     from .torch_policy import TorchPolicy
 
-    if warmup >= window:
-        raise ValueError("the warm-up must be shorter than the window")
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    if threads:
-        torch.set_num_threads(threads)
+    check_warmup(window, warmup)
     tab = load_table(data)
     tr_mask = ~tab.validation
-    x_mean, x_std = tab.x[tr_mask].mean(0), tab.x[tr_mask].std(0)
-    y_mean, y_std = tab.y[tr_mask].mean(0), tab.y[tr_mask].std(0)
-    x_std[x_std == 0] = 1.0
-    y_std[y_std == 0] = 1.0
-    Xn = torch.tensor((tab.x - x_mean) / x_std, dtype=torch.float32)
-    Yn = torch.tensor((tab.y - y_mean) / y_std, dtype=torch.float32)
-    tr = windows(tr_mask, tab.sequence, window, stride)
-    va = windows(tab.validation, tab.sequence, window, stride)
-    if len(tr) == 0 or len(va) == 0:
-        raise ValueError(f"table too small for windows of {window} cycles "
-                         f"({len(tr)} train, {len(va)} validation windows)")
-    offs = torch.arange(window)
-
-    def gather(starts):
-        ix = torch.as_tensor(starts)[:, None] + offs[None, :]
-        return Xn[ix], Yn[ix]
-
-    Xva, Yva = gather(va)
-    model = TorchPolicy(arch)
-    opt = torch.optim.Adam(model.parameters(), lr=lr, betas=(beta1, beta2))
-    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=lr_drop_period, gamma=lr_drop_factor)
-
-    def mse(xb, yb):
-        pred, _ = model(xb)
-        return ((pred[:, warmup:] - yb[:, warmup:]) ** 2).mean()
-
-    best = (math.inf, None, -1)
-    history = []
-    t0 = time.monotonic()
-    bar = tqdm(range(epochs), desc="train-imitation", disable=not progress, file=sys.stderr)
-    for epoch in bar:
-        model.train()
-        order = rng.permutation(len(tr))
-        tl = []
-        for i in range(0, len(order), batch):
-            xb, yb = gather(tr[order[i:i + batch]])
-            fit = mse(xb, yb)
-            m = len(xb)
-            # the paper's J: MSE + lambda/(2m) sum ||W||^2 (weights only, m = mini-batch size)
-            loss = fit + l2 / (2 * m) * model.l2()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            tl.append(fit.item())
-        sched.step()
-        model.eval()
-        with torch.no_grad():
-            vl = mse(Xva, Yva).item()
-        history.append((epoch, float(np.mean(tl)), vl))
-        if vl < best[0]:
-            best = (vl, model.export(), epoch)
-        bar.set_postfix(train=f"{np.mean(tl):.4f}", val=f"{vl:.4f}", best=best[2])
-        if max_minutes and time.monotonic() - t0 > 60 * max_minutes:
-            break
-    elapsed = time.monotonic() - t0
-    settings = dict(epochs=epochs, epochs_run=len(history), best_epoch=best[2],
-                    best_val_loss=best[0], batch=batch, lr=lr, lr_drop_period=lr_drop_period,
-                    lr_drop_factor=lr_drop_factor, beta1=beta1, beta2=beta2, l2=l2,
-                    window=window, stride=stride, warmup=warmup, seed=seed,
+    x_mean, x_std = zscore(tab.x, tr_mask)
+    y_mean, y_std = zscore(tab.y, tr_mask)
+    tr, va = split_windows(tr_mask, tab.validation, tab.sequence, window, stride, "table")
+    fit = fit_sequences(lambda: TorchPolicy(arch), (tab.x - x_mean) / x_std,
+                        (tab.y - y_mean) / y_std, tr, va, window=window, warmup=warmup,
+                        epochs=epochs, batch=batch, lr=lr, lr_drop_period=lr_drop_period,
+                        lr_drop_factor=lr_drop_factor, beta1=beta1, beta2=beta2, l2=l2,
+                        seed=seed, threads=threads, max_minutes=max_minutes,
+                        progress=progress, desc="train-imitation")
+    settings = dict(epochs=epochs, epochs_run=fit.epochs_run, best_epoch=fit.best_epoch,
+                    best_val_loss=fit.best_val_loss, batch=batch, lr=lr,
+                    lr_drop_period=lr_drop_period, lr_drop_factor=lr_drop_factor, beta1=beta1,
+                    beta2=beta2, l2=l2, window=window, stride=stride, warmup=warmup, seed=seed,
                     train_windows=int(len(tr)), val_windows=int(len(va)),
-                    wall_time_s=round(elapsed, 1), data=str(data), torch=torch.__version__,
-                    history=[list(h) for h in history],
+                    wall_time_s=round(fit.elapsed_s, 1), data=str(data), torch=torch.__version__,
+                    history=[list(h) for h in fit.history],
                     collect={k: v for k, v in tab.settings.items() if k != "segments"})
-    art = PolicyArtifact(arch, x_mean, x_std, y_mean, y_std, best[1], settings, tab.sha256)
+    art = PolicyArtifact(arch, x_mean, x_std, y_mean, y_std, fit.weights, settings, tab.sha256)
     art.metrics = {"nrmse_pct": split_nrmse(art, tab)}
     art.save(out)
     return art
 
 
 def main(argv: list[str] | None = None) -> int:
+    """train the imitation policy (an LSTM clone of the NMPC)"""
     ap = argparse.ArgumentParser(prog="engine-mpc train-imitation", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(DEFAULT_TABLE), help="table from collect-imitation")

@@ -30,7 +30,7 @@ def run(profile: str, cycles: int, warmup: int, solvers: list[str], artifact: st
 
     from .closed_loop import NmpcLoop
     from .config import NmpcConfig
-    from .lstm.artifact import load_artifact
+    from engine_lstm.artifact import load_artifact
     from .ocp import NmpcCore
 
     art = load_artifact(artifact)
@@ -96,7 +96,8 @@ def table(res: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .lstm.evaluate import DEFAULT_ARTIFACT
+    """NMPC solver comparison on one closed-loop run of the pure cores"""
+    from engine_lstm.artifact import DEFAULT_ARTIFACT
     ap = argparse.ArgumentParser(prog="engine-mpc bench nmpc", description=__doc__)
     ap.add_argument("--profile", default="paper_1500")
     ap.add_argument("--cycles", type=int, default=1476, help="cycles of the profile to run")

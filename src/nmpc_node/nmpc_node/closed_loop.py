@@ -1,6 +1,6 @@
-"""Closed loop of the pure cores (no DDS): ESM plant, LSTM estimator, NMPC, for benchmarks,
-tuning and tests. The cycle convention is the graph's: command k+1 answers measurement k and
-reference k+1."""
+"""Closed loop of the pure cores (no DDS): ESM plant, LSTM estimator, NMPC (with the node's
+fault policy, `controller.NmpcController`), for benchmarks, tuning and tests. The cycle
+convention is the graph's: command k+1 answers measurement k and reference k+1."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -10,10 +10,12 @@ import numpy as np
 from engine_sim_node.esm import EngineModel
 from engine_sim_node.reference import Profile, ReferencePlayer
 
+from engine_lstm.artifact import Artifact
+from engine_lstm.numpy_model import NumpyLstm
+
 from .config import NmpcConfig
+from .controller import NmpcController
 from .estimator import LstmEstimator
-from .lstm.artifact import Artifact
-from .lstm.numpy_model import NumpyLstm
 from .ocp import NmpcCore
 
 
@@ -36,13 +38,17 @@ class NmpcLoop:
     """Steps plant, estimator and controller; `on_cycle` may look at every solve."""
 
     def __init__(self, art: Artifact, cfg: NmpcConfig, profile: Profile,
-                 initial=(40.0, 4.0, 85.0)):
+                 initial=(40.0, 4.0, 85.0), safe=(30.0, 6.0, 85.0)):
         self.art, self.cfg, self.profile = art, cfg, profile
         self.player = ReferencePlayer(profile, preview=cfg.horizon - 1)
         self.plant = EngineModel()
         self.est = LstmEstimator(NumpyLstm(art))
-        self.core = NmpcCore(art, cfg)
+        self.ctrl = NmpcController(NmpcCore(art, cfg), safe)
         self.initial = np.asarray(initial, float)
+
+    @property
+    def core(self) -> NmpcCore:
+        return self.ctrl.core
 
     def problem(self, k1: int, meas_state, u_prev):
         """Inputs of the OCP for command k1: (x, u_prev, torque_ref, bias, speed)."""
@@ -57,15 +63,13 @@ class NmpcLoop:
         out = self.plant.reset(*self.initial, speed0)
         u = self.initial.copy()
         est = self.est.update(0, u, speed0, (out.torque_nm, out.p_man_pa, out.nox_ppm))
-        u_prev = None
         for k1 in range(1, n + 1):
+            u_prev = self.ctrl.last_good
             x, _, t_ref, bias, speed = self.problem(k1, est, u_prev)
-            res = self.core.solve(x, u_prev, t_ref, bias, speed)
+            d = self.ctrl.step(k1, x, t_ref, bias, speed, est.refused, est.reason)
             if on_cycle is not None:
-                on_cycle(k1, (x, u_prev, t_ref, bias, speed), res)
-            if res.ok:
-                u = res.u
-            u_prev = u
+                on_cycle(k1, (x, u_prev, t_ref, bias, speed), d.solve)
+            u = d.u
             out = self.plant.step(*u, speed)
             est = self.est.update(k1, u, speed, (out.torque_nm, out.p_man_pa, out.nox_ppm))
             log.torque_ref.append(t_ref[0])
@@ -73,7 +77,7 @@ class NmpcLoop:
             log.nox.append(out.nox_ppm)
             log.p_man.append(out.p_man_pa)
             log.u.append(np.array(u))
-            log.solve_ms.append(res.solve_time_ms)
-            log.iterations.append(res.iterations)
-            log.status.append(res.status)
+            log.solve_ms.append(d.solve_time_ms)
+            log.iterations.append(d.result.iterations if d.result else 0)
+            log.status.append(d.result.status if d.result else "held")
         return log

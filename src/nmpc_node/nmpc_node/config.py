@@ -4,7 +4,7 @@ Every value is checked; a bad weight or bound is refused with the reason (Config
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 
 from engine_common.limits import FQ_MG, NOX_LIMIT_PPM, SOI_CAD_ATDC, VGT_PCT
 
@@ -18,48 +18,61 @@ class ConfigError(ValueError):
     pass
 
 
+def _setting(default, doc: str, range_: tuple | None = None):
+    """A field with its description and its range (the node declares its parameter from them)."""
+    return field(default=default, metadata={"doc": doc, "range": range_})
+
+
 @dataclass(frozen=True)
 class NmpcConfig:
-    horizon: int = 5                 # prediction horizon P [cycles]
-    control_horizon: int = 1         # control moves M (u held after M)
+    horizon: int = _setting(5, "prediction horizon P [cycles]", (1, 50))
+    control_horizon: int = _setting(1, "control moves M [cycles] (the command is held after M)",
+                                    (1, 50))
     # the paper's weights
-    w_torque: float = 1.0
-    w_nox: float = 0.2
-    w_fq: float = 0.2
-    w_du: float = 0.1
+    w_torque: float = _setting(1.0, "weight of torque tracking", (0.0, 1e6))
+    w_nox: float = _setting(0.2, "weight of NOx", (0.0, 1e6))
+    w_fq: float = _setting(0.2, "weight of fuel (FQ)", (0.0, 1e6))
+    w_du: float = _setting(0.1, "weight of actuator moves (delta u)", (0.0, 1e6))
     # soft NOx limit: w_slack_quad s^2 + w_slack_lin s; the linear term makes the softening exact
     # (no violation while the constraint can be met) for multipliers below it
-    w_slack_quad: float = 100.0
-    w_slack_lin: float = 10.0
+    w_slack_quad: float = _setting(100.0, "quadratic weight of the NOx-limit slack", (0.0, 1e9))
+    w_slack_lin: float = _setting(10.0, "linear weight of the NOx-limit slack (exact "
+                                  "softening below it)", (0.0, 1e9))
     # fixed scales: zero stays zero (no pull toward training means)
-    torque_scale_nm: float = 10.0
-    nox_scale_ppm: float = NOX_LIMIT_PPM
-    fq_scale_mg: float = 12.0
-    du_scale_fq_mg: float = FQ_MG.hi - FQ_MG.lo
-    du_scale_soi_cad: float = SOI_CAD_ATDC.hi - SOI_CAD_ATDC.lo
-    du_scale_vgt_pct: float = VGT_PCT.hi - VGT_PCT.lo
-    nox_max_ppm: float = NOX_LIMIT_PPM
-    fq_min_mg: float = FQ_MG.lo
-    fq_max_mg: float = FQ_MG.hi
-    soi_min_cad: float = SOI_CAD_ATDC.lo
-    soi_max_cad: float = SOI_CAD_ATDC.hi
-    vgt_min_pct: float = VGT_PCT.lo
-    vgt_max_pct: float = VGT_PCT.hi
-    offset_free: bool = True         # add the estimator's output bias to the predictions
-    use_preview: bool = True         # use the reference preview over the horizon when sent
+    torque_scale_nm: float = _setting(10.0, "scale of the torque error [N m]", (1e-6, 1e6))
+    nox_scale_ppm: float = _setting(NOX_LIMIT_PPM, "scale of NOx [ppm]", (1e-6, 1e6))
+    fq_scale_mg: float = _setting(12.0, "scale of FQ [mg]", (1e-6, 1e6))
+    du_scale_fq_mg: float = _setting(FQ_MG.hi - FQ_MG.lo, "scale of FQ moves [mg]", (1e-6, 1e6))
+    du_scale_soi_cad: float = _setting(SOI_CAD_ATDC.hi - SOI_CAD_ATDC.lo,
+                                       "scale of SOI moves [CAD]", (1e-6, 1e6))
+    du_scale_vgt_pct: float = _setting(VGT_PCT.hi - VGT_PCT.lo, "scale of VGT moves [%]",
+                                       (1e-6, 1e6))
+    nox_max_ppm: float = _setting(NOX_LIMIT_PPM, "soft NOx limit [ppm]", (1e-6, 1e5))
+    fq_min_mg: float = _setting(FQ_MG.lo, "FQ lower bound [mg]", (FQ_MG.lo, FQ_MG.hi))
+    fq_max_mg: float = _setting(FQ_MG.hi, "FQ upper bound [mg]", (FQ_MG.lo, FQ_MG.hi))
+    soi_min_cad: float = _setting(SOI_CAD_ATDC.lo, "SOI lower bound [CAD aTDC]",
+                                  (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi))
+    soi_max_cad: float = _setting(SOI_CAD_ATDC.hi, "SOI upper bound [CAD aTDC]",
+                                  (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi))
+    vgt_min_pct: float = _setting(VGT_PCT.lo, "VGT lower bound [%]", (VGT_PCT.lo, VGT_PCT.hi))
+    vgt_max_pct: float = _setting(VGT_PCT.hi, "VGT upper bound [%]", (VGT_PCT.lo, VGT_PCT.hi))
+    offset_free: bool = _setting(True, "add the estimator's output bias to the predictions")
+    use_preview: bool = _setting(True, "use the reference preview over the horizon when sent")
     # the OCP's model: each ReLU of the network as softplus of this sharpness (0: the exact,
     # kinked network). The kinks make the cost non-smooth: Newton-type solvers, IPOPT included,
     # stall or run to their iteration limit there (see docs/nmpc.md)
-    relu_smoothing: float = 20.0
+    relu_smoothing: float = _setting(20.0, "sharpness of the softplus that replaces each ReLU "
+                                     "in the OCP's model (0: the exact network)", (0.0, 1e4))
     # solver
-    solver: str = "sqp"
-    qp_solver: str = "daqp"
-    hessian: str = "gauss-newton"    # gauss-newton | exact (Lagrangian, convexified): see BENCHMARKS.md
-    max_sqp_iter: int = 5            # lockstep cap: results never depend on compute speed
-    sqp_tol: float = 1e-3            # on the step, per actuator range (0.07 mg, 0.013 CAD, 0.03 %)
+    solver: str = _setting("sqp", "solver: sqp | rti | ipopt")
+    qp_solver: str = _setting("daqp", "QP solver of the SQP: daqp | qrqp | osqp")
+    hessian: str = _setting("gauss-newton", "gauss-newton | exact (Lagrangian, convexified)")
+    max_sqp_iter: int = _setting(5, "SQP iterations per cycle (the lockstep cap: results never "
+                                 "depend on compute speed)", (1, 100))
+    sqp_tol: float = _setting(1e-3, "step tolerance, per actuator range", (1e-12, 1.0))
     # C code generation of the model functions: auto | jit | none. Off by default: for the MX
     # problem the CasADi VM's dense kernels beat the generated C (see BENCHMARKS.md)
-    compile: str = "none"
+    compile: str = _setting("none", "C code generation of the model functions: auto | jit | none")
 
     def __post_init__(self):
         problems = []

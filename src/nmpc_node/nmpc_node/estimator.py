@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lstm.numpy_model import NumpyLstm
+from engine_lstm.numpy_model import NumpyLstm
 
 
 @dataclass

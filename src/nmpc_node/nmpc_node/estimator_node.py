@@ -7,51 +7,43 @@ filtered output bias (measured - predicted) for offset-free MPC; plus /diagnosti
 from __future__ import annotations
 
 from engine_common import msgs, qos, topics
-from engine_common.graph import GraphNode, Param, ReadyAnnouncer, declare_params, run_node
-from engine_common.lockstep import LockstepJoin
+from engine_common.controller import LockstepNode, Stream
+from engine_common.graph import Param, declare_params, run_node
 from engine_interfaces.msg import EngineMeasurement, LstmState
-
-from .lstm.artifact import ArtifactError, load_artifact
-from .lstm.evaluate import DEFAULT_ARTIFACT
+from engine_lstm.artifact import DEFAULT_ARTIFACT, ArtifactError, load_artifact
 
 PARAMS = (
-    Param("artifact", str(DEFAULT_ARTIFACT), "LSTM model artifact folder", read_only=True),
+    Param("artifact", "", "LSTM model artifact folder (empty: the committed model)",
+          read_only=True),
     Param("bias_filter", 0.9, "output-bias filter constant a: b = a b + (1 - a)(y - y_hat)",
           (0.0, 0.999)),
 )
 
 
-class StateEstimatorNode(GraphNode):
+class StateEstimatorNode(LockstepNode):
     def __init__(self):
-        super().__init__("state_estimator_node")
+        super().__init__("state_estimator_node", "estimator",
+                         {"measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 0)})
+        from engine_lstm.numpy_model import NumpyLstm
+
         from .estimator import LstmEstimator
-        from .lstm.numpy_model import NumpyLstm
         p = declare_params(self, PARAMS)
         try:
-            art = load_artifact(p["artifact"])
+            art = load_artifact(p["artifact"] or DEFAULT_ARTIFACT)
         except ArtifactError as exc:
             self.get_logger().error(f"model refused: {exc}")
             self.finish(2)
             return
         self.core = LstmEstimator(NumpyLstm(art), p["bias_filter"])
         self.model_id = art.identity
-        self.join = LockstepJoin({"measurement": 0})
         self.pub = self.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
-        self.create_subscription(EngineMeasurement, topics.MEASUREMENT, self.on_measurement,
-                                 qos.LOCKSTEP)
-        self.announcer = ReadyAnnouncer(self, "estimator", [topics.MEASUREMENT])
-        self.exit_when_run_done()
+        self.start_lockstep()
         self.get_logger().info(f"LSTM model {self.model_id} ({art.arch.n_x} states)")
 
-    def on_measurement(self, m: EngineMeasurement) -> None:
-        res = self.join.offer("measurement", m.cycle, m)
-        if res.action == "repeat":
-            self.pub.publish(res.output)
-            return
-        if res.action != "compute":
-            return
+    def answer(self, cycle: int, inputs: dict) -> LstmState:
+        m = inputs["measurement"]
         est = self.core.update(m.cycle, (m.fq_mg, m.soi_cad_atdc, m.vgt_pct), m.speed_rpm,
                                (m.torque_nm, m.p_man_pa, m.nox_ppm))
         out = LstmState(cycle=m.cycle, x=est.x.tolist(), refused=est.refused,
@@ -59,8 +51,6 @@ class StateEstimatorNode(GraphNode):
         out.header.stamp = m.header.stamp
         out.torque_pred_nm, out.p_man_pred_pa, out.nox_pred_ppm = (float(v) for v in est.y_pred)
         out.torque_bias_nm, out.p_man_bias_pa, out.nox_bias_ppm = (float(v) for v in est.bias)
-        self.join.answered(m.cycle, out)
-        self.pub.publish(out)
         # rclpy fixes a call site's severity: one call site per level
         if est.refused:
             self.get_logger().warn(f"cycle {m.cycle}: {est.reason}")
@@ -70,6 +60,10 @@ class StateEstimatorNode(GraphNode):
             "state_estimator_node: LSTM", self.model_id, 1 if est.refused else 0,
             est.reason or "ok", {"cycle": m.cycle, "initializations": self.core.initializations,
                                  "refusals": self.core.refusals}, msgs.seconds(m.header.stamp)))
+        return out
+
+    def publish(self, output: LstmState, repeat: bool) -> None:
+        self.pub.publish(output)
 
 
 def main(args=None) -> int:

@@ -16,8 +16,8 @@ import numpy as np
 
 from .codegen import compiled
 from .config import NmpcConfig
-from .lstm.artifact import Artifact
-from .lstm.casadi_model import lstm_function
+from engine_lstm.artifact import Artifact
+from engine_lstm.casadi_model import lstm_function
 
 
 @dataclass

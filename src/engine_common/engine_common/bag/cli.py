@@ -41,6 +41,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """record, play, inspect and repair rosbag2 (MCAP) bags"""
     args = _parser().parse_args(argv)
     try:
         if args.verb == "info":

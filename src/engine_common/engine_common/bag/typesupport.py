@@ -5,11 +5,10 @@ from __future__ import annotations
 import functools
 import importlib
 import json
-import os
 import re
-import sys
 from pathlib import Path
 
+from ..ament import PackageNotFound, package_share
 from .errors import BagError
 
 # rosbag2 (local_message_definition_source.cpp) finds dependencies with this pattern on the raw
@@ -47,15 +46,10 @@ def message_class(type_name: str):
 
 
 def _share(pkg: str) -> Path:
-    """share/<pkg> of an installed package: AMENT_PREFIX_PATH when set (a sourced ROS 2 install),
-    else the running interpreter's prefix (the venv, where the PyPI wheels put share/)."""
-    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    prefixes += [sys.prefix, sys.base_prefix]
-    for prefix in prefixes:
-        d = Path(prefix) / "share" / pkg
-        if d.is_dir():
-            return d
-    raise BagError(f"package '{pkg}' of a message type is not installed")
+    try:
+        return package_share(pkg)
+    except PackageNotFound:
+        raise BagError(f"package '{pkg}' of a message type is not installed") from None
 
 
 def _interface_file(type_name: str, ext: str) -> Path:

@@ -7,7 +7,7 @@
     lockstep_timeout_s: 0.0     # 0: wait forever (reproducible); > 0: hold, count a miss
     resend_period_s: 1.0
     startup_timeout_s: 30.0
-    expected_nodes: [reference_node, fixed_command_node]
+    expected_roles: [reference, controller]   # lockstep roles the plant waits for
     command_source: fixed
     initial_fq_mg: 46.0
     initial_soi_cad_atdc: 2.0

@@ -11,13 +11,12 @@ import numpy as np
 
 from engine_common.metrics import nrmse_pct, rmse
 
-from .artifact import ArtifactError, load_artifact
+from .artifact import DEFAULT_ARTIFACT, ArtifactError, load_artifact
 from .data import Dataset, load_dataset
 from .numpy_model import NumpyLstm
 
 KEYS = ("torque", "p_man", "nox")                 # y columns: torque_nm, p_man_pa, nox_ppm
 RMSE_UNITS = {"torque": ("torque_nm", 1.0), "p_man": ("p_man_kpa", 1e-3), "nox": ("nox_ppm", 1.0)}
-DEFAULT_ARTIFACT = Path(__file__).resolve().parent.parent / "models" / "lstm"
 COSIM_SEEDS = (101, 202, 303)
 
 
@@ -90,6 +89,7 @@ def plot_cosim(U, Y_esm, Y_lstm, path: Path, title: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """NRMSE of the LSTM model against the ESM"""
     ap = argparse.ArgumentParser(prog="engine-mpc eval-model", description=__doc__)
     ap.add_argument("--artifact", default=str(DEFAULT_ARTIFACT), help="model artifact folder")
     ap.add_argument("--data", default="data/esm_dataset.npz",

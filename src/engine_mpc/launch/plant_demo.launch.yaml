@@ -19,7 +19,7 @@ launch:
     on_exit: shutdown
     param:
     - {from: $(dirname)/../config/engine_sim_node.yaml}
-    - {name: expected_nodes, value: "$(eval \"['reference_node', 'fixed_command_node'] + (['bag_recorder'] if '$(var record)' == 'true' else [])\")"}
+    - {name: expected_roles, value: "$(eval \"['reference', 'controller'] + (['recorder'] if '$(var record)' == 'true' else [])\")"}
     - {name: initial_fq_mg, value: $(var fq_mg)}
     - {name: initial_soi_cad_atdc, value: $(var soi_cad_atdc)}
     - {name: initial_vgt_pct, value: $(var vgt_pct)}

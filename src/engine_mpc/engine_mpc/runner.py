@@ -1,6 +1,6 @@
-"""`engine-mpc run`: the main job. For each profile and controller, launch the closed-loop graph
-(ros_ws/launch/closed_loop.launch.yaml, lockstep, recorded by bag_recorder into
-OUT/<profile>_<controller>/), then compare the bags (OUT/comparison/).
+"""`engine-mpc run`: the main job. For each profile and controller, run the closed-loop graph
+(engine_common.loopgraph, the graph of closed_loop.launch.yaml; lockstep, recorded by
+bag_recorder into OUT/<profile>_<controller>/), then compare the bags (OUT/comparison/).
 
 Every run starts from the same steady state: the benchmark ECU's map command at the profile's
 row 0.
@@ -8,7 +8,6 @@ row 0.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import shutil
 import sys
@@ -16,50 +15,36 @@ import threading
 import time
 from pathlib import Path
 
-from . import launch
+from engine_common import launch
+from engine_common.ament import PackageNotFound, package_share
+from engine_common.loopgraph import closed_loop_graph, controllers
 
-REPO = Path(__file__).resolve().parents[3]
-LAUNCH_FILE = REPO / "ros_ws" / "launch" / "closed_loop.launch.yaml"
-CONTROLLERS = ("ecu", "nmpc", "imitation")
 DEFAULT_PROFILES = ("paper_1500", "paper_1200")
+
+
+def launch_file() -> Path:
+    """closed_loop.launch.yaml as installed (share/engine_mpc/launch)."""
+    try:
+        return package_share("engine_mpc") / "launch" / "closed_loop.launch.yaml"
+    except PackageNotFound:
+        return Path("closed_loop.launch.yaml")
+
+
+def main_job_controllers() -> list[str]:
+    return [n for n, s in controllers().items() if s.in_main_job]
 
 
 class RunError(Exception):
     """A run that cannot start or did not finish; the message says which and why."""
 
 
-def default_artifact() -> Path:
-    from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
-    return Path(DEFAULT_ARTIFACT)
-
-
-def default_policy() -> Path:
-    from imitation_node.policy import DEFAULT_POLICY
-    return Path(DEFAULT_POLICY)
-
-
-def unavailable(controller: str, artifact: Path | None = None, policy: Path | None = None) -> str:
+def unavailable(controller: str, options: dict | None = None) -> str:
     """Why a controller cannot run here ('' when it can)."""
-    def exe(name: str) -> bool:
-        try:
-            launch.resolve_executable(name)
-            return True
-        except FileNotFoundError:
-            return False
-    if controller == "ecu":
-        return "" if exe("benchmark_ecu_node") else "benchmark_ecu_node is not installed"
-    if controller == "nmpc":
-        if not (exe("nmpc_node") and exe("state_estimator_node")):
-            return "nmpc_node / state_estimator_node are not installed"
-        art = artifact or default_artifact()
-        return "" if (art / "model.json").exists() else f"no LSTM model artifact at {art}"
-    if controller == "imitation":
-        if not exe("imitation_node") or importlib.util.find_spec("imitation_node") is None \
-                or importlib.util.find_spec("imitation_node.imitation_node") is None:
-            return "the imitation controller (src/imitation_node: imitation_node) is not built yet"
-        pol = policy or default_policy()
-        return "" if (pol / "policy.json").exists() else f"no imitation policy artifact at {pol}"
-    return f"unknown controller '{controller}' (known: {', '.join(CONTROLLERS)})"
+    table = controllers()
+    if controller not in table:
+        return f"unknown controller '{controller}' (known: {', '.join(table) or 'none'})"
+    spec = table[controller]
+    return spec.why_unavailable({k: v for k, v in (options or {}).items() if k in spec.options})
 
 
 def start_point(profile: str, cycles: int, maps_file: str = "") -> tuple[float, float, float, float]:
@@ -94,7 +79,7 @@ class _Progress:
 
         from engine_interfaces.msg import EngineMeasurement
 
-        from . import qos, topics
+        from engine_common import qos, topics
         ctx = Context()
         rclpy.init(context=ctx, domain_id=domain_id)
         node = rclpy.create_node("run_progress", context=ctx)
@@ -133,11 +118,12 @@ class _Progress:
 
 
 def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domain_id: int = 0,
-            artifact: Path | None = None, maps_file: str = "", launch_file: Path = LAUNCH_FILE,
-            policy: Path | None = None,
+            options: dict | None = None, launch_path: Path | None = None,
             timeout_s: float = 1800.0, out=sys.stderr) -> Path:
-    """Launch one closed-loop run, recorded into out_dir/<profile>_<controller>; returns the bag."""
+    """One closed-loop run, recorded into out_dir/<profile>_<controller>; returns the bag.
+    The graph is engine_common.loopgraph's; `launch_path`: a launch file's instead."""
     from engine_sim_node.reference import load
+    options = dict(options or {})
     name = run_name(profile, controller)
     bag = out_dir / name
     if bag.exists():
@@ -145,17 +131,21 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     logs = out_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     total = load(profile, cycles=cycles or None).cycles
-    speed, fq, soi, vgt = start_point(profile, cycles, maps_file)
-    given = dict(controller=controller, profile=profile, cycles=str(cycles), bag=str(bag),
-                 speed_rpm=repr(speed), fq_mg=repr(fq), soi_cad_atdc=repr(soi), vgt_pct=repr(vgt),
-                 maps_file=maps_file)
-    if artifact is not None:
-        given["artifact"] = str(artifact)
-    if policy is not None:
-        given["policy"] = str(policy)
+    speed, fq, soi, vgt = start_point(profile, cycles, options.get("maps_file", ""))
     try:
-        desc = launch.load(launch_file, given)
-    except launch.LaunchError as exc:
+        if launch_path is None:
+            spec = controllers()[controller]
+            graph = closed_loop_graph(spec, profile, (speed, fq, soi, vgt), cycles=cycles,
+                                      bag=str(bag), options={k: v for k, v in options.items()
+                                                             if k in spec.options})
+            desc = launch.from_specs(graph.nodes, f"loopgraph:{controller}")
+        else:
+            given = dict(controller=controller, profile=profile, cycles=str(cycles),
+                         bag=str(bag), speed_rpm=repr(speed), fq_mg=repr(fq),
+                         soi_cad_atdc=repr(soi), vgt_pct=repr(vgt),
+                         **{k: str(v) for k, v in options.items() if v})
+            desc = launch.load(launch_path, given)
+    except (launch.LaunchError, ValueError, KeyError) as exc:
         raise RunError(f"{name}: {exc}") from None
     print(f"[run] {name}: {total} cycles, start {fq:.2f} mg / {soi:.2f} CAD / {vgt:.1f} % at "
           f"{speed:.0f} rpm (domain {domain_id}, log {logs / (name + '.log')})", file=out, flush=True)
@@ -179,19 +169,24 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
 
 
 def main(argv: list[str] | None = None) -> int:
+    """the main job: closed-loop runs of every controller on each profile, then compare"""
+    known = main_job_controllers()
     ap = argparse.ArgumentParser(prog="engine-mpc run", description=__doc__.split("\n\n")[0])
     ap.add_argument("--profiles", default=",".join(DEFAULT_PROFILES),
                     help="comma-separated built-in profile names or CSV files "
                          "(default: %(default)s)")
     ap.add_argument("--controllers", default=None,
-                    help="comma-separated, from ecu,nmpc,imitation (default: those available)")
+                    help=f"comma-separated, from {','.join(controllers())} (default: those of "
+                         f"{','.join(known)} that are available)")
     ap.add_argument("--out", default="bags/", help="folder of the bags (default: %(default)s)")
     ap.add_argument("--cycles", type=int, default=0, help="cycles per run (0: the whole profile)")
     ap.add_argument("--artifact", default=None, help="LSTM model artifact (default: the committed one)")
     ap.add_argument("--policy", default=None,
                     help="imitation policy artifact (default: the committed one)")
     ap.add_argument("--maps-file", default="", help="ECU map file (default: the committed maps)")
-    ap.add_argument("--launch-file", default=str(LAUNCH_FILE))
+    ap.add_argument("--launch-file", default=None,
+                    help="run this launch file instead of the built graph (default: the graph "
+                         f"of {launch_file()})")
     ap.add_argument("--domain-id", type=int, default=None,
                     help="ROS domain of the runs (default: ROS_DOMAIN_ID, else one from the pid)")
     ap.add_argument("--compare-out", default=None, help="tables/figures folder (default: OUT/comparison)")
@@ -200,22 +195,23 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = args.domain_id if args.domain_id is not None else int(
         os.environ.get("ROS_DOMAIN_ID") or 100 + os.getpid() % 100)
-    artifact = Path(args.artifact).resolve() if args.artifact else None
-    policy = Path(args.policy).resolve() if args.policy else None
+    options = {"artifact": str(Path(args.artifact).resolve()) if args.artifact else "",
+               "policy": str(Path(args.policy).resolve()) if args.policy else "",
+               "maps_file": args.maps_file}
     profiles = [p for p in args.profiles.split(",") if p]
     if args.controllers is None:
-        controllers = [c for c in CONTROLLERS if not unavailable(c, artifact, policy)]
-        for c in CONTROLLERS:
-            if c not in controllers:
-                print(f"[run] skipping {c}: {unavailable(c, artifact, policy)}", file=sys.stderr)
+        chosen = [c for c in known if not unavailable(c, options)]
+        for c in known:
+            if c not in chosen:
+                print(f"[run] skipping {c}: {unavailable(c, options)}", file=sys.stderr)
     else:
-        controllers = [c for c in args.controllers.split(",") if c]
-        for c in controllers:
-            why = unavailable(c, artifact, policy)
+        chosen = [c for c in args.controllers.split(",") if c]
+        for c in chosen:
+            why = unavailable(c, options)
             if why:
                 print(f"engine-mpc run: error: cannot run '{c}': {why}", file=sys.stderr)
                 return 2
-    if not controllers:
+    if not chosen:
         print("engine-mpc run: error: no controller available", file=sys.stderr)
         return 2
     from engine_sim_node.reference import ProfileError, load
@@ -229,12 +225,12 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bags, failed = [], []
     t0 = time.monotonic()
-    total = len(profiles) * len(controllers)
-    for i, (p, c) in enumerate(((p, c) for p in profiles for c in controllers), start=1):
+    total = len(profiles) * len(chosen)
+    launch_path = Path(args.launch_file) if args.launch_file else None
+    for i, (p, c) in enumerate(((p, c) for p in profiles for c in chosen), start=1):
         print(f"[run] run {i}/{total}: {c} on {p}", file=sys.stderr, flush=True)
         try:
-            bags.append(run_one(p, c, out, args.cycles, domain, artifact, args.maps_file,
-                                Path(args.launch_file), policy))
+            bags.append(run_one(p, c, out, args.cycles, domain, options, launch_path))
         except RunError as exc:   # the other runs still run and are compared
             print(f"engine-mpc run: error: {exc}", file=sys.stderr)
             failed.append(run_name(p, c))

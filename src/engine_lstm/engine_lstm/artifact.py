@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 ARTIFACT_VERSION = 1
+# The committed model (trained by `engine-mpc train-model`), shipped as package data.
+DEFAULT_ARTIFACT = Path(__file__).resolve().parent / "models" / "lstm"
 INPUT_NAMES = ("fq_mg", "soi_cad_atdc", "vgt_pct")
 OUTPUT_NAMES = ("torque_nm", "p_man_pa", "nox_ppm")
 # network (a): u -> [torque, p_man]; network (b): [u, torque, p_man] -> nox

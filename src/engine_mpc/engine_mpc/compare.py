@@ -3,7 +3,7 @@
 Each bag is one run (one controller on one profile). Controller identity comes from the commands'
 `source` field, the profile from the references' `profile` field. One message per cycle (the
 first: lockstep re-sends duplicates); measurements 1..N against references 1..N (measurement 0
-is the initial steady state). Metrics are engine_common.metrics'.
+is the initial steady state). Every figure is engine_common.metrics.closed_loop_summary's.
 """
 from __future__ import annotations
 
@@ -17,20 +17,22 @@ from pathlib import Path
 
 import numpy as np
 
-from . import metrics, topics
-from .bag import BagError, BagReader
+from engine_common import metrics, topics
+from engine_common.bag import BagError, BagReader
+from engine_common.limits import NOX_LIMIT_PPM
+from engine_common.loopgraph import controllers
 
-CONTROLLER_ORDER = ("ecu", "nmpc", "imitation")
-CONTROLLER_LABEL = {"ecu": "Benchmark ECU", "nmpc": "LSTM-NMPC", "imitation": "Imitative LSTM-NMPC"}
-CONTROLLER_COLOR = {"ecu": "black", "nmpc": "tab:blue", "imitation": "tab:orange"}
-STATUS_TOPIC = {"ecu": topics.ECU_STATUS, "nmpc": topics.NMPC_STATUS,
-                "imitation": topics.IMITATION_STATUS}
+# label, colour and table order of each controller come from its registered ControllerSpec; a
+# bag of a controller that is not installed here still compares, under its source name
+_SPECS = controllers()
+CONTROLLER_ORDER = tuple(_SPECS)
+CONTROLLER_LABEL = {n: s.label for n, s in _SPECS.items()}
+CONTROLLER_COLOR = {n: s.color for n, s in _SPECS.items() if s.color}
 # the paper's zoomed figures (cycles), around a torque step
 PAPER_ZOOM = {"paper_1500": (800, 1050), "paper_1200": (450, 650)}
 JSON_KEYS = ("controller", "profile", "avg_nox_ppm", "cum_nox_ppm", "load_error_pct", "cum_fq_g",
              "avg_fq_mg", "exec_mean_ms", "exec_max_ms")
 NEEDED = (topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND)
-NOX_LIMIT_PPM = 500.0
 
 
 class CompareError(Exception):
@@ -76,8 +78,9 @@ def read_run(path: str | Path) -> Run:
             raise CompareError(f"bag '{path}': commands from {len(sources)} sources "
                                f"({', '.join(sources) or 'none'}); one run is one controller")
         controller = sources[0]
-        status_topic = STATUS_TOPIC.get(controller, topics.CONTROLLER_STATUS)
-        statuses = reader.by_cycle(status_topic) if status_topic in reader.topics else {}
+        status_topic = next((t for t in (topics.controller_status(controller),
+                                         topics.CONTROLLER_STATUS) if t in reader.topics), None)
+        statuses = reader.by_cycle(status_topic) if status_topic else {}
     except BagError as exc:
         raise CompareError(f"bag '{path}' cannot be read: {exc}") from None
     finals = [k for k, r in refs.items() if r.final]
@@ -274,6 +277,7 @@ def compare(bags: list[str | Path], out: str | Path | None) -> tuple[list[Run], 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """the paper's comparison tables and figures from closed-loop bags"""
     ap = argparse.ArgumentParser(prog="engine-mpc compare", description=__doc__.split("\n\n")[0],
                                  epilog="Writes results.md, results.csv, change_vs_benchmark.csv, "
                                         "results.json and per profile PROFILE.png and "

@@ -17,9 +17,21 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[3]
-SRC = REPO / "src"
-QUICK_OUT = REPO / "build" / "reproduce-quick"
+# The workspace the pipeline writes into (data/, bags/, build/, docs/): the folder it is run
+# from, as `engine-mpc run` writes bags/ there. The committed model, maps and policy are written
+# where their packages load them from (a source checkout: src/).
+REPO = Path.cwd()
+QUICK_OUT = Path("build") / "reproduce-quick"
+
+
+def _code(module: str) -> Path:
+    """The source folder (or file) of a module, wherever its package is installed."""
+    import importlib.util
+    spec = importlib.util.find_spec(module)
+    if spec is None or not spec.origin:
+        raise RuntimeError(f"module {module} is not installed")
+    origin = Path(spec.origin)
+    return origin.parent if origin.name == "__init__.py" else origin
 
 
 @dataclass
@@ -54,15 +66,14 @@ def stamp_of(step: Step) -> str:
 
 def plan(quick: bool, out: Path) -> list[Step]:
     """The pipeline's steps; quick: tiny sizes, everything under out."""
-    from engine_common.cli import COMMANDS
-    esm_code = [SRC / "engine_sim_node" / "engine_sim_node"]
-    lstm_code = [SRC / "nmpc_node" / "nmpc_node" / "lstm"]
-    ecu_code = [SRC / "benchmark_ecu_node" / "benchmark_ecu_node" / p
-                for p in ("calibrate.py", "ecu.py", "maps.py")] + [
-        SRC / "engine_sim_node" / "engine_sim_node" / "esm"]
-    graph_code = [SRC / "engine_common" / "engine_common", REPO / "ros_ws" / "launch",
-                  SRC / "engine_sim_node" / "engine_sim_node",
-                  SRC / "benchmark_ecu_node" / "benchmark_ecu_node", SRC / "nmpc_node" / "nmpc_node"]
+    from .cli import commands
+    COMMANDS = commands()
+    esm_code = [_code("engine_sim_node")]
+    lstm_code = [_code("engine_lstm")]
+    ecu_code = [_code(f"benchmark_ecu_node.{m}") for m in ("calibrate", "ecu", "maps")] + [
+        _code("engine_sim_node.esm")]
+    graph_code = [_code(m) for m in ("engine_common", "engine_sim_node", "engine_lstm",
+                                     "benchmark_ecu_node", "nmpc_node", "engine_mpc")]
     if quick:
         data, art = out / "esm_dataset.npz", out / "lstm"
         maps, bags = out / "ecu_maps.yaml", out / "bags"
@@ -77,7 +88,7 @@ def plan(quick: bool, out: Path) -> list[Step]:
                "--maps-file", str(maps)]
     else:
         from benchmark_ecu_node.maps import default_maps_path
-        from nmpc_node.lstm.evaluate import DEFAULT_ARTIFACT
+        from engine_lstm.artifact import DEFAULT_ARTIFACT
         data, art = REPO / "data" / "esm_dataset.npz", Path(DEFAULT_ARTIFACT)
         maps, bags = default_maps_path(), REPO / "bags"
         datagen = ["datagen", "--seed", "0", "--out", str(data), "--no-progress"]
@@ -103,7 +114,7 @@ def plan(quick: bool, out: Path) -> list[Step]:
             policy = Path(DEFAULT_POLICY)
             collect = ["collect-imitation", "--out", str(idir), "--artifact", str(art)]
             train_i = ["train-imitation", "--data", str(table), "--out", str(policy)]
-        imit_code = [SRC / "imitation_node" / "imitation_node"]
+        imit_code = [_code("imitation_node")]
         steps += [Step("collect-imitation", collect, [table],
                        [art / "model.json", art / "weights.npz"], imit_code + graph_code),
                   Step("train-imitation", train_i, [policy / "policy.json"], [table], imit_code)]
@@ -148,19 +159,22 @@ def execute(steps: list[Step], stamps: Path, force: bool = False, out=sys.stderr
 
 
 def main(argv: list[str] | None = None) -> int:
+    """rebuild every artifact from nothing: data, model, ECU maps, runs (resumable)"""
     ap = argparse.ArgumentParser(prog="engine-mpc reproduce", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true",
                     help="tiny sizes (2,000 cycles, 40 short epochs, coarse maps, 60-cycle runs) into a "
                          "scratch folder")
     ap.add_argument("--out", default=None,
-                    help=f"scratch folder of --quick (default: {QUICK_OUT.relative_to(REPO)}); the "
+                    help=f"scratch folder of --quick (default: {QUICK_OUT}); the "
                          "full pipeline keeps its stamps here (default: build/reproduce)")
     ap.add_argument("--force", action="store_true", help="rerun every step")
     ap.add_argument("--dry-run", action="store_true", help="show the steps and whether each is current")
     args = ap.parse_args(argv)
-    out = Path(args.out or (QUICK_OUT if args.quick else REPO / "build" / "reproduce")).resolve()
+    out = Path(args.out or (REPO / QUICK_OUT if args.quick else REPO / "build" / "reproduce")).resolve()
     if args.quick:
-        committed = [REPO / "src", REPO / "bags" / "reference", REPO / "docs"]
+        committed = [REPO / "src", REPO / "bags" / "reference", REPO / "docs"] + [
+            _code(m).resolve() for m in ("engine_sim_node", "engine_lstm", "benchmark_ecu_node",
+                                         "nmpc_node", "imitation_node")]
         if any(out == c or c in out.parents for c in committed):
             print(f"engine-mpc reproduce: error: --quick writes into a scratch folder, not into "
                   f"{out}", file=sys.stderr)

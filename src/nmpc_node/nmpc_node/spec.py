@@ -1,0 +1,20 @@
+"""The LSTM-NMPC, with its state estimator, as a controller of the closed-loop graph (entry
+point `engine-mpc.controllers`)."""
+from pathlib import Path
+
+from engine_common.loopgraph import ControllerNode, ControllerSpec
+
+
+def _unavailable(options: dict) -> str:
+    from engine_lstm.artifact import DEFAULT_ARTIFACT
+    art = Path(options.get("artifact") or DEFAULT_ARTIFACT)
+    return "" if (art / "model.json").exists() else f"no LSTM model artifact at {art}"
+
+
+NMPC = ControllerSpec(
+    name="nmpc", label="LSTM-NMPC", package="nmpc_node",
+    nodes=(ControllerNode("state_estimator_node", "state_estimator_node", role="estimator",
+                          options=("artifact",)),
+           ControllerNode("nmpc_node", "nmpc_node", options=("artifact",))),
+    preview=4,   # reference k+1 and 4 more: the horizon of 5
+    color="tab:blue", order=10, unavailable=_unavailable)
