@@ -1,4 +1,4 @@
-"""Nodes run with use_sim_time (DESIGN); their handshake and exit timers must not wait on /clock,
+"""Nodes run with use_sim_time (docs/design.md); their handshake and exit timers must not wait on /clock,
 which is silent before the run starts and after it ends."""
 import os
 
