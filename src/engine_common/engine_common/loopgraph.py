@@ -77,13 +77,18 @@ class UnknownController(KeyError):
         return self.args[0]
 
 
+# plug-ins that failed to load, by entry-point name: the reason, for the error that names them
+BROKEN: dict[str, str] = {}
+
+
 def controllers() -> dict[str, ControllerSpec]:
     """Every registered controller, in table order."""
     found: dict[str, ControllerSpec] = {}
     for ep in entry_points(group=GROUP):
         try:
             spec = ep.load()
-        except Exception:   # a broken plug-in must not hide the others; `run` says it is missing
+        except Exception as exc:   # a broken plug-in must not hide the others
+            BROKEN[ep.name] = f"{ep.value}: {type(exc).__name__}: {exc}"
             continue
         found.setdefault(spec.name, spec)
     return dict(sorted(found.items(), key=lambda kv: (kv[1].order, kv[0])))
@@ -92,7 +97,9 @@ def controllers() -> dict[str, ControllerSpec]:
 def controller(name: str) -> ControllerSpec:
     table = controllers()
     if name not in table:
-        raise UnknownController(f"unknown controller '{name}' (known: {', '.join(table) or 'none'})")
+        why = f"; its plug-in failed to load ({BROKEN[name]})" if name in BROKEN else ""
+        raise UnknownController(f"unknown controller '{name}' (known: "
+                                f"{', '.join(table) or 'none'}){why}")
     return table[name]
 
 
@@ -102,10 +109,6 @@ class LoopGraph:
 
     controller: ControllerSpec
     nodes: list[NodeSpec] = field(default_factory=list)
-
-    @property
-    def names(self) -> list[str]:
-        return [n.name for n in self.nodes]
 
     def node(self, name: str) -> NodeSpec:
         return next(n for n in self.nodes if n.name == name)

@@ -16,7 +16,8 @@ import time
 from pathlib import Path
 
 from engine_common import launch
-from engine_common.ament import PackageNotFound, package_share
+from engine_common.ament import package_share
+from engine_common import loopgraph
 from engine_common.loopgraph import closed_loop_graph, controllers
 
 DEFAULT_PROFILES = ("paper_1500", "paper_1200")
@@ -24,10 +25,7 @@ DEFAULT_PROFILES = ("paper_1500", "paper_1200")
 
 def launch_file() -> Path:
     """closed_loop.launch.yaml as installed (share/engine_mpc/launch)."""
-    try:
-        return package_share("engine_mpc") / "launch" / "closed_loop.launch.yaml"
-    except PackageNotFound:
-        return Path("closed_loop.launch.yaml")
+    return package_share("engine_mpc") / "launch" / "closed_loop.launch.yaml"
 
 
 def main_job_controllers() -> list[str]:
@@ -40,10 +38,10 @@ class RunError(Exception):
 
 def unavailable(controller: str, options: dict | None = None) -> str:
     """Why a controller cannot run here ('' when it can)."""
-    table = controllers()
-    if controller not in table:
-        return f"unknown controller '{controller}' (known: {', '.join(table) or 'none'})"
-    spec = table[controller]
+    try:
+        spec = loopgraph.controller(controller)
+    except loopgraph.UnknownController as exc:
+        return str(exc)
     return spec.why_unavailable({k: v for k, v in (options or {}).items() if k in spec.options})
 
 
