@@ -66,7 +66,9 @@ fi
 #    (every ament_python package under src/; a new package needs no change here)
 pkgs=()
 for f in src/*/setup.py; do pkgs+=("$(dirname "$f")"); done
-pkg_hash=$(hash_of "${pkgs[@]/%//setup.py}" "${pkgs[@]/%//setup.cfg}")
+pkg_files=()
+for p in "${pkgs[@]}"; do for f in "$p/setup.py" "$p/setup.cfg"; do [ -f "$f" ] && pkg_files+=("$f"); done; done
+pkg_hash=$(hash_of "${pkg_files[@]}")
 if [ "$(cat "$STAMPS/packages" 2>/dev/null)" != "$pkg_hash" ]; then
   say "installing the project's packages (editable)"
   args=()

@@ -148,7 +148,7 @@ def test_nmpc_faults_keep_the_node_up_and_say_why(domain_id):
         up.send(3, x0, refused=True)                       # refused by the estimator
         assert "refused" in up.status(4).reason
         r = set_param(mon, "w_nox", -1.0)                 # bad weight: refused with the reason
-        assert not r.successful and "w_nox" in r.reason and "out of range" in r.reason
+        assert not r.successful and "w_nox must be >= 0" in r.reason
         r = set_param(mon, "control_horizon", 9)          # in its range, but beyond the horizon
         assert not r.successful and "control_horizon must lie in 1..horizon" in r.reason
         r = set_param(mon, "budget_ms", 1e-6)             # a budget no solve can meet

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from engine_common import topics
 from engine_common.procgraph import isolated_env
 from engine_mpc.runner import main_job_controllers, unavailable
 
@@ -17,7 +18,7 @@ CONTROLLERS = main_job_controllers()
 BIN = Path(sys.executable).parent
 CYCLES = 120
 PROFILES = ("paper_1500", "paper_1200")
-STATUS = {"ecu": "/ecu/status", "nmpc": "/nmpc/status", "imitation": "/imitation/status"}
+STATUS = {c: topics.controller_status(c) for c in CONTROLLERS}
 
 
 def engine_mpc(domain, *args, timeout=900):

@@ -360,7 +360,7 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
     """Supervise the graph; returns the launch's exit code (0: every node ended cleanly)."""
     for n in desc.nodes:
         try:
-            resolve_executable(n.spec.executable)
+            resolve_executable(n.spec.executable, n.package)
         except FileNotFoundError:
             print(f"engine-mpc launch: error: node '{n.spec.name}' failed to start: executable "
                   f"'{n.spec.executable}' of package '{n.package}' not found "

@@ -66,7 +66,7 @@ class ControllerSpec:
         from .procgraph import resolve_executable
         for n in self.nodes:
             try:
-                resolve_executable(n.executable)
+                resolve_executable(n.executable, self.package)
             except FileNotFoundError:
                 return f"{n.executable} is not installed"
         return self.unavailable(dict(options or {})) if self.unavailable else ""

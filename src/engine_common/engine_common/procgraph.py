@@ -54,11 +54,18 @@ def isolated_env(domain_id: int, base: dict | None = None) -> dict:
     return env
 
 
-def resolve_executable(name: str) -> str:
-    """Entry scripts live beside the running interpreter (the venv's bin/)."""
+def resolve_executable(name: str, package: str = "") -> str:
+    """Entry scripts live beside the running interpreter (the venv's bin/), or, in a colcon
+    install, in <prefix>/lib/<package>/ of a prefix on AMENT_PREFIX_PATH (as `ros2 run` finds
+    them), or on PATH."""
     here = Path(sys.executable).parent / name
     if here.exists():
         return str(here)
+    if package:
+        for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+            p = Path(prefix) / "lib" / package / name
+            if p.exists():
+                return str(p)
     found = shutil.which(name)
     if not found:
         raise FileNotFoundError(f"node executable '{name}' not found (is the venv set up?)")
@@ -88,7 +95,7 @@ class ProcessGraph:
         self._threads: list[threading.Thread] = []
 
     def command(self, spec: NodeSpec) -> list[str]:
-        cmd = [resolve_executable(spec.executable), *spec.args, "--ros-args",
+        cmd = [resolve_executable(spec.executable, spec.package), *spec.args, "--ros-args",
                "-r", f"__node:={spec.name}"]
         if spec.namespace:
             cmd += ["-r", f"__ns:={spec.namespace}"]

@@ -73,7 +73,8 @@ def plan(quick: bool, out: Path) -> list[Step]:
     ecu_code = [_code(f"benchmark_ecu_node.{m}") for m in ("calibrate", "ecu", "maps")] + [
         _code("engine_sim_node.esm")]
     graph_code = [_code(m) for m in ("engine_common", "engine_sim_node", "engine_lstm",
-                                     "benchmark_ecu_node", "nmpc_node", "engine_mpc")]
+                                     "benchmark_ecu_node", "nmpc_node", "imitation_node",
+                                     "engine_mpc")]
     if quick:
         data, art = out / "esm_dataset.npz", out / "lstm"
         maps, bags = out / "ecu_maps.yaml", out / "bags"
@@ -117,7 +118,8 @@ def plan(quick: bool, out: Path) -> list[Step]:
         imit_code = [_code("imitation_node")]
         steps += [Step("collect-imitation", collect, [table],
                        [art / "model.json", art / "weights.npz"], imit_code + graph_code),
-                  Step("train-imitation", train_i, [policy / "policy.json"], [table], imit_code)]
+                  Step("train-imitation", train_i, [policy / "policy.json"], [table],
+                       imit_code + lstm_code)]
         run += ["--policy", str(policy)]
         run_inputs = [policy / "policy.json", policy / "weights.npz"]
     else:

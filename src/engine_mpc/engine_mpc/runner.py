@@ -183,8 +183,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="imitation policy artifact (default: the committed one)")
     ap.add_argument("--maps-file", default="", help="ECU map file (default: the committed maps)")
     ap.add_argument("--launch-file", default=None,
-                    help="run this launch file instead of the built graph (default: the graph "
-                         f"of {launch_file()})")
+                    help="run this launch file instead of the built graph (default: the built "
+                         "graph, the same as share/engine_mpc/launch/closed_loop.launch.yaml)")
     ap.add_argument("--domain-id", type=int, default=None,
                     help="ROS domain of the runs (default: ROS_DOMAIN_ID, else one from the pid)")
     ap.add_argument("--compare-out", default=None, help="tables/figures folder (default: OUT/comparison)")

@@ -5,7 +5,8 @@
 #   engine-mpc launch ros_ws/launch/closed_loop.launch.yaml controller:=nmpc profile:=paper_1500 bag:=bags/paper_1500_nmpc
 # The plant starts settled at the initial_* values; `engine-mpc run` passes the benchmark ECU's
 # map command at the profile's row 0, the same start for every controller. Adding a controller:
-# its node block below and its roles in `roles` (docs/design.md, "Adding a controller").
+# its node block below, its roles in `roles` and, if it uses one, its preview in `previews`
+# (docs/design.md, "Adding a controller").
 launch:
 - arg: {name: controller, default: ecu, description: "ecu | nmpc | imitation | fixed"}
 - arg: {name: profile, default: paper_1500, description: "reference profile (built-in name or CSV file)"}
@@ -24,6 +25,8 @@ launch:
 - let: {name: is_nmpc, value: "$(eval \"'$(var controller)' == 'nmpc'\")"}
 - let: {name: is_imitation, value: "$(eval \"'$(var controller)' == 'imitation'\")"}
 - let: {name: is_fixed, value: "$(eval \"'$(var controller)' == 'fixed'\")"}
+# the reference preview each controller uses beyond k+1 (others: none)
+- let: {name: previews, value: "{'nmpc': $(var preview)}"}
 # the lockstep roles of the controller's nodes: the plant waits for them
 - let: {name: roles, value: "$(eval \"{'ecu': ['controller'], 'nmpc': ['estimator', 'controller'], 'imitation': ['controller'], 'fixed': ['controller']}['$(var controller)']\")"}
 
@@ -47,7 +50,7 @@ launch:
     param:
     - {name: profile, value: $(var profile)}
     - {name: cycles, value: $(var cycles)}
-    - {name: preview, value: "$(eval \"$(var preview) if '$(var controller)' == 'nmpc' else 0\")"}
+    - {name: preview, value: "$(eval \"$(var previews).get('$(var controller)', 0)\")"}
 
 - node:
     pkg: benchmark_ecu_node

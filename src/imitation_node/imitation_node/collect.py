@@ -172,9 +172,12 @@ def export_table(bags: list[Path], train_seconds: float) -> dict[str, np.ndarray
                 validation=val, held=np.concatenate(HELD))
 
 
-# What shapes the NMPC's commands: the OCP, its settings and fault policy, the estimator, and the
-# model's numpy and CasADi forms (not the node wrappers, benches or CLIs)
-TEACHER_CODE = {"nmpc_node": ("ocp.py", "config.py", "controller.py", "estimator.py"),
+# What shapes the NMPC's commands: the OCP, its settings and fault policy, the estimator, the two
+# nodes that map messages onto them, the controller scaffold and limits, and the model's numpy
+# and CasADi forms (not benches, CLIs or training)
+TEACHER_CODE = {"nmpc_node": ("ocp.py", "config.py", "controller.py", "estimator.py",
+                              "estimator_node.py", "nmpc_node.py"),
+                "engine_common": ("controller.py", "limits.py"),
                 "engine_lstm": ("artifact.py", "casadi_model.py", "numpy_model.py")}
 
 

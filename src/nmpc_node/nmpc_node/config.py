@@ -19,7 +19,8 @@ class ConfigError(ValueError):
 
 
 def _setting(default, doc: str, range_: tuple | None = None):
-    """A field with its description and its range (the node declares its parameter from them)."""
+    """A field with its description and, where it is a hard limit, its range: the node declares
+    its parameter from them (every other check is __post_init__'s, with its own reason)."""
     return field(default=default, metadata={"doc": doc, "range": range_})
 
 
@@ -29,25 +30,24 @@ class NmpcConfig:
     control_horizon: int = _setting(1, "control moves M [cycles] (the command is held after M)",
                                     (1, 50))
     # the paper's weights
-    w_torque: float = _setting(1.0, "weight of torque tracking", (0.0, 1e6))
-    w_nox: float = _setting(0.2, "weight of NOx", (0.0, 1e6))
-    w_fq: float = _setting(0.2, "weight of fuel (FQ)", (0.0, 1e6))
-    w_du: float = _setting(0.1, "weight of actuator moves (delta u)", (0.0, 1e6))
+    w_torque: float = _setting(1.0, "weight of torque tracking")
+    w_nox: float = _setting(0.2, "weight of NOx")
+    w_fq: float = _setting(0.2, "weight of fuel (FQ)")
+    w_du: float = _setting(0.1, "weight of actuator moves (delta u)")
     # soft NOx limit: w_slack_quad s^2 + w_slack_lin s; the linear term makes the softening exact
     # (no violation while the constraint can be met) for multipliers below it
-    w_slack_quad: float = _setting(100.0, "quadratic weight of the NOx-limit slack", (0.0, 1e9))
+    w_slack_quad: float = _setting(100.0, "quadratic weight of the NOx-limit slack")
     w_slack_lin: float = _setting(10.0, "linear weight of the NOx-limit slack (exact "
-                                  "softening below it)", (0.0, 1e9))
+                                  "softening below it)")
     # fixed scales: zero stays zero (no pull toward training means)
-    torque_scale_nm: float = _setting(10.0, "scale of the torque error [N m]", (1e-6, 1e6))
-    nox_scale_ppm: float = _setting(NOX_LIMIT_PPM, "scale of NOx [ppm]", (1e-6, 1e6))
-    fq_scale_mg: float = _setting(12.0, "scale of FQ [mg]", (1e-6, 1e6))
-    du_scale_fq_mg: float = _setting(FQ_MG.hi - FQ_MG.lo, "scale of FQ moves [mg]", (1e-6, 1e6))
+    torque_scale_nm: float = _setting(10.0, "scale of the torque error [N m]")
+    nox_scale_ppm: float = _setting(NOX_LIMIT_PPM, "scale of NOx [ppm]")
+    fq_scale_mg: float = _setting(12.0, "scale of FQ [mg]")
+    du_scale_fq_mg: float = _setting(FQ_MG.hi - FQ_MG.lo, "scale of FQ moves [mg]")
     du_scale_soi_cad: float = _setting(SOI_CAD_ATDC.hi - SOI_CAD_ATDC.lo,
-                                       "scale of SOI moves [CAD]", (1e-6, 1e6))
-    du_scale_vgt_pct: float = _setting(VGT_PCT.hi - VGT_PCT.lo, "scale of VGT moves [%]",
-                                       (1e-6, 1e6))
-    nox_max_ppm: float = _setting(NOX_LIMIT_PPM, "soft NOx limit [ppm]", (1e-6, 1e5))
+                                       "scale of SOI moves [CAD]")
+    du_scale_vgt_pct: float = _setting(VGT_PCT.hi - VGT_PCT.lo, "scale of VGT moves [%]")
+    nox_max_ppm: float = _setting(NOX_LIMIT_PPM, "soft NOx limit [ppm]")
     fq_min_mg: float = _setting(FQ_MG.lo, "FQ lower bound [mg]", (FQ_MG.lo, FQ_MG.hi))
     fq_max_mg: float = _setting(FQ_MG.hi, "FQ upper bound [mg]", (FQ_MG.lo, FQ_MG.hi))
     soi_min_cad: float = _setting(SOI_CAD_ATDC.lo, "SOI lower bound [CAD aTDC]",
@@ -62,14 +62,14 @@ class NmpcConfig:
     # kinked network). The kinks make the cost non-smooth: Newton-type solvers, IPOPT included,
     # stall or run to their iteration limit there (see docs/nmpc.md)
     relu_smoothing: float = _setting(20.0, "sharpness of the softplus that replaces each ReLU "
-                                     "in the OCP's model (0: the exact network)", (0.0, 1e4))
+                                     "in the OCP's model (0: the exact network)")
     # solver
     solver: str = _setting("sqp", "solver: sqp | rti | ipopt")
     qp_solver: str = _setting("daqp", "QP solver of the SQP: daqp | qrqp | osqp")
     hessian: str = _setting("gauss-newton", "gauss-newton | exact (Lagrangian, convexified)")
     max_sqp_iter: int = _setting(5, "SQP iterations per cycle (the lockstep cap: results never "
                                  "depend on compute speed)", (1, 100))
-    sqp_tol: float = _setting(1e-3, "step tolerance, per actuator range", (1e-12, 1.0))
+    sqp_tol: float = _setting(1e-3, "step tolerance, per actuator range")
     # C code generation of the model functions: auto | jit | none. Off by default: for the MX
     # problem the CasADi VM's dense kernels beat the generated C (see BENCHMARKS.md)
     compile: str = _setting("none", "C code generation of the model functions: auto | jit | none")
