@@ -178,7 +178,7 @@ def _real_time_run(domain_id, prof):
     return status.misses, missed, held
 
 
-def test_nmpc_real_time_at_1800_rpm_has_no_deadline_miss(domain_id, tmp_path):
+def test_nmpc_in_real_time_mode_at_1800_rpm_half_speed_misses_no_deadline(domain_id, tmp_path):
     # 250 cycles of 66.7 ms, torque steps as in the paper's profiles
     prof = tmp_path / "steps_1800.csv"
     rows = ["cycle,torque_ref_nm,speed_rpm"]
