@@ -9,7 +9,8 @@ import numpy as np
 
 from benchmark_ecu_node.ecu import BenchmarkEcu
 from benchmark_ecu_node.maps import load_maps
-from engine_common.metrics import load_error_pct
+from engine_common.limits import NOX_LIMIT_PPM
+from engine_common.metrics import closed_loop_summary
 from engine_sim_node.esm import EngineModel
 from engine_sim_node.reference import load
 from nmpc_node.closed_loop import NmpcLoop
@@ -28,20 +29,23 @@ def ecu_run(prof):
         u = ecu.command(prof.speed_rpm[k], prof.torque_ref_nm[k])
         o = plant.step(*u, prof.speed_rpm[k])
         T.append(o.torque_nm), N.append(o.nox_ppm), F.append(u[0])
-    return dict(load_error_pct=load_error_pct(T, prof.torque_ref_nm[1:]),
-                avg_nox_ppm=float(np.mean(N)), avg_fq_mg=float(np.mean(F)),
-                nox_over_525=float(np.mean(np.array(N) > 525))), tuple(
+    s = closed_loop_summary(T, prof.torque_ref_nm[1:], N, F, [])
+    return dict(load_error_pct=s["load_error_pct"], avg_nox_ppm=s["avg_nox_ppm"],
+                avg_fq_mg=s["avg_fq_mg"],
+                nox_over_525=float(np.mean(np.array(N) > 1.05 * NOX_LIMIT_PPM))), tuple(
                     ecu.command(prof.speed_rpm[0], prof.torque_ref_nm[0]))
 
 
 def nmpc_run(prof, art, cfg, start):
     log = NmpcLoop(art, cfg, prof, initial=start).run().arrays()
-    ms = log["solve_ms"][10:]
-    return dict(load_error_pct=load_error_pct(log["torque"], log["torque_ref"]),
-                avg_nox_ppm=float(log["nox"].mean()), avg_fq_mg=float(log["u"][:, 0].mean()),
-                nox_over_525=float(np.mean(log["nox"] > 525)),
-                mean_ms=float(ms.mean()), p99_ms=float(np.percentile(ms, 99)),
-                max_ms=float(ms.max()), mean_iter=float(log["iterations"].mean()),
+    # execution times without the first 10 cycles (start-up)
+    s = closed_loop_summary(log["torque"], log["torque_ref"], log["nox"], log["u"][:, 0],
+                            log["solve_ms"][10:])
+    return dict(load_error_pct=s["load_error_pct"], avg_nox_ppm=s["avg_nox_ppm"],
+                avg_fq_mg=s["avg_fq_mg"],
+                nox_over_525=float(np.mean(log["nox"] > 1.05 * NOX_LIMIT_PPM)),
+                mean_ms=s["exec_mean_ms"], p99_ms=s["exec_p99_ms"],
+                max_ms=s["exec_max_ms"], mean_iter=float(log["iterations"].mean()),
                 avg_soi=float(log["u"][:, 1].mean()), avg_vgt=float(log["u"][:, 2].mean()))
 
 

@@ -65,14 +65,14 @@ def run(profile: str, cycles: int, warmup: int, solvers: list[str], artifact: st
                   file=sys.stderr)
 
     log = loop.run(on_cycle=on_cycle)
-    from engine_common.metrics import load_error_pct
+    from engine_common.metrics import closed_loop_summary
+    s = closed_loop_summary(log.torque, log.torque_ref, log.nox, np.asarray(log.u)[:, 0],
+                            log.solve_ms)
     J0 = np.asarray(j_ipopt)
     out = {"profile": profile, "cycles": prof.cycles, "warmup": warmup,
            "model": art.identity, "compiled": loop.core.prob.compiled_how,
            "machine": f"{platform.processor() or platform.machine()}, {platform.system()}",
-           "closed_loop": {"load_error_pct": load_error_pct(log.torque, log.torque_ref),
-                           "avg_nox_ppm": float(np.mean(log.nox)),
-                           "avg_fq_mg": float(np.mean(np.asarray(log.u)[:, 0]))},
+           "closed_loop": {k: s[k] for k in ("load_error_pct", "avg_nox_ppm", "avg_fq_mg")},
            "solvers": {}}
     for name in solvers:
         ms = np.asarray(rec[name]["ms"][warmup:])
