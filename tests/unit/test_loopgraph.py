@@ -52,3 +52,14 @@ def test_the_plant_waits_for_the_roles_of_its_graph():
 def test_unknown_controller_is_refused_with_the_known_ones():
     with pytest.raises(KeyError, match="unknown controller 'mpc'.*ecu"):
         closed_loop_graph("mpc", "paper_1500", START)
+
+
+def test_a_broken_controller_plugin_hides_no_other_and_is_named(tmp_path, monkeypatch):
+    info = tmp_path / "brokenctl-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: brokenctl\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[engine-mpc.controllers]\nbroken = no_such_pkg.spec:X\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert {"ecu", "nmpc", "imitation"} <= set(controllers())
+    with pytest.raises(KeyError, match="broken.*failed to load.*no_such_pkg"):
+        closed_loop_graph("broken", "paper_1500", START)
