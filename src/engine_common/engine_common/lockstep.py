@@ -6,7 +6,7 @@ to topics.
 """
 from __future__ import annotations
 
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -145,11 +145,5 @@ def missing_roles(expected: list[str], ready: Mapping[str, bool],
                   roles: Mapping[str, str]) -> list[str]:
     """Roles of the graph (a role listed twice needs two nodes) not yet announced by enough ready
     nodes; a graph declares what it is made of, not what its nodes are called."""
-    have: dict[str, int] = {}
-    for node, ok in ready.items():
-        if ok:
-            have[roles.get(node, "")] = have.get(roles.get(node, ""), 0) + 1
-    need: dict[str, int] = {}
-    for r in expected:
-        need[r] = need.get(r, 0) + 1
-    return [r for r, n in need.items() for _ in range(n - have.get(r, 0))]
+    short = Counter(expected) - Counter(roles.get(n, "") for n, ok in ready.items() if ok)
+    return list(short.elements())

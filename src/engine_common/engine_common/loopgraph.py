@@ -14,7 +14,7 @@ from importlib.metadata import entry_points
 from typing import Callable
 
 from . import topics
-from .procgraph import NodeSpec
+from .procgraph import NodeSpec, resolve_executable
 
 GROUP = "engine-mpc.controllers"
 PLANT = "engine_sim_node"
@@ -63,7 +63,6 @@ class ControllerSpec:
         return list(dict.fromkeys(o for n in self.nodes for o in n.options))
 
     def why_unavailable(self, options: dict | None = None) -> str:
-        from .procgraph import resolve_executable
         for n in self.nodes:
             try:
                 resolve_executable(n.executable, self.package)

@@ -132,7 +132,7 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     speed, fq, soi, vgt = start_point(profile, cycles, options.get("maps_file", ""))
     try:
         if launch_path is None:
-            spec = controllers()[controller]
+            spec = loopgraph.controller(controller)
             graph = closed_loop_graph(spec, profile, (speed, fq, soi, vgt), cycles=cycles,
                                       bag=str(bag), options={k: v for k, v in options.items()
                                                              if k in spec.options})

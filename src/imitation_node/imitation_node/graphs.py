@@ -5,20 +5,8 @@ from __future__ import annotations
 
 from engine_common import metrics, topics
 from engine_common.loopgraph import closed_loop_graph
-from engine_common.procgraph import NodeSpec
 
 from .collect import START
-
-
-def imitation_graph(profile: str, cycles: int, speed0: float, monitor: str,
-                    policy: str | None = None) -> list[NodeSpec]:
-    return closed_loop_graph("imitation", profile, (speed0, *START), cycles=cycles,
-                             monitors=[monitor], options={"policy": policy or ""}).nodes
-
-
-def nmpc_graph(profile: str, cycles: int, speed0: float, monitor: str) -> list[NodeSpec]:
-    return closed_loop_graph("nmpc", profile, (speed0, *START), cycles=cycles,
-                             monitors=[monitor]).nodes
 
 
 def run_metrics(meas: dict, refs: dict, status: dict, n: int) -> dict:
@@ -35,11 +23,11 @@ def run_graph(kind: str, profile: str, cycles: int | None, domain: int,
                                        TorqueReference)
     from engine_sim_node.reference import load
     prof = load(profile, cycles=cycles)
-    status_topic = topics.IMITATION_STATUS if kind == "imitation" else topics.NMPC_STATUS
     mon_name = f"{kind}_monitor"
-    specs = (imitation_graph(profile, prof.cycles, float(prof.speed_rpm[0]), mon_name, policy)
-             if kind == "imitation" else
-             nmpc_graph(profile, prof.cycles, float(prof.speed_rpm[0]), mon_name))
+    graph = closed_loop_graph(kind, profile, (float(prof.speed_rpm[0]), *START),
+                              cycles=prof.cycles, monitors=[mon_name],
+                              options={"policy": policy or ""} if kind == "imitation" else {})
+    specs, status_topic = graph.nodes, graph.controller.status_topic
     listen = {topics.MEASUREMENT: EngineMeasurement, topics.REFERENCE: TorqueReference,
               topics.COMMAND: ActuatorCommand, status_topic: ControllerStatus}
     with Collector(domain, mon_name, listen) as mon, ProcessGraph(specs, domain) as g:
