@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ControllerStatus.msg"
   "msg/RunStatus.msg"
   "msg/NodeReady.msg"
+  "msg/SupervisorStatus.msg"
   DEPENDENCIES std_msgs
 )
 

@@ -33,6 +33,7 @@ THIRD_PARTY = {
     "numpy": ("python3-numpy", "numpy"),
     "yaml": ("python3-yaml", "PyYAML"),
     "mcap": ("python3-mcap", "mcap"),
+    "mcap_ros2": ("python3-mcap-ros2-support", "mcap-ros2-support"),
     "matplotlib": ("python3-matplotlib", "matplotlib"),
     "rclpy": ("rclpy", None),
     "rcl_interfaces": ("rcl_interfaces", None),

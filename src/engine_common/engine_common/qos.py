@@ -24,3 +24,22 @@ LATCHED_SUB = QoSProfile(
 DIAGNOSTICS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+# Writers whose death or stall the supervisor and the plant must notice: DDS asserts their
+# liveliness every fraction of the lease (a stopped or killed process stops asserting). Readers
+# that watch them request the same lease; every other reader uses LOCKSTEP, which requests none
+# and so matches writers with or without a lease (bag play included).
+LIVELINESS_LEASE_S = 1.0
+
+
+def watched(profile: QoSProfile = LOCKSTEP, lease_s: float = LIVELINESS_LEASE_S) -> QoSProfile:
+    from rclpy.duration import Duration
+    from rclpy.qos import LivelinessPolicy
+    return QoSProfile(history=profile.history, depth=profile.depth,
+                      reliability=profile.reliability, durability=profile.durability,
+                      liveliness=LivelinessPolicy.AUTOMATIC,
+                      liveliness_lease_duration=Duration(seconds=lease_s))
+
+
+LOCKSTEP_WATCHED = watched()
+LATCHED_WATCHED = watched(LATCHED)

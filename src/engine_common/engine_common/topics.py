@@ -19,3 +19,10 @@ NMPC_STATUS = controller_status("nmpc")
 ECU_STATUS = controller_status("ecu")
 IMITATION_STATUS = controller_status("imitation")
 CONTROLLER_STATUS = "/controller/status"
+SUPERVISOR_STATUS = "/supervisor/status"
+
+
+def controller_command(controller: str) -> str:
+    """Each controller publishes its command on its own topic; the supervisor alone publishes
+    /engine/command (docs/design.md, "Command supervisor")."""
+    return f"/controller/{controller}/command"

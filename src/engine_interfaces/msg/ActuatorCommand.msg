@@ -6,3 +6,6 @@ float64 fq_mg                   # main injection quantity [mg/cycle/cylinder]
 float64 soi_cad_atdc            # main start of injection [CAD after TDC], positive = retarded
 float64 vgt_pct                 # VGT rate [%], 100 = vanes most closed
 string source                   # controller that produced it (ecu, nmpc, imitation, fixed, ...)
+# Version 2 adds the tag below (version 1 bags decode by their own schema, docs/design.md).
+string auth_tag                 # HMAC-SHA256 (hex, 32 digits) of cycle, values and source under
+                                # the run's command key; the plant applies only what verifies

@@ -8,3 +8,6 @@ uint32 rejected                 # rejected commands
 bool reproducible               # false once a timeout forced a hold
 string mode                     # lockstep | realtime
 string reason
+# Version 2: the command supervisor's account (0 without a supervisor)
+uint32 fallback_cycles          # cycles whose applied command came from the fallback controller
+uint32 switches                 # changes of the supervisor's active source

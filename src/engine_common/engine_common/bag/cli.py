@@ -105,7 +105,7 @@ def play(args) -> int:
         raise BagError(f"topic(s) not in the bag: {', '.join(unknown)} "
                        f"(it holds {', '.join(sorted(reader.topics))})")
     classes = {t: message_class(reader.topics[t].type) for t in names}
-    queue = sorted(reader.raw_messages(names), key=lambda m: m.log_time_ns)
+    queue = sorted(reader.playable_messages(names), key=lambda m: m.log_time_ns)
 
     import rclpy
     from rclpy.context import Context

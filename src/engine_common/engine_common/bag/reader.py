@@ -11,7 +11,7 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Sch
 from mcap.stream_reader import StreamReader
 
 from .errors import BagError
-from .typesupport import message_class
+from .typesupport import message_class, message_definition
 from .yamlfmt import bag_metadata, load_qos_profiles
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -168,19 +168,62 @@ class BagReader:
                 elif isinstance(rec, (DataEnd, Footer)):
                     break
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+    def older_definitions(self) -> list[str]:
+        """Topics recorded with another version of their message definition than the one
+        installed (docs/design.md, "Messages and bags: one rule"): decoded by the bag's own
+        schema, their fields mapped by name onto the installed type (new fields keep their
+        defaults)."""
+        if not hasattr(self, "_older"):
+            self._older = []
+            for t in self.topics.values():
+                try:
+                    now = message_definition(t.type)
+                except BagError:
+                    continue   # not installed: messages() says so when asked
+                if t.definition and t.definition != now:
+                    self._older.append(t.name)
+        return list(self._older)
+
+    def _decoder(self, topic: str):
+        """bytes -> rclpy message of the installed type, for one topic."""
         from rclpy.serialization import deserialize_message
-        classes: dict[str, type] = {}
+        info = self.topics[topic]
+        cls = message_class(info.type)
+        if topic not in self.older_definitions():
+            return lambda data: deserialize_message(data, cls)
+        from mcap_ros2.decoder import DecoderFactory
+        schema = next(sc for ch in self.channels.values() if ch.topic == topic
+                      for sc in [self.schemas.get(ch.schema_id)] if sc is not None)
+        decode = DecoderFactory().decoder_for("cdr", schema)
+        if decode is None:
+            raise BagError(f"{topic}: the bag's schema of {info.type} cannot be decoded")
+        return lambda data: to_installed(decode(data), cls)
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        decoders: dict[str, object] = {}
         for raw in self.raw_messages(topics):
-            cls = classes.get(raw.topic)
-            if cls is None:
-                cls = classes[raw.topic] = message_class(raw.type)
+            dec = decoders.get(raw.topic)
+            if dec is None:
+                dec = decoders[raw.topic] = self._decoder(raw.topic)
             try:
-                msg = deserialize_message(raw.data, cls)
+                msg = dec(raw.data)
             except Exception as exc:
                 raise BagError(f"message on {raw.topic} at {raw.log_time_ns} does not decode as "
                                f"{raw.type}: {exc}") from None
             yield BagMessage(raw.topic, msg, raw.log_time_ns, raw.publish_time_ns)
+
+    def playable_messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
+        """raw_messages, with the messages of older definitions re-encoded as the installed
+        type, so that today's subscribers can read what is played."""
+        from rclpy.serialization import serialize_message
+        older = set(self.older_definitions())
+        decoders: dict[str, object] = {}
+        for raw in self.raw_messages(topics):
+            if raw.topic in older:
+                dec = decoders.get(raw.topic) or decoders.setdefault(raw.topic,
+                                                                     self._decoder(raw.topic))
+                raw = raw._replace(data=serialize_message(dec(raw.data)))
+            yield raw
 
     def by_cycle(self, topic: str) -> dict[int, object]:
         """One message per cycle (the first), as offline metrics keep them."""
@@ -188,3 +231,21 @@ class BagReader:
         for m in self.messages([topic]):
             out.setdefault(m.msg.cycle, m.msg)
         return out
+
+
+def to_installed(value, cls):
+    """A message decoded by an older schema (attributes by field name) as an instance of the
+    installed class: fields of both are copied (nested messages recursively), fields only the
+    installed type has keep their defaults, fields it dropped are left behind."""
+    msg = cls()
+    for name, kind in cls.get_fields_and_field_types().items():
+        if not hasattr(value, name):
+            continue
+        v = getattr(value, name)
+        inner = kind.split("<", 1)[1].split(",")[0].rstrip(">") if kind.startswith("sequence<") \
+            else kind.split("[", 1)[0]
+        if "/" in inner:                      # a nested message, or a sequence/array of them
+            sub = message_class(inner)
+            v = [to_installed(x, sub) for x in v] if kind != inner else to_installed(v, sub)
+        setattr(msg, name, v)
+    return msg

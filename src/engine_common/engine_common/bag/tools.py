@@ -53,6 +53,10 @@ def info_text(reader: BagReader) -> str:
     if not topics:
         lines.append("Topic information: ")
     lines += ["Services:          0", "Service information: "]
+    older = reader.older_definitions()
+    if older:
+        lines.append("(recorded with an older message definition, read by the bag's own schema: "
+                     + ", ".join(f"{t} [{reader.topics[t].type}]" for t in older) + ")")
     if not reader.complete:
         lines.append("(the file has no summary: it was cut off; `engine-mpc bag reindex` repairs it)")
     return "\n".join(lines)

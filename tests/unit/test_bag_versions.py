@@ -1,0 +1,50 @@
+"""Messages and bags, one rule: bags recorded with an older message definition stay readable.
+The committed reference bags hold ActuatorCommand and RunStatus version 1 (before the command
+tag and the supervisor's counts): `messages`, `bag info` and what `bag play` sends decode them by
+the bag's own schema into today's types."""
+from pathlib import Path
+
+from rclpy.serialization import deserialize_message
+
+from engine_common import topics
+from engine_common.bag import BagReader
+from engine_common.bag.tools import info_text
+from engine_common.bag.typesupport import message_definition
+from engine_interfaces.msg import ActuatorCommand, RunStatus
+
+REF = Path(__file__).resolve().parents[2] / "bags" / "reference" / "paper_1500_ecu"
+
+
+def test_reference_bags_hold_the_older_definitions():
+    r = BagReader(REF)
+    assert sorted(r.older_definitions()) == [topics.COMMAND, topics.RUN_STATUS]
+    assert "auth_tag" not in r.topics[topics.COMMAND].definition
+    assert "auth_tag" in message_definition("engine_interfaces/msg/ActuatorCommand")
+
+
+def test_older_messages_decode_into_todays_types_field_by_field():
+    r = BagReader(REF)
+    cmds = r.by_cycle(topics.COMMAND)
+    assert sorted(cmds) == list(range(1, len(cmds) + 1))
+    c = cmds[10]
+    assert isinstance(c, ActuatorCommand) and c.source == "ecu" and c.auth_tag == ""
+    assert 10.0 <= c.fq_mg <= 80.0 and c.header.stamp.sec >= 0
+    meas = r.by_cycle(topics.MEASUREMENT)
+    assert meas[10].fq_mg == c.fq_mg             # the command applied at cycle 10
+    status = [m.msg for m in r.messages([topics.RUN_STATUS])][-1]
+    assert isinstance(status, RunStatus) and status.done and status.fallback_cycles == 0
+
+
+def test_play_sends_older_messages_as_todays():
+    r = BagReader(REF)
+    raw = next(m for m in r.playable_messages([topics.COMMAND]))
+    msg = deserialize_message(raw.data, ActuatorCommand)    # what a subscriber gets
+    assert msg.cycle == 1 and msg.source == "ecu"
+    same = next(m for m in r.playable_messages([topics.MEASUREMENT]))
+    first = next(m for m in r.raw_messages([topics.MEASUREMENT]))
+    assert same.data == first.data               # unchanged definitions pass as recorded
+
+
+def test_info_names_the_topics_read_by_their_own_schema():
+    text = info_text(BagReader(REF))
+    assert "older message definition" in text and "/engine/command" in text
