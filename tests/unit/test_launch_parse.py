@@ -121,3 +121,65 @@ def test_unknown_executable_fails_naming_the_node(tmp_path):
                          text=True, timeout=60)
     assert out.returncode == 1 and "node 'ghost' failed to start" in out.stderr
     assert "ghost_exec" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_respawn_delay_and_env_are_parsed_and_refused_when_bad(tmp_path):
+    p = write(tmp_path, """launch:
+- node:
+    pkg: a
+    exec: b
+    respawn: "true"
+    respawn_delay: "0.5"
+    env:
+    - {name: ENGINE_MPC_COMMAND_KEY, value: $(env ENGINE_MPC_COMMAND_KEY abc)}
+""")
+    spec = load(p).nodes[0].spec
+    assert spec.respawn and spec.respawn_delay == 0.5
+    assert spec.env == {"ENGINE_MPC_COMMAND_KEY": "abc"}
+    bad = write(tmp_path, "launch:\n- node:\n    pkg: a\n    exec: b\n    respawn_delay: soon\n",
+                "bad.launch.yaml")
+    with pytest.raises(LaunchError, match=":5: respawn_delay must be seconds"):
+        load(bad)
+
+
+def test_a_dying_node_is_respawned_or_reported_and_only_shutdown_nodes_end_the_launch(
+        tmp_path, monkeypatch):
+    """As `ros2 launch`: the plant (on_exit: shutdown) ends the launch; a respawned node comes
+    back; another node's death is reported and makes the exit code non-zero at the end; the
+    command key reaches only the nodes whose `env` passes it."""
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    scripts = {
+        "plantish": "sleep 4; exit 0",
+        "flaky": f'echo "start ${{ENGINE_MPC_COMMAND_KEY:-nokey}}" >> {tmp_path}/flaky.log; '
+                 "sleep 0.5; exit 3",
+        "mortal": f'echo "${{ENGINE_MPC_COMMAND_KEY:-nokey}}" > {tmp_path}/mortal.log; sleep 0.5; '
+                  "kill -9 $$",
+    }
+    for name, body in scripts.items():
+        f = bindir / name
+        f.write_text(f"#!/bin/sh\n{body}\n")
+        f.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bindir}:{__import__('os').environ['PATH']}")
+    p = write(tmp_path, """launch:
+- node: {pkg: x, exec: plantish, on_exit: shutdown}
+- node:
+    pkg: x
+    exec: flaky
+    respawn: "true"
+    respawn_delay: "0.3"
+    env:
+    - {name: ENGINE_MPC_COMMAND_KEY, value: $(env ENGINE_MPC_COMMAND_KEY)}
+- node: {pkg: x, exec: mortal}
+""")
+    out = subprocess.run([str(BIN / "engine-mpc"), "launch", str(p), "--domain-id", "199"],
+                         capture_output=True, text=True, timeout=60,
+                         env={**__import__("os").environ, "ENGINE_MPC_COMMAND_KEY": "k" * 64})
+    assert "[launch] node 'mortal' died: killed by SIGKILL" in out.stdout
+    assert "node 'flaky' respawned (restart 2)" in out.stdout
+    assert "[launch] node 'plantish' finished" in out.stdout     # the launch went on to the end
+    assert out.returncode == 1 and "node 'mortal' died" in out.stderr
+    assert "node 'flaky' died" not in out.stderr                # respawned as asked
+    starts = (tmp_path / "flaky.log").read_text().split("\n")
+    assert len([s for s in starts if s]) >= 3 and starts[0] == "start " + "k" * 64
+    assert (tmp_path / "mortal.log").read_text().strip() == "nokey"

@@ -2,11 +2,16 @@
 
 Implements the subset of `ros2 launch` YAML our graphs use, so that the same file runs under a full
 ROS 2 install: `arg` {name, default, description}, `let` {name, value}, `node` {pkg, exec, name,
-namespace, param [{name, value} | {from: FILE}], remap [{from, to}], args, output, on_exit,
-if, unless}; substitutions $(var N), $(env N [DEFAULT]), $(dirname), $(find-pkg-share P),
-$(eval EXPR). A node with `on_exit: shutdown` ends the launch when it exits (the plant, at the
-end of the run); any node dying, or a run that ends with misses, ends it with a non-zero code
-naming the node (or the misses).
+namespace, param [{name, value} | {from: FILE}], remap [{from, to}], env [{name, value}], args,
+output, on_exit, respawn, respawn_delay, if, unless}; substitutions $(var N), $(env N [DEFAULT]),
+$(dirname), $(find-pkg-share P), $(eval EXPR).
+
+As with `ros2 launch`, a node with `on_exit: shutdown` ends the launch when it exits (the plant,
+at the end of the run); another node's death does not: it is reported, and the node is restarted
+after `respawn_delay` seconds where it says `respawn: true`. The exit code is non-zero when the
+run ended with misses, when a shutdown node failed, or when a node died and was not respawned,
+naming it. Each launch gets its own command key (engine_common.auth; kept if the environment
+already has one) for the nodes whose `env` passes it on.
 """
 from __future__ import annotations
 
@@ -21,11 +26,12 @@ from pathlib import Path
 
 import yaml
 
+from . import auth
 from .ament import PackageNotFound, package_share
 from .procgraph import NodeSpec, ProcessGraph, resolve_executable
 
 NODE_KEYS = {"pkg", "exec", "name", "namespace", "param", "remap", "args", "output", "on_exit",
-             "if", "unless", "ros_args", "respawn", "launch-prefix"}
+             "if", "unless", "ros_args", "respawn", "respawn_delay", "env", "launch-prefix"}
 
 
 class LaunchError(Exception):
@@ -280,6 +286,25 @@ def _node(ctx: _Ctx, body) -> LaunchNode | None:
             if set(r) != {"from", "to"}:
                 ctx.fail(item, "a remap entry is {from: A, to: B}")
             spec.remaps[ctx.scalar(r["from"][1], "remap from")] = ctx.scalar(r["to"][1], "remap to")
+    if "env" in a:
+        elist = a["env"][1]
+        if not isinstance(elist, yaml.SequenceNode):
+            ctx.fail(elist, "env must be a list of {name, value}")
+        for item in elist.value:
+            e = _mapping(ctx, item, "an env entry")
+            if set(e) != {"name", "value"}:
+                ctx.fail(item, "an env entry is {name: N, value: V}")
+            spec.env[ctx.scalar(e["name"][1], "env name")] = ctx.scalar(e["value"][1], "env value")
+    if "respawn" in a:
+        spec.respawn = ctx.truthy(a["respawn"][1], "respawn")
+    if "respawn_delay" in a:
+        text = ctx.scalar(a["respawn_delay"][1], "respawn_delay")
+        try:
+            spec.respawn_delay = float(text)
+        except ValueError:
+            ctx.fail(a["respawn_delay"][1], f"respawn_delay must be seconds, got '{text}'")
+        if spec.respawn_delay < 0:
+            ctx.fail(a["respawn_delay"][1], "respawn_delay must be >= 0")
     on_exit = ctx.scalar(a["on_exit"][1], "on_exit") if "on_exit" in a else ""
     if on_exit not in ("", "shutdown"):
         ctx.fail(a["on_exit"][1], f"on_exit supports 'shutdown', got '{on_exit}'")
@@ -368,8 +393,11 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
             return 1
     graph = ProcessGraph([n.spec for n in desc.nodes], domain_id, env=dict(os.environ), echo=out)
     shutdown_on = {n.spec.name for n in desc.nodes if n.shutdown_on_exit}
+    respawn = {n.spec.name: n.spec.respawn_delay for n in desc.nodes if n.spec.respawn}
     say = lambda msg: print(f"[launch] {msg}", file=out, flush=True)   # noqa: E731
-    failed: list[str] = []
+    failed: list[str] = []      # what makes the exit code non-zero
+    restarted: dict[str, int] = {}
+    pending: dict[str, float] = {}   # node -> when to restart it
     reported: set[str] = set()
     shutdown_deadline: float | None = None
 
@@ -384,23 +412,41 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
             say(f"not watching /engine/run_status ({exc})")
         graph.start()
         say(f"started {len(desc.nodes)} node(s): {', '.join(n.spec.name for n in desc.nodes)}")
+        stop_now = False
         while True:
+            now = time.monotonic()
             codes = graph.poll()
             for name, code in codes.items():
                 if code is None or name in reported:
                     continue
                 reported.add(name)
                 if code != 0:
-                    after = time.monotonic() - graph.started[name]
-                    failed.append(f"node '{name}' died ({_describe_exit(code)}, {after:.1f} s after start)")
+                    after = now - graph.started[name]
+                    what = f"{_describe_exit(code)}, {after:.1f} s after start"
                     say(f"node '{name}' died: {_describe_exit(code)} ({after:.1f} s after start)")
+                    if name in shutdown_on:
+                        failed.append(f"node '{name}' died ({what})")
+                        stop_now = True
+                    elif name in respawn and shutdown_deadline is None:
+                        pending[name] = now + respawn[name]
+                        say(f"respawning '{name}' in {respawn[name]:g} s")
+                    else:
+                        failed.append(f"node '{name}' died ({what})")
                 else:
                     say(f"node '{name}' finished")
-                    if name in shutdown_on and shutdown_deadline is None:
-                        shutdown_deadline = time.monotonic() + grace_s
-            if failed or all(c is not None for c in codes.values()):
+                if name in shutdown_on and shutdown_deadline is None:
+                    shutdown_deadline = now + grace_s
+                    pending.clear()      # the run is over: nothing to restart for
+            for name, when in list(pending.items()):
+                if now >= when:
+                    del pending[name]
+                    graph.start_node(name)
+                    reported.discard(name)
+                    restarted[name] = restarted.get(name, 0) + 1
+                    say(f"node '{name}' respawned (restart {restarted[name]})")
+            if stop_now or (not pending and all(c is not None for c in graph.poll().values())):
                 break
-            if shutdown_deadline is not None and time.monotonic() > shutdown_deadline:
+            if shutdown_deadline is not None and now > shutdown_deadline:
                 left = [n for n, c in codes.items() if c is None]
                 say(f"run over; stopping {', '.join(left)}")
                 break
@@ -409,7 +455,7 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
             else:
                 time.sleep(0.05)
         left = [n for n, c in graph.poll().items() if c is None]
-        if failed and left:
+        if stop_now and left:
             say(f"stopping {', '.join(left)}")
         graph.stop()
         if watch is not None:
@@ -422,6 +468,8 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
         signal.signal(signal.SIGTERM, old_term)
         if watch is not None:
             watch.close()
+    if restarted:
+        say("restarted: " + ", ".join(f"{n} ({k}x)" for n, k in restarted.items()))
     status = watch.status if watch is not None else None
     if status is not None and (status.misses or not status.reproducible):
         failed.append(f"the run ended with {status.misses} miss(es)"
@@ -430,7 +478,8 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
         say("the plant's final run status was not heard (misses not checked)")
     if status is not None:
         say(f"run status: {status.cycles} measurements, {status.misses} misses, "
-            f"{status.rejected} rejected commands ({status.reason})")
+            f"{status.rejected} rejected commands, {status.fallback_cycles} cycles on the "
+            f"fallback, {status.switches} switches ({status.reason})")
     if failed:
         print(f"engine-mpc launch: error: {'; '.join(failed)}", file=sys.stderr)
         return 1
@@ -460,6 +509,8 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
         given[k] = v
+    # a key per launch, for the nodes whose `env` passes $(env ENGINE_MPC_COMMAND_KEY) on
+    os.environ.setdefault(auth.KEY_ENV, auth.new_key())
     try:
         desc = load(args.file, given)
         apply_overrides(desc, args.set)

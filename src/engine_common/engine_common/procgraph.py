@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from .auth import KEY_ENV
+
 
 @dataclass
 class NodeSpec:
@@ -29,6 +31,9 @@ class NodeSpec:
     params_files: list = field(default_factory=list)   # more --params-file, in order
     args: list = field(default_factory=list)           # arguments before --ros-args
     package: str = ""                                  # the package that installs `executable`
+    env: dict = field(default_factory=dict)            # more environment for this node only
+    respawn: bool = False                              # restart it when it exits (launch)
+    respawn_delay: float = 0.0                         # seconds before the restart
 
 
 def param_value(v) -> str:
@@ -47,6 +52,7 @@ def param_value(v) -> str:
 
 def isolated_env(domain_id: int, base: dict | None = None) -> dict:
     env = dict(os.environ if base is None else base)
+    env.pop(KEY_ENV, None)   # the run's command key goes to the nodes that hold it, no other
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)   # deprecated in Jazzy; the range above replaces it
@@ -85,6 +91,7 @@ class ProcessGraph:
             self.env = isolated_env(domain_id)
         else:
             self.env = dict(env, PYTHONUNBUFFERED="1")
+            self.env.pop(KEY_ENV, None)
             if domain_id is not None:
                 self.env["ROS_DOMAIN_ID"] = str(domain_id)
         self.started: dict[str, float] = {}
@@ -111,18 +118,25 @@ class ProcessGraph:
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         for spec in self.nodes:
-            proc = subprocess.Popen(self.command(spec), env=self.env, stdout=subprocess.PIPE,
-                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
-                                    start_new_session=True)
-            self.procs[spec.name] = proc
-            self.started[spec.name] = time.monotonic()
-            t = threading.Thread(target=self._pump, args=(spec.name, proc), daemon=True)
-            t.start()
-            self._threads.append(t)
+            self.start_node(spec.name)
         return self
 
-    def _pump(self, name: str, proc: subprocess.Popen) -> None:
-        log = open(self.log_dir / f"{name}.log", "w") if self.log_dir else None
+    def start_node(self, name: str) -> subprocess.Popen:
+        """Start (or restart) one node; its output goes on in the same log."""
+        spec = next(s for s in self.nodes if s.name == name)
+        proc = subprocess.Popen(self.command(spec), env=dict(self.env, **spec.env),
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+        restart = name in self.procs
+        self.procs[name] = proc
+        self.started[name] = time.monotonic()
+        t = threading.Thread(target=self._pump, args=(name, proc, restart), daemon=True)
+        t.start()
+        self._threads.append(t)
+        return proc
+
+    def _pump(self, name: str, proc: subprocess.Popen, append: bool = False) -> None:
+        log = open(self.log_dir / f"{name}.log", "a" if append else "w") if self.log_dir else None
         try:
             for line in proc.stdout:
                 line = line.rstrip("\n")
