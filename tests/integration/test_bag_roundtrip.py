@@ -41,7 +41,8 @@ def recorded(tmp_path_factory):
     bag = tmp_path_factory.mktemp("bags") / "run"
     domain = 100 + int(time.time()) % 40
     specs = closed_loop_graph("fixed", "paper_1500", (1500.0, 46.0, 2.0, 85.0), cycles=CYCLES,
-                              bag=str(bag), record=RECORDED, node_params={"fixed_command_node": dict(
+                              bag=str(bag), record=RECORDED, supervised=False,
+                              node_params={"fixed_command_node": dict(
                                   fq_mg=46.0, soi_cad_atdc=2.0, vgt_pct=85.0)}).nodes
     with ProcessGraph(specs, domain) as graph:
         codes = graph.wait(90.0)

@@ -16,7 +16,8 @@ def test_ecu_closed_loop_completes_with_every_command_in_bounds(domain_id, profi
     res = run(domain_id, profile, CYCLES, timeout=180.0)
     assert res.status is not None, res.output["engine_sim_node"][-10:]
     assert res.status.done and res.status.misses == 0 and res.status.rejected == 0
-    assert res.codes == {"engine_sim_node": 0, "reference_node": 0, "benchmark_ecu_node": 0}
+    assert res.codes == {"engine_sim_node": 0, "reference_node": 0, "benchmark_ecu_node": 0,
+                         "command_supervisor": 0}
     assert sorted(res.measurements) == list(range(CYCLES + 1))
     assert sorted(res.commands) == list(range(1, CYCLES + 1))
     ecu = BenchmarkEcu(maps)

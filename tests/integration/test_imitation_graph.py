@@ -65,14 +65,15 @@ def test_node_holds_on_a_nan_measurement_answers_duplicates_and_stays_up(domain_
     from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                        TorqueReference)
     folder = random_policy(tmp_path / "p")
-    listen = {topics.IMITATION_STATUS: ControllerStatus, topics.COMMAND: ActuatorCommand}
+    CMD = topics.controller_command("imitation")     # its own topic (the supervisor forwards it)
+    listen = {topics.IMITATION_STATUS: ControllerStatus, CMD: ActuatorCommand}
     node = NodeSpec("imitation_node", "imitation_node", dict(policy=str(folder)))
     with Collector(domain_id, "mon", listen, needs=[]) as mon, ProcessGraph([node], domain_id) as g:
         n = mon.node
         pub_m = n.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
         pub_r = n.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
         assert mon.spin_until(lambda: n.count_subscribers(topics.MEASUREMENT) > 0
-                              and n.count_publishers(topics.COMMAND) > 0, 30.0)
+                              and n.count_publishers(CMD) > 0, 30.0)
 
         def send(k, torque=250.0):
             out = dict(torque_nm=torque, p_man_pa=1.8e5, nox_ppm=300.0, p_exh_pa=0, t_man_k=0,
@@ -83,13 +84,13 @@ def test_node_holds_on_a_nan_measurement_answers_duplicates_and_stays_up(domain_
         def status(k1):
             got = lambda: [s for s in mon.messages[topics.IMITATION_STATUS]  # noqa: E731
                            if s.cycle == k1]
-            cmd = lambda: [c for c in mon.messages[topics.COMMAND] if c.cycle == k1]  # noqa: E731
+            cmd = lambda: [c for c in mon.messages[CMD] if c.cycle == k1]  # noqa: E731
             # the two topics arrive in either order: wait for both
             assert mon.spin_until(lambda: bool(got()) and bool(cmd()), 20.0), f"nothing for {k1}"
             return got()[-1]
 
         def command(k1):
-            return [c for c in mon.messages[topics.COMMAND] if c.cycle == k1][-1]
+            return [c for c in mon.messages[CMD] if c.cycle == k1][-1]
         for k in range(3):
             send(k)
             assert not status(k + 1).held
@@ -100,8 +101,8 @@ def test_node_holds_on_a_nan_measurement_answers_duplicates_and_stays_up(domain_
         assert (c4.fq_mg, c4.soi_cad_atdc, c4.vgt_pct) == (c3.fq_mg, c3.soi_cad_atdc, c3.vgt_pct)
         send(4)
         assert not status(5).held
-        before = len(mon.messages[topics.COMMAND])
+        before = len(mon.messages[CMD])
         send(4)                                   # a duplicate: answered from the cache
-        assert mon.spin_until(lambda: len(mon.messages[topics.COMMAND]) > before, 20.0)
-        assert mon.messages[topics.COMMAND][-1].fq_mg == command(5).fq_mg
+        assert mon.spin_until(lambda: len(mon.messages[CMD]) > before, 20.0)
+        assert mon.messages[CMD][-1].fq_mg == command(5).fq_mg
         assert g.poll()["imitation_node"] is None   # still up

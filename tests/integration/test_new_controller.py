@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from engine_common import launch
+from engine_common import auth, launch
 from engine_common.bag import BagReader
 from engine_common.loopgraph import closed_loop_graph, controllers
 from engine_mpc.runner import launch_file
@@ -69,6 +69,7 @@ YAML_BLOCK = '''
     exec: toy_controller_node
     name: toy_controller_node
     if: "$(eval \\"'$(var controller)' == 'toy'\\")"
+    respawn: $(var respawn)
 '''
 
 
@@ -101,7 +102,7 @@ def toy_installed(tmp_path, monkeypatch):
     # the documented edit of the launch file: the node block and the controller's roles
     text = launch_file().read_text()
     text = text.replace("'fixed': ['controller']}", "'fixed': ['controller'], 'toy': ['controller']}")
-    marker = "- node:\n    pkg: engine_common\n    exec: bag_recorder"
+    marker = "# the benchmark ECU: the primary"
     assert marker in text and "'toy': ['controller']" in text
     yaml_file = tmp_path / "closed_loop.launch.yaml"
     yaml_file.write_text(text.replace(marker, YAML_BLOCK.strip() + "\n\n" + marker))
@@ -109,10 +110,12 @@ def toy_installed(tmp_path, monkeypatch):
 
 
 def test_a_new_controller_runs_in_the_closed_loop_and_is_compared(toy_installed, tmp_path,
-                                                                   domain_id):
+                                                                   domain_id, monkeypatch):
     assert "toy" in controllers()
     bag = tmp_path / "paper_1500_toy"
-    graph = closed_loop_graph("toy", "paper_1500", START, cycles=CYCLES, bag=str(bag))
+    key = auth.new_key()
+    monkeypatch.setenv(auth.KEY_ENV, key)      # as engine-mpc launch makes one
+    graph = closed_loop_graph("toy", "paper_1500", START, cycles=CYCLES, bag=str(bag), key=key)
     given = dict(controller="toy", profile="paper_1500", cycles=str(CYCLES), bag=str(bag),
                  speed_rpm=repr(START[0]), fq_mg=repr(START[1]), soi_cad_atdc=repr(START[2]),
                  vgt_pct=repr(START[3]))
@@ -124,7 +127,8 @@ def test_a_new_controller_runs_in_the_closed_loop_and_is_compared(toy_installed,
     r = BagReader(bag)
     cmds = r.by_cycle("/engine/command")
     assert sorted(cmds) == list(range(1, CYCLES + 1))
-    assert {c.source for c in cmds.values()} == {"toy"}
+    assert {c.source for c in cmds.values()} == {"toy"}      # forwarded, the ECU beside it
+    assert sorted(r.by_cycle("/controller/toy/command")) == list(range(1, CYCLES + 1))
     assert sorted(r.by_cycle("/toy/status")) == list(range(1, CYCLES + 1))
 
     out = subprocess.run([str(Path(sys.executable).parent / "engine-mpc"), "compare", str(bag),

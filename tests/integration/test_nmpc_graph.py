@@ -83,23 +83,30 @@ def test_nmpc_closed_loop_on_paper_1500(domain_id):
     assert not any(m.clamped for m in meas.values())
 
 
+CMD = topics.controller_command("nmpc")    # the NMPC's own command (the supervisor forwards it)
+
+
 class FakeUpstream:
-    """Plays estimator and reference to one NMPC node, to inject bad states."""
+    """Plays plant, estimator and reference to one NMPC node, to inject bad states."""
 
     def __init__(self, mon: Collector):
         n = mon.node
         self.state = n.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP)
         self.ref = n.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
+        self.meas = n.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
         self.mon = mon
 
     def send(self, k: int, x, refused=False):
         s = LstmState(cycle=k, x=list(map(float, x)), refused=refused,
                       reason="NaN in measurement" if refused else "")
+        out = dict(torque_nm=250.0, p_man_pa=1.8e5, nox_ppm=300.0, p_exh_pa=0, t_man_k=0,
+                   t_exh_k=0, turbo_speed_rpm=0, air_lambda=0, p_max_pa=0, bsfc_g_per_kwh=0)
+        self.meas.publish(msgs.measurement(k, 0.08 * k, 1500.0, out, START))
         self.state.publish(s)
         self.ref.publish(msgs.reference(k + 1, 250.0, 1500.0, False, "t"))
 
     def command(self, k1: int, timeout=30.0) -> ActuatorCommand:
-        got = lambda: [c for c in self.mon.messages[topics.COMMAND] if c.cycle == k1]  # noqa
+        got = lambda: [c for c in self.mon.messages[CMD] if c.cycle == k1]  # noqa
         assert self.mon.spin_until(lambda: bool(got()), timeout), f"no command for {k1}"
         return got()[0]
 
@@ -124,12 +131,12 @@ def set_param(mon: Collector, name: str, value: float, timeout=20.0):
 def test_nmpc_faults_keep_the_node_up_and_say_why(domain_id):
     from engine_lstm import NumpyLstm, load_artifact
     x0, _ = NumpyLstm(load_artifact(DEFAULT_ARTIFACT)).steady_state(np.array(START))
-    listen = {topics.NMPC_STATUS: ControllerStatus, topics.COMMAND: ActuatorCommand}
+    listen = {topics.NMPC_STATUS: ControllerStatus, CMD: ActuatorCommand}
     with Collector(domain_id, "mon", listen, needs=[]) as mon, ProcessGraph(
             [NodeSpec("nmpc_node", "nmpc_node", dict(fail_cycles=["3"]))], domain_id) as g:
         up = FakeUpstream(mon)
         assert mon.spin_until(lambda: mon.node.count_subscribers(topics.NMPC_STATE) > 0
-                              and mon.node.count_publishers(topics.COMMAND) > 0, 30.0)
+                              and mon.node.count_publishers(CMD) > 0, 30.0)
         up.send(0, x0)
         s = up.status(1)
         assert s.status == ControllerStatus.OK and not s.held and s.iterations >= 1

@@ -12,7 +12,8 @@ COMMANDS = commands()
 BIN = Path(sys.executable).parent
 
 
-@pytest.mark.parametrize("script", ["engine_sim_node", "reference_node", "fixed_command_node"])
+@pytest.mark.parametrize("script", ["engine_sim_node", "reference_node", "fixed_command_node",
+                                    "command_supervisor"])
 def test_node_help(script):
     out = subprocess.run([str(BIN / script), "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
@@ -40,3 +41,17 @@ def test_bad_plant_parameter_is_refused_with_the_reason(param, needle):
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert needle in out.stdout + out.stderr
+
+
+@pytest.mark.parametrize("args,needle", [
+    ([], "needs a primary controller"),
+    (["-p", "primary:=nmpc", "-p", "fallback:=nmpc"], "fallback must differ"),
+    (["-p", "primary:=nmpc", "-p", "mode:=fast"], "mode must be lockstep or realtime"),
+    (["-p", "primary:=nmpc", "-p", "primary_topics:=['/x']"], "give its type as /x=pkg/msg/Type"),
+    (["-p", "primary:=nmpc", "-p", "max_rate:=[1.0, 0.0, 1.0]"], "max_rate must be"),
+])
+def test_bad_supervisor_configuration_is_refused_with_the_reason(args, needle):
+    out = subprocess.run([str(BIN / "command_supervisor"), "--ros-args", *args],
+                         capture_output=True, text=True, timeout=60,
+                         env={**__import__("os").environ, "ROS_DOMAIN_ID": "198"})
+    assert out.returncode == 2 and needle in out.stdout + out.stderr, out.stderr

@@ -2,7 +2,7 @@
 describe the same nodes for every controller, and the plant waits for roles, not names."""
 import pytest
 
-from engine_common import launch
+from engine_common import auth, launch
 from engine_common.lockstep import missing_roles
 from engine_common.loopgraph import closed_loop_graph, controllers
 from engine_mpc.runner import launch_file
@@ -22,14 +22,49 @@ def test_every_builtin_controller_is_registered():
     assert [n for n, s in controllers().items() if s.in_main_job][:3] == ["ecu", "nmpc", "imitation"]
 
 
+@pytest.fixture
+def key(monkeypatch):
+    k = auth.new_key()
+    monkeypatch.setenv(auth.KEY_ENV, k)    # the file passes $(env ENGINE_MPC_COMMAND_KEY) on
+    return k
+
+
 @pytest.mark.parametrize("controller", sorted(controllers()))
-def test_builder_equals_the_launch_file(controller):
-    built = closed_loop_graph(controller, "paper_1200", START, cycles=12, bag="bags/x").nodes
+def test_builder_equals_the_launch_file(controller, key):
+    built = closed_loop_graph(controller, "paper_1200", START, cycles=12, bag="bags/x",
+                              key=key).nodes
     assert from_yaml(launch_file(), controller) == built
+    rt = closed_loop_graph(controller, "paper_1200", START, cycles=12, bag="bags/x", key=key,
+                           plant=dict(mode="realtime", real_time_factor=0.5), respawn=True).nodes
+    assert from_yaml(launch_file(), controller, mode="realtime", real_time_factor="0.5",
+                     respawn="true") == rt
 
 
-def test_options_reach_the_nodes_that_take_them():
-    built = closed_loop_graph("nmpc", "paper_1200", START, cycles=12, bag="bags/x",
+def test_the_ecu_is_the_live_fallback_and_only_plant_and_supervisor_hold_the_key(key):
+    g = closed_loop_graph("imitation", "paper_1500", START, bag="b", key=key)
+    names = [n.name for n in g.nodes]
+    assert names == ["engine_sim_node", "reference_node", "imitation_node", "benchmark_ecu_node",
+                     "command_supervisor", "bag_recorder"]
+    assert {n.name for n in g.nodes if n.env} == {"engine_sim_node", "command_supervisor"}
+    assert g.node("engine_sim_node").env == {auth.KEY_ENV: key}
+    sup = g.node("command_supervisor").params
+    assert (sup["primary"], sup["fallback"]) == ("imitation", "ecu")
+    assert "/controller/imitation/command" in g.node("bag_recorder").params["topics"]
+    # the ECU as primary has no second ECU beside it; unsupervised graphs hold no key
+    ecu = closed_loop_graph("ecu", "paper_1500", START)
+    assert [n.name for n in ecu.nodes].count("benchmark_ecu_node") == 1
+    assert ecu.node("command_supervisor").params["fallback"] == ""
+    demo = closed_loop_graph("fixed", "paper_1500", START, supervised=False)
+    assert not any(n.env for n in demo.nodes)
+    assert "command_supervisor" not in [n.name for n in demo.nodes]
+    assert demo.node("fixed_command_node").remaps == {}
+    # two graphs, two keys
+    assert closed_loop_graph("ecu", "p", START).node("engine_sim_node").env != \
+        closed_loop_graph("ecu", "p", START).node("engine_sim_node").env
+
+
+def test_options_reach_the_nodes_that_take_them(key):
+    built = closed_loop_graph("nmpc", "paper_1200", START, cycles=12, bag="bags/x", key=key,
                               options={"artifact": "/tmp/model"}).nodes
     assert from_yaml(launch_file(), "nmpc", artifact="/tmp/model") == built
     assert {n.name: n.params.get("artifact") for n in built if "artifact" in n.params} == \
@@ -41,11 +76,14 @@ def test_options_reach_the_nodes_that_take_them():
 def test_the_plant_waits_for_the_roles_of_its_graph():
     g = closed_loop_graph("nmpc", "paper_1500", START, monitors=["m1"], bag="b")
     roles = g.node("engine_sim_node").params["expected_roles"]
-    assert roles == ["reference", "estimator", "controller", "recorder", "monitor"]
-    ready = {"/reference_node": True, "/nmpc_node": True, "/mon": True, "/est": False}
+    assert roles == ["reference", "estimator", "controller", "controller", "supervisor",
+                     "recorder", "monitor"]
+    ready = {"/reference_node": True, "/nmpc_node": True, "/mon": True, "/est": False,
+             "/command_supervisor": True}
     kinds = {"/reference_node": "reference", "/nmpc_node": "controller", "/mon": "monitor",
-             "/est": "estimator"}
-    assert missing_roles(roles, ready, kinds) == ["estimator", "recorder"]
+             "/est": "estimator", "/command_supervisor": "supervisor"}
+    # the ECU beside the NMPC is a second controller
+    assert missing_roles(roles, ready, kinds) == ["estimator", "controller", "recorder"]
     assert missing_roles(["monitor", "monitor"], ready, kinds) == ["monitor"]
 
 

@@ -3,9 +3,11 @@ answer per cycle; the scaffold does the rest of the protocol (docs/design.md, "L
 protocol"): the join of the streams by cycle, the reply cache that answers a re-sent input with
 the same output, the readiness announcement, the exit at the end of the run.
 
-`LockstepController` adds what every controller publishes: command k+1 on /engine/command,
-its ControllerStatus on /<name>/status and a /diagnostics status, with a log line only when the
-status changes.
+`LockstepController` adds what every controller publishes: command k+1 on its own
+/controller/<name>/command (the command supervisor forwards it to /engine/command), its
+ControllerStatus on /<name>/status and a /diagnostics status, with a log line only when the
+status changes. The command writer asserts DDS liveliness, so the supervisor sees a killed or
+stopped controller.
 """
 from __future__ import annotations
 
@@ -97,11 +99,20 @@ class LockstepController(LockstepNode):
         self._clock_stream = next((s for s, st in streams.items() if st.offset == 1),
                                   next(iter(streams)))
         self._last_log = None
-        self.pub_command = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
+        self.pub_command = None   # created by start_lockstep: see there
         self.pub_status = self.create_publisher(ControllerStatus,
                                                 topics.controller_status(controller), qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
+
+    def start_lockstep(self) -> None:
+        super().start_lockstep()
+        # the command writer is what the supervisor watches for liveliness: it comes up last,
+        # once the node listens, so that a restarted controller counts alive only when it can
+        # answer
+        self.pub_command = self.create_publisher(ActuatorCommand,
+                                                 topics.controller_command(self.controller),
+                                                 qos.LOCKSTEP_WATCHED)
 
     def compute(self, cycle: int, inputs: dict[str, Any]) -> Control:
         raise NotImplementedError

@@ -27,6 +27,34 @@ def steady_timer(node: Node, period_s: float, callback):
     return node.create_timer(period_s, callback, clock=_STEADY)
 
 
+class Alarm:
+    """A one-shot wall-clock alarm on one re-armed rclpy timer: `at(t)` calls `callback()` once
+    at monotonic time `t` (or as soon after as the executor gets to it); `at` again moves it.
+    A deadline is waited for, not polled: a 2 ms polling timer costs a Python node a large part
+    of a core, which a small machine cannot spare in real time."""
+
+    def __init__(self, node: Node, callback):
+        self._callback = callback
+        self._timer = steady_timer(node, 1.0, self._fire)
+        self._timer.cancel()
+        self.when: float | None = None
+
+    def at(self, t: float) -> None:
+        import time
+        self.when = t
+        self._timer.timer_period_ns = max(int((t - time.monotonic()) * 1e9), 100_000)
+        self._timer.reset()
+
+    def cancel(self) -> None:
+        self.when = None
+        self._timer.cancel()
+
+    def _fire(self) -> None:
+        self._timer.cancel()
+        self.when = None
+        self._callback()
+
+
 class ReadyAnnouncer:
     """Announces this node on the latched /lockstep/ready topic once it sees the publishers it needs.
 

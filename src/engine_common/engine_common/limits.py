@@ -27,6 +27,11 @@ SPEED_RPM = Range(800.0, 2500.0)
 # Soft engine-out NOx limit used by the controllers [ppm].
 NOX_LIMIT_PPM = 500.0
 
+# The plant's safe state, where it ends a run that lost its command supervisor (no controller's
+# command can reach it any more): least fuel, vanes fully open, SOI mid-range: torque, boost and
+# peak pressure fall, nothing is left to over-fuel or over-boost the engine.
+SAFE_COMMAND = (FQ_MG.lo, 4.0, VGT_PCT.lo)
+
 # Pilot injection: fixed quantity, fixed offset before the main SOI (paper, section ESM).
 PILOT_FQ_MG = 9.0
 PILOT_ADVANCE_CAD = 8.0

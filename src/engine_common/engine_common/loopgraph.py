@@ -1,5 +1,6 @@
-"""The closed-loop graph, composed once: plant, reference player, one controller (with its
-estimator where it has one), and a bag recorder and/or in-process monitors.
+"""The closed-loop graph, composed once: plant, reference player, the primary controller (with
+its estimator where it has one), the benchmark ECU as its live fallback, the command supervisor
+that alone publishes /engine/command, and a bag recorder and/or in-process monitors.
 
 `engine-mpc run`, `collect-imitation`, `demo`, the ECU and imitation evaluators and the
 integration tests all build their graph here; `closed_loop.launch.yaml` (package engine_mpc)
@@ -13,14 +14,17 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Callable
 
-from . import topics
+from . import auth, topics
 from .procgraph import NodeSpec, resolve_executable
 
 GROUP = "engine-mpc.controllers"
 PLANT = "engine_sim_node"
 REFERENCE = "reference_node"
 RECORDER = "bag_recorder"
-# what every closed-loop bag holds besides the controller's own status
+SUPERVISOR = "command_supervisor"
+SUPERVISOR_PACKAGE = "supervisor_node"
+FALLBACK = "ecu"
+# what every closed-loop bag holds besides the controllers' own commands and statuses
 RECORDED = (topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.RUN_STATUS,
             topics.CLOCK, topics.READY)
 
@@ -34,6 +38,9 @@ class ControllerNode:
     executable: str
     role: str = "controller"
     options: tuple[str, ...] = ()
+    # the topic a controller node publishes its command on, when not its own
+    # /controller/<name>/command (the graph remaps it there, or to /engine/command unsupervised)
+    command_topic: str = ""
 
 
 @dataclass(frozen=True)
@@ -49,10 +56,15 @@ class ControllerSpec:
     order: int = 100                  # its place in the tables
     in_main_job: bool = True          # part of `engine-mpc run`'s default set
     unavailable: Callable[[dict], str] | None = None   # options -> why it cannot run ('' if it can)
+    watch: tuple[str, ...] = ()       # more topics whose publishers must stay alive (estimator)
 
     @property
     def status_topic(self) -> str:
         return topics.controller_status(self.name)
+
+    @property
+    def command_topic(self) -> str:
+        return topics.controller_command(self.name)
 
     @property
     def roles(self) -> list[str]:
@@ -117,40 +129,69 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
                       bag: str | None = None, record: list[str] | None = None,
                       monitors: list[str] = (), options: dict | None = None,
                       preview: int | None = None, reference: dict | None = None,
-                      plant: dict | None = None, node_params: dict | None = None) -> LoopGraph:
+                      plant: dict | None = None, node_params: dict | None = None,
+                      supervised: bool = True, key: str | None = None,
+                      respawn: bool = False) -> LoopGraph:
     """The graph of one closed-loop run.
 
     start: (speed_rpm, fq_mg, soi_cad_atdc, vgt_pct), the plant's initial steady state.
-    bag: record into this folder (bag_recorder, `record` topics: default RECORDED and the
-    controller's status); monitors: names of in-process lockstep monitors (role `monitor`) the
-    plant also waits for; options: artifact / policy / maps_file ... for the controller's nodes
-    ('' or absent: their committed default); preview: the reference preview (default: the
-    controller's); reference / plant / node_params: extra parameters (node_params by node name).
+    bag: record into this folder (bag_recorder, `record` topics: default RECORDED, the
+    supervisor's status and every controller's command and status); monitors: names of
+    in-process lockstep monitors (role `monitor`) the plant also waits for; options: artifact /
+    policy / maps_file ... for the controllers' nodes ('' or absent: their committed default);
+    preview: the reference preview (default: the controller's); reference / plant / node_params:
+    extra parameters (node_params by node name).
+    supervised: the command supervisor forwards the controller's commands, with the benchmark ECU
+    as live fallback, signed with `key` (default: a new one), which only the plant and the
+    supervisor get (engine_common.auth); False: the controller talks to the plant directly (the
+    plant demo, the plant's own tests). respawn: restart the controller's nodes when they die.
     """
     spec = controller(ctrl) if isinstance(ctrl, str) else ctrl
+    fallback = controller(FALLBACK) if supervised and spec.name != FALLBACK else None
     options = dict(options or {})
-    unknown = sorted(set(options) - set(spec.options))
+    known = graph_options(spec, supervised)
+    unknown = sorted(set(options) - set(known))
     if unknown:
         raise ValueError(f"controller '{spec.name}' takes no option(s) {', '.join(unknown)} "
-                         f"(its options: {', '.join(spec.options) or 'none'})")
+                         f"(its graph's options: {', '.join(known) or 'none'})")
     speed, fq, soi, vgt = (float(v) for v in start)
-    roles = ["reference"] + spec.roles + (["recorder"] if bag is not None else []) + \
+    roles = ["reference"] + spec.roles + (fallback.roles if fallback else []) + \
+        (["supervisor"] if supervised else []) + (["recorder"] if bag is not None else []) + \
         ["monitor"] * len(monitors)
     extra = dict(node_params or {})
+    plant_params = dict(plant or {})
+    mode = plant_params.pop("mode", "lockstep")
+    rtf = float(plant_params.pop("real_time_factor", 1.0))
+    secret = {auth.KEY_ENV: key or auth.new_key()} if supervised else {}
     nodes = [NodeSpec(PLANT, PLANT, dict(
-        expected_roles=roles, command_source=spec.name, initial_fq_mg=fq,
+        expected_roles=roles, command_source="" if supervised else spec.name,
+        supervisor=SUPERVISOR if supervised else "", initial_fq_mg=fq,
         initial_soi_cad_atdc=soi, initial_vgt_pct=vgt, initial_speed_rpm=speed,
-        **(plant or {})), package="engine_sim_node")]
+        mode=mode, real_time_factor=rtf, **plant_params), package="engine_sim_node",
+        env=dict(secret))]
     ref = dict(profile=profile, cycles=int(cycles),
                preview=spec.preview if preview is None else int(preview))
     nodes.append(NodeSpec(REFERENCE, REFERENCE, dict(ref, **(reference or {})),
                           package="engine_sim_node"))
-    for n in spec.nodes:
-        params = {o: options.get(o, "") for o in n.options}
-        nodes.append(NodeSpec(n.name, n.executable, dict(params, **extra.pop(n.name, {})),
-                              package=spec.package))
+    for c, restart in ((spec, respawn), (fallback, False)):
+        if c is None:
+            continue
+        for n in c.nodes:
+            params = {o: options.get(o, "") for o in n.options}
+            target = c.command_topic if supervised else topics.COMMAND
+            own = n.command_topic or c.command_topic
+            remaps = {own: target} if n.role == "controller" and own != target else {}
+            nodes.append(NodeSpec(n.name, n.executable, dict(params, **extra.pop(n.name, {})),
+                                  remaps=remaps, package=c.package, respawn=restart))
+    if supervised:
+        nodes.append(NodeSpec(SUPERVISOR, SUPERVISOR, dict(
+            primary=spec.name, fallback=fallback.name if fallback else "",
+            primary_topics=list(spec.watch), fallback_topics=list(fallback.watch) if fallback
+            else [], mode=mode, real_time_factor=rtf),
+            package=SUPERVISOR_PACKAGE, env=dict(secret)))
     if bag is not None:
-        want = list(record) if record is not None else list(RECORDED) + [spec.status_topic]
+        want = list(record) if record is not None else recorded_topics(spec, fallback,
+                                                                         supervised)
         nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(bag), topics=want),
                               package="engine_common"))
     for n in nodes:
@@ -158,3 +199,22 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
     if extra:
         raise ValueError(f"node_params for nodes not in the graph: {', '.join(extra)}")
     return LoopGraph(spec, nodes)
+
+
+def graph_options(spec: ControllerSpec, supervised: bool = True) -> list[str]:
+    """The options of a controller's graph: its own, and its fallback's."""
+    if not supervised or spec.name == FALLBACK:
+        return spec.options
+    return list(dict.fromkeys(spec.options + controller(FALLBACK).options))
+
+
+def recorded_topics(spec: ControllerSpec, fallback: ControllerSpec | None,
+                    supervised: bool = True) -> list[str]:
+    """What a closed-loop bag holds: RECORDED and the controller's status; supervised, also the
+    supervisor's status and each controller's own command (and the fallback's status)."""
+    want = list(RECORDED) + [spec.status_topic]
+    if supervised:
+        want += [topics.SUPERVISOR_STATUS, spec.command_topic]
+    if fallback is not None:
+        want += [fallback.status_topic, fallback.command_topic]
+    return want

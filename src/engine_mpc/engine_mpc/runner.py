@@ -15,10 +15,10 @@ import threading
 import time
 from pathlib import Path
 
-from engine_common import launch
+from engine_common import auth, launch
 from engine_common.ament import package_share
 from engine_common import loopgraph
-from engine_common.loopgraph import closed_loop_graph, controllers
+from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
 
 DEFAULT_PROFILES = ("paper_1500", "paper_1200")
 
@@ -135,13 +135,14 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
             spec = loopgraph.controller(controller)
             graph = closed_loop_graph(spec, profile, (speed, fq, soi, vgt), cycles=cycles,
                                       bag=str(bag), options={k: v for k, v in options.items()
-                                                             if k in spec.options})
+                                                             if k in graph_options(spec)})
             desc = launch.from_specs(graph.nodes, f"loopgraph:{controller}")
         else:
             given = dict(controller=controller, profile=profile, cycles=str(cycles),
                          bag=str(bag), speed_rpm=repr(speed), fq_mg=repr(fq),
                          soi_cad_atdc=repr(soi), vgt_pct=repr(vgt),
                          **{k: str(v) for k, v in options.items() if v})
+            os.environ[auth.KEY_ENV] = auth.new_key()   # the file's $(env ...) reads it
             desc = launch.load(launch_path, given)
     except (launch.LaunchError, ValueError, KeyError) as exc:
         raise RunError(f"{name}: {exc}") from None

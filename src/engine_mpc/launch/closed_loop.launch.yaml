@@ -1,12 +1,17 @@
-# Closed-loop comparison graph: plant, reference player, ONE controller (ecu | nmpc | imitation |
-# fixed; nmpc brings its state estimator) and the bag recorder, in lockstep. It is the graph that
+# Closed-loop comparison graph: plant, reference player, ONE primary controller (ecu | nmpc |
+# imitation | fixed; nmpc brings its state estimator), the benchmark ECU beside it as the live
+# fallback, the command supervisor (the one publisher of /engine/command) and the bag recorder,
+# in lockstep (mode:=realtime for a wall-clock plant). It is the graph that
 # engine_common.loopgraph builds for `engine-mpc run` (a test holds the two equal); it runs the
 # same with `ros2 launch` on a full ROS 2 install:
 #   engine-mpc launch ros_ws/launch/closed_loop.launch.yaml controller:=nmpc profile:=paper_1500 bag:=bags/paper_1500_nmpc
 # The plant starts settled at the initial_* values; `engine-mpc run` passes the benchmark ECU's
 # map command at the profile's row 0, the same start for every controller. Adding a controller:
-# its node block below, its roles in `roles` and, if it uses one, its preview in `previews`
-# (docs/design.md, "Adding a controller").
+# its node block below, its roles in `roles`, if it uses one its preview in `previews`, and
+# any topic besides its command that must stay alive in `watch` (docs/design.md, "Adding a
+# controller"). Command authority: the plant and the supervisor get the run's key from
+# ENGINE_MPC_COMMAND_KEY (engine-mpc launch makes one per launch; under ros2 launch export one,
+# e.g. `export ENGINE_MPC_COMMAND_KEY=$(openssl rand -hex 32)`).
 launch:
 - arg: {name: controller, default: ecu, description: "ecu | nmpc | imitation | fixed"}
 - arg: {name: profile, default: paper_1500, description: "reference profile (built-in name or CSV file)"}
@@ -20,6 +25,9 @@ launch:
 - arg: {name: policy, default: "", description: "imitation policy artifact (empty: the committed policy)"}
 - arg: {name: maps_file, default: "", description: "benchmark ECU map file (empty: the committed maps)"}
 - arg: {name: preview, default: "4", description: "reference preview for the NMPC (horizon 5 - 1)"}
+- arg: {name: mode, default: lockstep, description: "lockstep | realtime (the plant's clock)"}
+- arg: {name: real_time_factor, default: "1.0", description: "realtime: sim seconds per wall second"}
+- arg: {name: respawn, default: "false", description: "restart the primary controller's nodes when they die"}
 
 - let: {name: is_ecu, value: "$(eval \"'$(var controller)' == 'ecu'\")"}
 - let: {name: is_nmpc, value: "$(eval \"'$(var controller)' == 'nmpc'\")"}
@@ -27,21 +35,30 @@ launch:
 - let: {name: is_fixed, value: "$(eval \"'$(var controller)' == 'fixed'\")"}
 # the reference preview each controller uses beyond k+1 (others: none)
 - let: {name: previews, value: "{'nmpc': $(var preview)}"}
-# the lockstep roles of the controller's nodes: the plant waits for them
+# the lockstep roles of the controller's nodes: the plant waits for them (and for the ECU's)
 - let: {name: roles, value: "$(eval \"{'ecu': ['controller'], 'nmpc': ['estimator', 'controller'], 'imitation': ['controller'], 'fixed': ['controller']}['$(var controller)']\")"}
+# topics besides its command whose publishers must stay alive for the controller to count alive
+- let: {name: watch, value: "{'nmpc': ['/nmpc/state']}"}
+# the benchmark ECU is the fallback of every other controller
+- let: {name: fallback, value: "$(eval \"'' if '$(var controller)' == 'ecu' else 'ecu'\")"}
 
 - node:
     pkg: engine_sim_node
     exec: engine_sim_node
     name: engine_sim_node
     on_exit: shutdown
+    env:
+    - {name: ENGINE_MPC_COMMAND_KEY, value: "$(env ENGINE_MPC_COMMAND_KEY)"}
     param:
-    - {name: expected_roles, value: "$(eval \"['reference'] + $(var roles) + ['recorder']\")"}
-    - {name: command_source, value: $(var controller)}
+    - {name: expected_roles, value: "$(eval \"['reference'] + $(var roles) + ([] if '$(var controller)' == 'ecu' else ['controller']) + ['supervisor', 'recorder']\")"}
+    - {name: command_source, value: ""}
+    - {name: supervisor, value: command_supervisor}
     - {name: initial_fq_mg, value: $(var fq_mg)}
     - {name: initial_soi_cad_atdc, value: $(var soi_cad_atdc)}
     - {name: initial_vgt_pct, value: $(var vgt_pct)}
     - {name: initial_speed_rpm, value: $(var speed_rpm)}
+    - {name: mode, value: $(var mode)}
+    - {name: real_time_factor, value: $(var real_time_factor)}
 
 - node:
     pkg: engine_sim_node
@@ -53,18 +70,11 @@ launch:
     - {name: preview, value: "$(eval \"$(var previews).get('$(var controller)', 0)\")"}
 
 - node:
-    pkg: benchmark_ecu_node
-    exec: benchmark_ecu_node
-    name: benchmark_ecu_node
-    if: $(var is_ecu)
-    param:
-    - {name: maps_file, value: "$(var maps_file)"}
-
-- node:
     pkg: nmpc_node
     exec: state_estimator_node
     name: state_estimator_node
     if: $(var is_nmpc)
+    respawn: $(var respawn)
     param:
     - {name: artifact, value: "$(var artifact)"}
 
@@ -73,6 +83,7 @@ launch:
     exec: nmpc_node
     name: nmpc_node
     if: $(var is_nmpc)
+    respawn: $(var respawn)
     param:
     - {name: artifact, value: "$(var artifact)"}
 
@@ -81,6 +92,7 @@ launch:
     exec: imitation_node
     name: imitation_node
     if: $(var is_imitation)
+    respawn: $(var respawn)
     param:
     - {name: policy, value: "$(var policy)"}
 
@@ -89,6 +101,33 @@ launch:
     exec: fixed_command_node
     name: fixed_command_node
     if: $(var is_fixed)
+    respawn: $(var respawn)
+    # it talks to the plant directly unless remapped to its own controller topic
+    remap:
+    - {from: /engine/command, to: /controller/fixed/command}
+
+# the benchmark ECU: the primary (controller:=ecu) or the live fallback of any other
+- node:
+    pkg: benchmark_ecu_node
+    exec: benchmark_ecu_node
+    name: benchmark_ecu_node
+    respawn: "$(eval \"'$(var respawn)' if '$(var controller)' == 'ecu' else 'false'\")"
+    param:
+    - {name: maps_file, value: "$(var maps_file)"}
+
+- node:
+    pkg: supervisor_node
+    exec: command_supervisor
+    name: command_supervisor
+    env:
+    - {name: ENGINE_MPC_COMMAND_KEY, value: "$(env ENGINE_MPC_COMMAND_KEY)"}
+    param:
+    - {name: primary, value: $(var controller)}
+    - {name: fallback, value: "$(var fallback)"}
+    - {name: primary_topics, value: "$(eval \"$(var watch).get('$(var controller)', [])\")"}
+    - {name: fallback_topics, value: "$(eval \"[]\")"}
+    - {name: mode, value: $(var mode)}
+    - {name: real_time_factor, value: $(var real_time_factor)}
 
 - node:
     pkg: engine_common
@@ -97,4 +136,4 @@ launch:
     param:
     - {name: output, value: $(var bag)}
     - name: topics
-      value: "$(eval \"['/engine/measurement', '/reference', '/engine/command', '/engine/run_status', '/clock', '/lockstep/ready', '/$(var controller)/status']\")"
+      value: "$(eval \"['/engine/measurement', '/reference', '/engine/command', '/engine/run_status', '/clock', '/lockstep/ready', '/$(var controller)/status', '/supervisor/status', '/controller/$(var controller)/command'] + ([] if '$(var controller)' == 'ecu' else ['/ecu/status', '/controller/ecu/command'])\")"

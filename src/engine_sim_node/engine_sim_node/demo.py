@@ -18,10 +18,12 @@ def demo_graph(profile: str, cycles: int, command: tuple[float, float, float], s
                extra_plant: dict | None = None, extra_fixed: dict | None = None,
                monitor: str = "demo_monitor") -> list[NodeSpec]:
     """The closed loop of engine_common.loopgraph with the fixed-command controller, started
-    settled at `command`, heard by one monitor."""
+    settled at `command`, heard by one monitor: the plant alone, so unsupervised (the fixed
+    node talks to the plant directly)."""
     fq, soi, vgt = command
     return closed_loop_graph(FIXED, profile, (speed_rpm, fq, soi, vgt), cycles=cycles,
-                             monitors=[monitor], plant=extra_plant, node_params={
+                             monitors=[monitor], plant=extra_plant, supervised=False,
+                             node_params={
                                  "fixed_command_node": dict(fq_mg=fq, soi_cad_atdc=soi,
                                                             vgt_pct=vgt, **(extra_fixed or {}))}
                              ).nodes

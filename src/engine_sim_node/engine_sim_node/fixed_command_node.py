@@ -11,7 +11,8 @@ from engine_common import msgs, qos, topics
 from engine_common.controller import LockstepNode, Stream
 from engine_common.graph import Param, declare_params, run_node
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
-from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, TorqueReference
+from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
+                                   TorqueReference)
 
 INJECT_KINDS = ("nan", "inf", "out_of_range", "stale", "future", "conflicting")
 
@@ -58,7 +59,12 @@ class FixedCommandNode(LockstepNode):
             from .datagen import aprbs_inputs
             self.aprbs = aprbs_inputs(100_000, np.random.default_rng(p["aprbs_seed"]))
         self.source = p["source"]
-        self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
+        # straight to the plant (its checks are what this node exercises); a supervised graph
+        # remaps it to /controller/fixed/command, where liveliness is watched
+        self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP_WATCHED)
+        # a controller's answer is its command and its status (the supervisor waits for both)
+        self.pub_status = self.create_publisher(ControllerStatus,
+                                                topics.controller_status(self.source), qos.LOCKSTEP)
         self.start_lockstep()
 
     def answer(self, k1: int, inputs: dict) -> ActuatorCommand:
@@ -78,6 +84,8 @@ class FixedCommandNode(LockstepNode):
                 self.drop.discard(k1)   # lost on the way: the plant's re-send brings it again
                 return
         self.pub.publish(good)
+        self.pub_status.publish(msgs.controller_status(k1, self.source,
+                                                       t_s=msgs.seconds(good.header.stamp)))
 
     def send_bad(self, kind: str, k1: int, t: float) -> None:
         fq, soi, vgt = self.values

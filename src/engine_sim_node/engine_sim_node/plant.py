@@ -118,6 +118,17 @@ class PlantCore:
             return CommandCheck("clamped", clamped, reason)
         return CommandCheck("accepted", clamped)
 
+    def reject(self, reason: str) -> CommandCheck:
+        """A command refused before it reached the checks (e.g. not authenticated): counted and
+        reported like any rejection; the slot stays open for the right command."""
+        return self._reject(reason)
+
+    def force(self, values: Command, source: str, reason: str) -> None:
+        """Run the next cycle on `values` whatever was offered (the safe state)."""
+        self._pending, self._pending_source = clamp_command(tuple(values))[0], source
+        self._slot_rejected = False
+        self._notes.append(reason)
+
     def _reject(self, reason: str) -> CommandCheck:
         self.rejected_count += 1
         self._rejected = True

@@ -2,19 +2,29 @@
 
 Publishes /clock and /engine/measurement once per cycle, /engine/run_status (latched) and
 /diagnostics; takes commands from /engine/command and its speed from /reference. Lockstep mode
-(default) follows the lockstep protocol of docs/design.md; real-time mode steps on a wall-clock timer with a zero-order
-hold and counts late commands as deadline misses.
+(default) follows the lockstep protocol of docs/design.md; real-time mode steps on a wall-clock
+timer with a zero-order hold and counts late commands as deadline misses.
+
+Command authority: with the run's key in its environment (engine_common.auth) the plant applies
+only commands whose tag verifies, and rejects, counts and logs the rest; publishers of
+/engine/command other than the supervisor are reported. With `supervisor` set it watches the
+supervisor's status: if the supervisor dies or has no command left to give, the plant runs one
+last cycle in the safe state (limits.SAFE_COMMAND) and ends the run with an error status.
 """
 from __future__ import annotations
 
 import time
 
-from engine_common import msgs, qos, topics
-from engine_common.graph import GraphNode, Param, ReadinessMonitor, declare_params, run_node
-from engine_common.limits import FQ_MG, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
+from rclpy.event_handler import SubscriptionEventCallbacks
+
+from engine_common import auth, msgs, qos, topics
+from engine_common.graph import (Alarm, GraphNode, Param, ReadinessMonitor, declare_params,
+                                 run_node)
+from engine_common.limits import FQ_MG, SAFE_COMMAND, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
 from engine_common.lockstep import SilenceWatchdog, missing_nodes, missing_roles
 from engine_common.units import cycle_period_s
-from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, RunStatus, TorqueReference
+from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, RunStatus,
+                                   SupervisorStatus, TorqueReference)
 from rosgraph_msgs.msg import Clock
 
 from .plant import PlantCore
@@ -36,7 +46,10 @@ PARAMS = (
           "twice needs two nodes)"),
     Param("expected_nodes", [], "node names that must announce readiness before the run starts "
           "(besides expected_roles)"),
-    Param("command_source", "", "accept commands only with this source field (empty: any)"),
+    Param("command_source", "", "without a command key: accept commands only with this source "
+          "field (empty: any)"),
+    Param("supervisor", "", "node name of the command supervisor to watch (empty: none)",
+          read_only=True),
     Param("initial_fq_mg", 40.0, "initial steady state: main fuel quantity [mg]",
           (FQ_MG.lo, FQ_MG.hi)),
     Param("initial_soi_cad_atdc", 2.0, "initial steady state: main SOI [CAD aTDC]",
@@ -60,13 +73,23 @@ class EngineSimNode(GraphNode):
             self.finish(2)
             return
         self.lockstep = p["mode"] == "lockstep"
+        try:
+            self.key = auth.key_from_env()
+        except auth.BadKey as exc:
+            self.get_logger().error(f"refused: {exc}")
+            self.finish(2)
+            return
         noise = p["noise_seed"] >= 0
         model = EngineModel(noise=noise, seed=p["noise_seed"] if noise else None)
         self.core = PlantCore(model, (p["initial_fq_mg"], p["initial_soi_cad_atdc"],
                                       p["initial_vgt_pct"]), p["initial_speed_rpm"])
         self.refs: dict[int, TorqueReference] = {}
         self.final_cycle: int | None = None
-        self.foreign = self.late = self.duplicates = 0
+        self.foreign = self.late = self.duplicates = self.unauthenticated = self.overruns = 0
+        self.clock_started = True
+        self.foreign_endpoints: dict[str, str] = {}      # gid -> node, reported once
+        self.supervisor_status: SupervisorStatus | None = None
+        self.supervisor_seen = False
         self.reproducible = True
         self.running = self.done = False
         self.last_measurement = None
@@ -78,6 +101,15 @@ class EngineSimNode(GraphNode):
                                               qos.DIAGNOSTICS)
         self.create_subscription(ActuatorCommand, topics.COMMAND, self.on_command, qos.LOCKSTEP)
         self.create_subscription(TorqueReference, topics.REFERENCE, self.on_reference, qos.LOCKSTEP)
+        if p["supervisor"]:
+            self.create_subscription(
+                SupervisorStatus, topics.SUPERVISOR_STATUS, self.on_supervisor,
+                qos.LOCKSTEP_WATCHED, event_callbacks=SubscriptionEventCallbacks(
+                    liveliness=lambda info: self.on_supervisor_liveliness(info.alive_count)))
+            self.create_timer(1.0, self.check_endpoints)
+        if self.key is None and p["supervisor"]:
+            self.get_logger().warn(f"{auth.KEY_ENV} is not set: commands are not "
+                                   "authenticated (any publisher with the right source counts)")
         self.readiness = ReadinessMonitor(self)
         self.watchdog = SilenceWatchdog(p["resend_period_s"], p["stall_warn_s"],
                                         p["lockstep_timeout_s"])
@@ -137,14 +169,29 @@ class EngineSimNode(GraphNode):
             self.watchdog.arm(time.monotonic())
             self.create_timer(0.05, self.on_watchdog)
         else:
-            self.next_deadline = time.monotonic() + self._period()
-            self.create_timer(0.002, self.on_realtime_tick)
+            # the clock starts with the first command: the engine holds its initial steady
+            # state until the controllers have answered once (their first answer costs more
+            # than any later one: nothing is warm yet)
+            self.clock_started = False
+            self.drained = False
+            self.next_deadline = float("inf")
+            self.alarm = Alarm(self, self.on_realtime_tick)
 
     # -- inputs --------------------------------------------------------------------------
     def on_command(self, msg: ActuatorCommand) -> None:
         if self.done:
             return
-        if self.p["command_source"] and msg.source != self.p["command_source"]:
+        if self.key is not None:
+            if not auth.verified(self.key, msg):
+                self.unauthenticated += 1
+                why = (f"unauthenticated command for cycle {msg.cycle} (source '{msg.source}') "
+                       "rejected")
+                self.core.reject(why)
+                # every one is counted; the log says the first 20, then every 100th
+                if self.unauthenticated <= 20 or self.unauthenticated % 100 == 0:
+                    self.get_logger().warn(f"{why} ({self.unauthenticated} so far)")
+                return
+        elif self.p["command_source"] and msg.source != self.p["command_source"]:
             self.foreign += 1
             return
         if not self.running or (not self.lockstep and msg.cycle < self.core.expected_cycle):
@@ -157,6 +204,16 @@ class EngineSimNode(GraphNode):
             self.get_logger().warn(f"command rejected: {check.reason}")
         if self.lockstep:
             self.try_step()
+        elif not self.clock_started:
+            self.start_clock()
+
+    def start_clock(self) -> None:
+        if self.core.has_command and self.core.expected_cycle in self.refs:
+            self.clock_started = True
+            self.step(self.refs[self.core.expected_cycle].speed_rpm)
+            self.next_deadline = time.monotonic() + self._period()
+            if not self.done:
+                self.alarm.at(self.next_deadline)
 
     def on_reference(self, msg: TorqueReference) -> None:
         if self.done:
@@ -166,6 +223,48 @@ class EngineSimNode(GraphNode):
             self.final_cycle = msg.cycle
         if self.lockstep and self.running:
             self.try_step()
+        elif self.running and not self.clock_started:
+            self.start_clock()
+
+    # -- the supervisor --------------------------------------------------------------------
+    def on_supervisor(self, msg: SupervisorStatus) -> None:
+        self.supervisor_status = msg
+        if self.running and not self.done and not msg.active and not msg.primary_alive \
+                and not msg.fallback_alive:
+            self.safe_abort(f"no controller left alive at cycle {msg.cycle}: {msg.reason}")
+
+    def on_supervisor_liveliness(self, alive_count: int) -> None:
+        if alive_count > 0:
+            self.supervisor_seen = True
+        elif self.supervisor_seen and self.running and not self.done:
+            self.safe_abort("the command supervisor lost liveliness (killed or stalled)")
+
+    def check_endpoints(self) -> None:
+        """Report publishers of /engine/command that are not the supervisor (their commands
+        are rejected unless signed with the run's key)."""
+        sup = self.p["supervisor"].lstrip("/")
+        for info in self.get_publishers_info_by_topic(topics.COMMAND):
+            gid = bytes(info.endpoint_gid).hex()
+            if info.node_name.lstrip("/") == sup or gid in self.foreign_endpoints:
+                continue
+            who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+            self.foreign_endpoints[gid] = who
+            self.get_logger().warn(f"foreign publisher on {topics.COMMAND}: node {who} "
+                                   f"(endpoint {gid[:16]}...); only the supervisor's signed "
+                                   "commands are applied")
+
+    def safe_abort(self, reason: str) -> None:
+        """One last cycle in the safe state, on the record, then the run ends with an error."""
+        if self.done:
+            return
+        self.core.force(SAFE_COMMAND, "safe", f"safe state: {reason}")
+        k1 = self.core.expected_cycle
+        ref = self.refs.get(k1)
+        self.final_cycle = None       # this cycle ends the run as aborted, not as done
+        self.step(ref.speed_rpm if ref else self.last_measurement.speed_rpm)
+        if self.done:                 # the model failed on the safe cycle: already aborted
+            return
+        self.abort(f"aborted in the safe state at cycle {self.core.cycle}: {reason}")
 
     # -- stepping ------------------------------------------------------------------------
     def try_step(self) -> None:
@@ -200,7 +299,10 @@ class EngineSimNode(GraphNode):
             "engine_sim_node: plant", "esm", level, r.flags["reason"] or "ok",
             {"cycle": r.cycle, "speed_rpm": r.speed_rpm, "rejected_count": self.core.rejected_count,
              "miss_count": self.core.miss_count, "duplicates_ignored": self.duplicates,
-             "foreign_commands": self.foreign, "late_commands": self.late}, r.t_s))
+             "foreign_commands": self.foreign, "late_commands": self.late,
+             "unauthenticated_commands": self.unauthenticated,
+             "foreign_publishers": len(self.foreign_endpoints),
+             "plant_overruns": self.overruns}, r.t_s))
 
     def _awaited(self) -> str:
         k1 = self.core.expected_cycle
@@ -238,20 +340,49 @@ class EngineSimNode(GraphNode):
         return cycle_period_s(SPEED_RPM.clamp(speed)) / self.p["real_time_factor"]
 
     def on_realtime_tick(self) -> None:
-        if self.done or time.monotonic() < self.next_deadline:
+        now = time.monotonic()
+        if self.done:
             return
-        self.next_deadline += self._period()
+        if now < self.next_deadline:
+            self.alarm.at(self.next_deadline)
+            return
+        if not self.core.has_command and not self.drained:
+            # rclpy runs a ready timer before ready subscriptions: give a command that arrived
+            # in time (queued while this process waited for the CPU) one pass of the executor
+            self.drained = True
+            self.alarm.at(now)
+            return
+        self.drained = False
+        period = self._period()
+        # the plant itself fell behind (a stall of this process or the machine): stepping the
+        # lost cycles back to back would leave the controllers no time for them; the schedule
+        # starts again once this cycle is out, as at the first command, and it says so
+        restart = now - self.next_deadline > 0.5 * period
+        if restart:
+            self.overruns += 1
+            self.get_logger().warn(f"plant {1e3 * (now - self.next_deadline):.0f} ms behind "
+                                   f"its schedule at cycle {self.core.expected_cycle}: "
+                                   "schedule restarted")
+        else:
+            self.next_deadline += period
         k1 = self.core.expected_cycle
         if not self.core.has_command:
             self.core.count_miss(f"deadline miss: command {k1} late")
         ref = self.refs.get(k1) or (self.refs[max(self.refs)] if self.refs else None)
         self.step(ref.speed_rpm if ref else self.last_measurement.speed_rpm)
+        if restart:
+            self.next_deadline = time.monotonic() + self._period()
+        if not self.done:
+            self.alarm.at(self.next_deadline)
 
     # -- end of run ----------------------------------------------------------------------
     def _publish_status(self, done: bool, reason: str) -> None:
+        sup = self.supervisor_status
         msg = RunStatus(cycle=max(self.core.cycle, 0), done=done, cycles=self.core.cycle + 1,
                         misses=self.core.miss_count, rejected=self.core.rejected_count,
-                        reproducible=self.reproducible, mode=self.p["mode"], reason=reason)
+                        reproducible=self.reproducible, mode=self.p["mode"], reason=reason,
+                        fallback_cycles=sup.fallback_cycles if sup else 0,
+                        switches=sup.switch_count if sup else 0)
         msg.header.stamp = msgs.stamp(self.core.t_s)
         self.pub_status.publish(msg)
 
@@ -265,10 +396,27 @@ class EngineSimNode(GraphNode):
     def end_run(self) -> None:
         self.done = True
         self.watchdog.disarm()
+        # the supervisor's status of the last cycle follows its command: wait for it (a little)
+        # so that the final status counts the last cycle too
+        t0 = time.monotonic()
+
+        def when_heard():
+            sup = self.supervisor_status
+            if self.p["supervisor"] and (sup is None or sup.cycle < self.core.cycle) \
+                    and time.monotonic() - t0 < 1.0:
+                return
+            timer.cancel()
+            self._finish_run()
+        timer = self.create_timer(0.01, when_heard)
+
+    def _finish_run(self) -> None:
         self._publish_status(done=True, reason="final reference reached")
+        sup = self.supervisor_status
+        extra = (f", {sup.fallback_cycles} cycles on the fallback {sup.fallback}, "
+                 f"{sup.switch_count} switches" if sup else "")
         self.get_logger().info(
             f"run done: {self.core.cycle} cycles, {self.core.miss_count} misses, "
-            f"{self.core.rejected_count} rejected commands")
+            f"{self.core.rejected_count} rejected commands{extra}")
         self.create_timer(self.p["linger_s"] or 0.01, lambda: self.finish(0))
 
 

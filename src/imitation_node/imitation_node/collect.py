@@ -32,8 +32,11 @@ START = (40.0, 4.0, 85.0)       # the plant's initial steady state, as the NMPC 
 # moves up to 4 cycles before a torque step, which no function of the policy's inputs can
 # reproduce (docs/imitation.md: the clone's error concentrates there).
 COLLECT_PREVIEW = 0
-RECORDED = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.NMPC_STATUS,
-            topics.RUN_STATUS]
+# the teacher's labels are the NMPC's own commands: where the supervisor forwarded the fallback
+# ECU's (the NMPC held), the row is flagged held either way
+TEACHER_COMMAND = topics.controller_command("nmpc")
+RECORDED = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, TEACHER_COMMAND,
+            topics.NMPC_STATUS, topics.RUN_STATUS, topics.SUPERVISOR_STATUS]
 TABLE = "imitation_table.npz"
 
 
@@ -140,7 +143,8 @@ def export_table(bags: list[Path], train_seconds: float) -> dict[str, np.ndarray
         r = BagReader(bag)
         meas = r.by_cycle(topics.MEASUREMENT)
         refs = r.by_cycle(topics.REFERENCE)
-        cmds = {c: m for c, m in r.by_cycle(topics.COMMAND).items()}
+        own = TEACHER_COMMAND if TEACHER_COMMAND in r.topics else topics.COMMAND   # older bags
+        cmds = {c: m for c, m in r.by_cycle(own).items()}
         status = r.by_cycle(topics.NMPC_STATUS)
         n = max(meas)
         missing = [k for k in range(1, n + 1) if k not in refs or k not in cmds] + \

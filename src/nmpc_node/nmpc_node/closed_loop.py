@@ -64,9 +64,11 @@ class NmpcLoop:
         u = self.initial.copy()
         est = self.est.update(0, u, speed0, (out.torque_nm, out.p_man_pa, out.nox_ppm))
         for k1 in range(1, n + 1):
-            u_prev = self.ctrl.last_good
+            applied = None if k1 == 1 else u     # as the node reads it from measurement k1 - 1
+            u_prev = self.ctrl.last_good if applied is None else applied
             x, _, t_ref, bias, speed = self.problem(k1, est, u_prev)
-            d = self.ctrl.step(k1, x, t_ref, bias, speed, est.refused, est.reason)
+            d = self.ctrl.step(k1, x, t_ref, bias, speed, est.refused, est.reason,
+                               applied=applied)
             if on_cycle is not None:
                 on_cycle(k1, (x, u_prev, t_ref, bias, speed), d.solve)
             u = d.u

@@ -41,8 +41,14 @@ class NmpcController:
         self.last_good: np.ndarray | None = None
 
     def step(self, k1: int, x, t_ref, bias, speed_rpm: float, refused: bool = False,
-             why_refused: str = "", state_cycle: int | None = None) -> Decision:
-        """Command k1 from the estimated state of cycle k1 - 1 and the reference from k1 on."""
+             why_refused: str = "", state_cycle: int | None = None,
+             applied=None) -> Decision:
+        """Command k1 from the estimated state of cycle k1 - 1 and the reference from k1 on.
+
+        applied: the command the plant applied at cycle k1 - 1 (its measurement says), the u₋₁
+        of the move penalty, so that a switch from another controller (or a restart) is
+        bumpless; None where no controller's command was applied yet (cycle 0 is the initial
+        steady state): then the last good answer, none at the start."""
         x = np.asarray(x, dtype=float)
         reason, result, solve_ms, raw = "", None, 0.0, None
         if refused or x.size != self.core.prob.art.arch.n_x or not np.all(np.isfinite(x)):
@@ -52,7 +58,8 @@ class NmpcController:
             reason = "injected solver failure: holding"
         else:
             budget = self.budget_ms * 1e-3 or None
-            result = raw = self.core.solve(x, self.last_good, t_ref, bias, speed_rpm, budget)
+            u_prev = self.last_good if applied is None else np.asarray(applied, dtype=float)
+            result = raw = self.core.solve(x, u_prev, t_ref, bias, speed_rpm, budget)
             solve_ms = result.solve_time_ms
             if not result.ok:
                 reason, result = f"solver failed ({result.reason}): holding", None

@@ -36,7 +36,7 @@ class StateEstimatorNode(LockstepNode):
             return
         self.core = LstmEstimator(NumpyLstm(art), p["bias_filter"])
         self.model_id = art.identity
-        self.pub = self.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP)
+        self.pub = self.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP_WATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.start_lockstep()

@@ -1,5 +1,7 @@
-"""`nmpc_node`: the LSTM-NMPC. Answers state k (/nmpc/state) and reference k+1 (/reference) with
-command k+1 on /engine/command, and publishes /nmpc/status and /diagnostics every cycle.
+"""`nmpc_node`: the LSTM-NMPC. Answers state k (/nmpc/state), measurement k and reference k+1
+(/reference) with command k+1 on /controller/nmpc/command, and publishes /nmpc/status and
+/diagnostics every cycle. The move penalty starts from the command the plant applied at k
+(the measurement says which), so taking over from the fallback ECU is bumpless.
 
 Weights, bounds and solver settings are parameters (params file or `param set` live); a bad value
 is refused with the reason. On a solver failure, a refused/NaN state or a blown budget the node
@@ -16,7 +18,7 @@ from engine_common import topics
 from engine_common.controller import Control, LockstepController, Stream
 from engine_common.graph import Param, declare_params, run_node
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
-from engine_interfaces.msg import ControllerStatus, LstmState, TorqueReference
+from engine_interfaces.msg import ControllerStatus, EngineMeasurement, LstmState, TorqueReference
 from engine_lstm.artifact import DEFAULT_ARTIFACT, ArtifactError, load_artifact
 
 from .config import ConfigError, NmpcConfig
@@ -43,6 +45,7 @@ class NmpcNode(LockstepController):
     def __init__(self):
         super().__init__("nmpc_node", "nmpc", {
             "state": Stream(topics.NMPC_STATE, LstmState, 1),
+            "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)}, what="LSTM-NMPC")
         from .ocp import NmpcCore
         self._core_cls = NmpcCore
@@ -88,13 +91,14 @@ class NmpcNode(LockstepController):
         return SetParametersResult(successful=True)
 
     def compute(self, cycle: int, inputs: dict) -> Control:
-        state, ref = inputs["state"], inputs["reference"]
+        state, ref, meas = inputs["state"], inputs["reference"], inputs["measurement"]
+        applied = None if meas.cycle == 0 else (meas.fq_mg, meas.soi_cad_atdc, meas.vgt_pct)
         t_ref = [ref.torque_ref_nm]
         if self.cfg.use_preview:
             t_ref += list(ref.torque_ref_preview_nm)
         bias = (state.torque_bias_nm, state.p_man_bias_pa, state.nox_bias_ppm)
         d = self.ctrl.step(cycle, state.x, t_ref, bias, ref.speed_rpm, state.refused,
-                           state.reason, state.cycle)
+                           state.reason, state.cycle, applied=applied)
         level = ControllerStatus.WARN if d.warn else ControllerStatus.OK
         return Control(tuple(d.u), level, d.reason, NmpcController.status_fields(d),
                        {"solve_time_ms": f"{d.solve_time_ms:.3f}",

@@ -2,6 +2,7 @@
 point `engine-mpc.controllers`)."""
 from pathlib import Path
 
+from engine_common import topics
 from engine_common.loopgraph import ControllerNode, ControllerSpec
 
 
@@ -17,4 +18,5 @@ NMPC = ControllerSpec(
                           options=("artifact",)),
            ControllerNode("nmpc_node", "nmpc_node", options=("artifact",))),
     preview=4,   # reference k+1 and 4 more: the horizon of 5
-    color="tab:blue", order=10, unavailable=_unavailable)
+    color="tab:blue", order=10, unavailable=_unavailable,
+    watch=(topics.NMPC_STATE,))   # a dead estimator stops the NMPC as surely as its own death

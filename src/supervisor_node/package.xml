@@ -1,0 +1,17 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>supervisor_node</name>
+  <version>0.1.0</version>
+  <description>Command supervisor: forwards the primary controller's command to the plant, the benchmark ECU's as a live fallback, signed with the run's key.</description>
+  <maintainer email="maintainers@engine-mpc.dev">engine-mpc maintainers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>engine_interfaces</exec_depend>
+  <exec_depend>engine_common</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,2 @@
+"""The command supervisor: the one publisher of /engine/command (docs/design.md, "Command
+supervisor")."""

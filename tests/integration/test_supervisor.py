@@ -1,0 +1,263 @@
+"""The fail-operational graph under `engine-mpc launch closed_loop.launch.yaml`, with faults a
+bench engineer injects: kill -9 of the NMPC in lockstep (the ECU finishes the run); in real time
+a 2 s SIGSTOP (the ECU bridges it, no deadline missed, the NMPC takes over again) and a kill -9
+with respawn (the restarted NMPC is back in control within 50 cycles); a rogue publisher on
+/engine/command (no command of it applied, each rejected and counted, its endpoint reported)."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from engine_common import msgs, qos, topics
+from engine_common.bag import BagReader
+from engine_common.monitor import Collector
+from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, SupervisorStatus
+
+ROOT = Path(__file__).resolve().parents[2]
+LAUNCH = ROOT / "ros_ws" / "launch" / "closed_loop.launch.yaml"
+BIN = Path(sys.executable).parent
+
+
+def launch(domain, *args):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env.pop("ENGINE_MPC_COMMAND_KEY", None)
+    return subprocess.Popen([str(BIN / "engine-mpc"), "launch", str(LAUNCH), "--domain-id",
+                             str(domain), *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def child_pid(parent: int, executable: str, timeout: float = 30.0, not_pid: int = 0) -> int:
+    """The pid of the launcher's child running `executable` (from /proc)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for task in Path(f"/proc/{parent}/task").iterdir():
+            for pid in (task / "children").read_text().split():
+                try:
+                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                except OSError:
+                    continue
+                if int(pid) != not_pid and any(Path(c.decode()).name == executable
+                                               for c in cmd[:2]):
+                    return int(pid)
+        time.sleep(0.05)
+    raise AssertionError(f"no child {executable} of {parent}")
+
+
+class Watch:
+    """A passive listener (the plant does not wait for it): how far the run is."""
+
+    def __init__(self, domain):
+        self.col = Collector(domain, "fault_injector", listen={
+            topics.MEASUREMENT: EngineMeasurement, topics.SUPERVISOR_STATUS: SupervisorStatus},
+            needs=[])
+
+    def cycle(self) -> int:
+        m = self.col.messages[topics.MEASUREMENT]
+        return m[-1].cycle if m else -1
+
+    def active(self) -> str:
+        m = self.col.messages[topics.SUPERVISOR_STATUS]
+        return m[-1].active if m else ""
+
+    def until(self, cycle: int, timeout: float) -> None:
+        assert self.col.spin_until(lambda: self.cycle() >= cycle, timeout), \
+            f"the run never reached cycle {cycle} (at {self.cycle()})"
+
+    def close(self):
+        self.col.close()
+
+
+def finish(proc, timeout=180):
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=30)
+
+
+def run_status(r: BagReader):
+    return [m.msg for m in r.messages([topics.RUN_STATUS])][-1]
+
+
+def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns(domain_id,
+                                                                                 tmp_path):
+    bag = tmp_path / "killed"
+    proc = launch(domain_id, "controller:=nmpc", "cycles:=400", f"bag:={bag}", "respawn:=true")
+    watch = Watch(domain_id)
+    try:
+        watch.until(40, 120)
+        pid = child_pid(proc.pid, "nmpc_node")
+        os.kill(pid, signal.SIGKILL)
+        out, err = finish(proc)
+    finally:
+        watch.close()
+    assert "[launch] node 'nmpc_node' died: killed by SIGKILL" in out
+    assert "node 'nmpc_node' respawned" in out
+    assert proc.returncode == 0, err               # respawned as asked: the run is whole
+    r = BagReader(bag)
+    meas = r.by_cycle(topics.MEASUREMENT)
+    assert sorted(meas) == list(range(401))                  # every cycle, none lost
+    src = {c: meas[c].command_source for c in range(1, 401)}
+    first_ecu = min(c for c in src if src[c] == "ecu")
+    assert first_ecu > 40 and {src[c] for c in range(1, first_ecu)} == {"nmpc"}
+    assert not any(meas[c].held for c in range(1, 401))
+    sup = r.by_cycle(topics.SUPERVISOR_STATUS)
+    assert "not alive" in sup[first_ecu].reason
+    # bumpless: from the applied command at a bounded rate (4 mg, 1 CAD, 5 % per cycle)
+    for c in range(first_ecu, first_ecu + 5):
+        assert abs(meas[c].fq_mg - meas[c - 1].fq_mg) <= 4.0 + 1e-9
+        assert abs(meas[c].vgt_pct - meas[c - 1].vgt_pct) <= 5.0 + 1e-9
+    # the restarted NMPC answers again and takes over within 50 cycles of its first answer
+    nmpc = r.by_cycle(topics.NMPC_STATUS)
+    first_answer = min(c for c in nmpc if c > first_ecu)
+    back = min(c for c in src if c > first_answer and src[c] == "nmpc")
+    assert back - first_answer <= 50, (first_answer, back)
+    assert {src[c] for c in range(back, 401)} == {"nmpc"}
+    status = run_status(r)
+    assert status.done and status.misses == 0 and status.reason == "final reference reached"
+    assert status.fallback_cycles == back - first_ecu and status.switches == 2
+    assert sup[400].active == "nmpc" and sup[400].fallback_cycles == back - first_ecu
+
+
+def _stop_then_kill(domain, bag):
+    """A real-time run at half speed: SIGSTOP of the NMPC for 2 s, back in control, kill -9.
+    Returns the launcher's (rc, stderr), or None when the machine starved the graph (the NMPC
+    never got back in control within a minute)."""
+    proc = launch(domain, "controller:=nmpc", "cycles:=150", f"bag:={bag}", "mode:=realtime",
+                  "real_time_factor:=0.5")
+    watch = Watch(domain)
+    try:
+        watch.until(25, 120)
+        pid = child_pid(proc.pid, "nmpc_node")
+        os.kill(pid, signal.SIGSTOP)
+        watch.col.spin_until(lambda: False, 2.0)
+        os.kill(pid, signal.SIGCONT)
+        watch.until(watch.cycle() + 5, 30)
+        # the NMPC works off its backlog, then 20 good answers hand it back
+        back = watch.col.spin_until(lambda: watch.active() == "nmpc", 60)
+        watch.until(watch.cycle() + 5, 30)
+        os.kill(pid, signal.SIGKILL)
+        out, err = finish(proc)
+    finally:
+        watch.close()
+    return (proc.returncode, err) if back else None
+
+
+def test_realtime_stop_is_bridged_and_a_kill_ends_on_the_ecu_missing_no_deadline(domain_id,
+                                                                                 tmp_path):
+    # wall-clock behaviour on a shared 2-core machine: as the NMPC's own real-time test, a
+    # second run is allowed when the host took the CPU away (misses, or the NMPC starved)
+    for attempt in (0, 1):
+        bag = tmp_path / f"rt{attempt}"
+        res = _stop_then_kill((domain_id + 50 * attempt - 1) % 200 + 1, bag)
+        if res is not None and run_status(BagReader(bag)).misses == 0:
+            break
+    assert res is not None, "the NMPC never took over again after SIGCONT"
+    rc, err = res
+    assert rc == 1 and "nmpc_node" in err                   # died, not respawned: said
+    r = BagReader(bag)
+    meas = r.by_cycle(topics.MEASUREMENT)
+    assert sorted(meas) == list(range(151))
+    status = run_status(r)
+    assert status.misses == 0, status                        # the ECU bridged every gap
+    assert status.done and status.reason == "final reference reached"
+    src = {c: meas[c].command_source for c in range(1, 151)}
+    # the supervisor's view: the stop (liveliness lost within its 1 s lease, so >= 5 cycles of
+    # 160 ms of the 2 s), alive again, then the kill, dead to the end
+    sup = r.by_cycle(topics.SUPERVISOR_STATUS)
+    dead = [c for c in range(1, 151) if not sup[c].primary_alive]
+    stop = [c for c in dead if c < min(dead) + 20]
+    kill = [c for c in dead if c not in stop]
+    assert len(stop) >= 5 and kill and kill == list(range(kill[0], 151)), dead
+    assert {src[c] for c in stop} == {"ecu"}                      # bridged by the ECU
+    assert "nmpc" in {src[c] for c in range(stop[-1] + 1, kill[0])}   # taken over again
+    assert {src[c] for c in kill} == {"ecu"}                      # the ECU to the end
+    assert sup[150].active == "ecu"
+    assert status.fallback_cycles == sum(1 for c in src if src[c] == "ecu") > 0
+
+
+def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    bag = tmp_path / "rogue"
+    proc = launch(domain_id, "controller:=ecu", "cycles:=60", f"bag:={bag}")
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    node = rclpy.create_node("rogue", context=ctx)
+    pub = node.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
+    sent = []
+
+    def on_meas(m):
+        # 70 mg / -2 CAD / 100 %: far above the demand, as a wrong source would be
+        for tag in ("", "0" * 32):
+            cmd = msgs.command(m.cycle + 1, 70.0, -2.0, 100.0, "ecu")
+            cmd.auth_tag = tag
+            pub.publish(cmd)
+            sent.append(cmd.cycle)
+    node.create_subscription(EngineMeasurement, topics.MEASUREMENT, on_meas, qos.LOCKSTEP)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        deadline = time.monotonic() + 150
+        while proc.poll() is None and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        out, err = finish(proc, 30)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 0, err
+    meas = BagReader(bag).by_cycle(topics.MEASUREMENT)
+    assert sorted(meas) == list(range(61))
+    assert all(meas[c].fq_mg != 70.0 and meas[c].command_source == "ecu" for c in range(1, 61))
+    status = run_status(BagReader(bag))
+    assert len(sent) >= 40 and status.rejected >= len([c for c in sent if c <= 60]) - 2
+    assert "unauthenticated command for cycle" in out
+    assert "foreign publisher on /engine/command: node /rogue" in out
+
+
+def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_state(
+        domain_id, tmp_path):
+    from engine_common.limits import SAFE_COMMAND
+    # the fallback ECU dies while the primary (imitation) is healthy: the run goes on
+    bag = tmp_path / "noecu"
+    proc = launch(domain_id, "controller:=imitation", "cycles:=120", f"bag:={bag}")
+    watch = Watch(domain_id)
+    try:
+        watch.until(30, 120)
+        os.kill(child_pid(proc.pid, "benchmark_ecu_node"), signal.SIGKILL)
+        out, err = finish(proc)
+    finally:
+        watch.close()
+    r = BagReader(bag)
+    meas = r.by_cycle(topics.MEASUREMENT)
+    assert sorted(meas) == list(range(121))
+    assert {meas[c].command_source for c in range(1, 121)} == {"imitation"}
+    sup = r.by_cycle(topics.SUPERVISOR_STATUS)
+    assert sup[120].primary_alive and not sup[120].fallback_alive and sup[120].fallback_cycles == 0
+    assert "ecu lost liveliness" in out and run_status(r).done
+    assert proc.returncode == 1 and "benchmark_ecu_node" in err
+    # the supervisor dies: one cycle in the safe state, on the record, and an error status
+    bag = tmp_path / "nosup"
+    proc = launch(domain_id + 1, "controller:=ecu", "cycles:=400", f"bag:={bag}")
+    watch = Watch(domain_id + 1)
+    try:
+        watch.until(30, 120)
+        os.kill(child_pid(proc.pid, "command_supervisor"), signal.SIGKILL)
+        out, err = finish(proc)
+    finally:
+        watch.close()
+    assert proc.returncode == 1 and "engine_sim_node" in err
+    r = BagReader(bag)
+    meas = r.by_cycle(topics.MEASUREMENT)
+    last = max(meas)
+    assert 30 < last < 400 and sorted(meas) == list(range(last + 1))
+    assert (meas[last].fq_mg, meas[last].soi_cad_atdc, meas[last].vgt_pct) == SAFE_COMMAND
+    assert meas[last].command_source == "safe" and "safe state" in meas[last].reason
+    status = run_status(r)
+    assert status.done and status.reason.startswith("aborted in the safe state")
+    assert "supervisor lost liveliness" in status.reason
