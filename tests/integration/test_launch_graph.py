@@ -1,6 +1,6 @@
-"""`engine-mpc launch` of the plant demo graph: a whole run, a node killed mid-run (the launch
-ends naming it, non-zero; the killed recorder's bag reads to its last chunk and `reindex` repairs
-it), and Ctrl-C."""
+"""`engine-mpc launch` of the plant demo graph: a whole run, a node killed mid-run (the run goes
+on, and the launch ends naming it, non-zero; the killed recorder's bag reads to its last chunk
+and `reindex` repairs it), and Ctrl-C."""
 import os
 import signal
 import subprocess
@@ -10,6 +10,7 @@ from pathlib import Path
 
 from engine_common import topics
 from engine_common.bag import BagReader
+from procs import child_pid
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "ros_ws" / "launch" / "plant_demo.launch.yaml"
@@ -21,22 +22,6 @@ def launch(domain, *args):
     return subprocess.Popen([str(BIN / "engine-mpc"), "launch", str(DEMO), "--domain-id",
                              str(domain), *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-
-
-def child_pid(parent: int, executable: str, timeout: float = 20.0) -> int:
-    """The pid of the launcher's child running `executable` (from /proc, our own children only)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        for task in Path(f"/proc/{parent}/task").iterdir():
-            for pid in (task / "children").read_text().split():
-                try:
-                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-                except OSError:
-                    continue
-                if any(Path(c.decode()).name == executable for c in cmd[:2]):
-                    return int(pid)
-        time.sleep(0.05)
-    raise AssertionError(f"no child {executable} of {parent}")
 
 
 def wait_for_file(path: Path, min_size: int, timeout: float = 30.0) -> None:
@@ -69,7 +54,8 @@ def test_killed_node_ends_the_launch_naming_it_and_its_bag_is_repaired(domain_id
         pid = child_pid(proc.pid, "bag_recorder")
         wait_for_file(bag / "killed_0.mcap", 40_000)   # several chunks written
         os.kill(pid, signal.SIGKILL)
-        out, err = proc.communicate(timeout=60)
+        # as ros2 launch: the run goes on to its end without the recorder, then says so
+        out, err = proc.communicate(timeout=240)
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)

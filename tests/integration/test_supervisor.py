@@ -14,6 +14,7 @@ from engine_common import msgs, qos, topics
 from engine_common.bag import BagReader
 from engine_common.monitor import Collector
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, SupervisorStatus
+from procs import child_pid
 
 ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = ROOT / "ros_ws" / "launch" / "closed_loop.launch.yaml"
@@ -26,23 +27,6 @@ def launch(domain, *args):
     return subprocess.Popen([str(BIN / "engine-mpc"), "launch", str(LAUNCH), "--domain-id",
                              str(domain), *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-
-
-def child_pid(parent: int, executable: str, timeout: float = 30.0, not_pid: int = 0) -> int:
-    """The pid of the launcher's child running `executable` (from /proc)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        for task in Path(f"/proc/{parent}/task").iterdir():
-            for pid in (task / "children").read_text().split():
-                try:
-                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-                except OSError:
-                    continue
-                if int(pid) != not_pid and any(Path(c.decode()).name == executable
-                                               for c in cmd[:2]):
-                    return int(pid)
-        time.sleep(0.05)
-    raise AssertionError(f"no child {executable} of {parent}")
 
 
 class Watch:
@@ -78,6 +62,20 @@ def finish(proc, timeout=180):
             proc.communicate(timeout=30)
 
 
+def kill_at(domain, cycle: int, executable: str, *args):
+    """Launch the closed loop, kill -9 `executable` once the run reached `cycle`, let it end."""
+    proc = launch(domain, *args)
+    watch = Watch(domain)
+    try:
+        watch.until(cycle, 120)
+        pid = child_pid(proc.pid, executable)
+        os.kill(pid, signal.SIGKILL)
+        out, err = finish(proc)
+    finally:
+        watch.close()
+    return proc.returncode, out, err
+
+
 def run_status(r: BagReader):
     return [m.msg for m in r.messages([topics.RUN_STATUS])][-1]
 
@@ -85,18 +83,11 @@ def run_status(r: BagReader):
 def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns(domain_id,
                                                                                  tmp_path):
     bag = tmp_path / "killed"
-    proc = launch(domain_id, "controller:=nmpc", "cycles:=400", f"bag:={bag}", "respawn:=true")
-    watch = Watch(domain_id)
-    try:
-        watch.until(40, 120)
-        pid = child_pid(proc.pid, "nmpc_node")
-        os.kill(pid, signal.SIGKILL)
-        out, err = finish(proc)
-    finally:
-        watch.close()
+    rc, out, err = kill_at(domain_id, 40, "nmpc_node", "controller:=nmpc", "cycles:=400",
+                           f"bag:={bag}", "respawn:=true")
     assert "[launch] node 'nmpc_node' died: killed by SIGKILL" in out
     assert "node 'nmpc_node' respawned" in out
-    assert proc.returncode == 0, err               # respawned as asked: the run is whole
+    assert rc == 0, err                            # respawned as asked: the run is whole
     r = BagReader(bag)
     meas = r.by_cycle(topics.MEASUREMENT)
     assert sorted(meas) == list(range(401))                  # every cycle, none lost
@@ -225,14 +216,8 @@ def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_
     from engine_common.limits import SAFE_COMMAND
     # the fallback ECU dies while the primary (imitation) is healthy: the run goes on
     bag = tmp_path / "noecu"
-    proc = launch(domain_id, "controller:=imitation", "cycles:=120", f"bag:={bag}")
-    watch = Watch(domain_id)
-    try:
-        watch.until(30, 120)
-        os.kill(child_pid(proc.pid, "benchmark_ecu_node"), signal.SIGKILL)
-        out, err = finish(proc)
-    finally:
-        watch.close()
+    rc, out, err = kill_at(domain_id, 30, "benchmark_ecu_node", "controller:=imitation",
+                           "cycles:=120", f"bag:={bag}")
     r = BagReader(bag)
     meas = r.by_cycle(topics.MEASUREMENT)
     assert sorted(meas) == list(range(121))
@@ -240,18 +225,12 @@ def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_
     sup = r.by_cycle(topics.SUPERVISOR_STATUS)
     assert sup[120].primary_alive and not sup[120].fallback_alive and sup[120].fallback_cycles == 0
     assert "ecu lost liveliness" in out and run_status(r).done
-    assert proc.returncode == 1 and "benchmark_ecu_node" in err
+    assert rc == 1 and "benchmark_ecu_node" in err
     # the supervisor dies: one cycle in the safe state, on the record, and an error status
     bag = tmp_path / "nosup"
-    proc = launch(domain_id + 1, "controller:=ecu", "cycles:=400", f"bag:={bag}")
-    watch = Watch(domain_id + 1)
-    try:
-        watch.until(30, 120)
-        os.kill(child_pid(proc.pid, "command_supervisor"), signal.SIGKILL)
-        out, err = finish(proc)
-    finally:
-        watch.close()
-    assert proc.returncode == 1 and "engine_sim_node" in err
+    rc, out, err = kill_at(domain_id + 1, 30, "command_supervisor", "controller:=ecu",
+                           "cycles:=400", f"bag:={bag}")
+    assert rc == 1 and "engine_sim_node" in err
     r = BagReader(bag)
     meas = r.by_cycle(topics.MEASUREMENT)
     last = max(meas)

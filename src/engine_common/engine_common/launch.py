@@ -278,23 +278,9 @@ def _node(ctx: _Ctx, body) -> LaunchNode | None:
             else:
                 ctx.fail(item, "a param entry is {name: N, value: V} or {from: FILE}")
     if "remap" in a:
-        rlist = a["remap"][1]
-        if not isinstance(rlist, yaml.SequenceNode):
-            ctx.fail(rlist, "remap must be a list of {from, to}")
-        for item in rlist.value:
-            r = _mapping(ctx, item, "a remap entry")
-            if set(r) != {"from", "to"}:
-                ctx.fail(item, "a remap entry is {from: A, to: B}")
-            spec.remaps[ctx.scalar(r["from"][1], "remap from")] = ctx.scalar(r["to"][1], "remap to")
+        spec.remaps.update(_pairs(ctx, a["remap"][1], "remap", "from", "to"))
     if "env" in a:
-        elist = a["env"][1]
-        if not isinstance(elist, yaml.SequenceNode):
-            ctx.fail(elist, "env must be a list of {name, value}")
-        for item in elist.value:
-            e = _mapping(ctx, item, "an env entry")
-            if set(e) != {"name", "value"}:
-                ctx.fail(item, "an env entry is {name: N, value: V}")
-            spec.env[ctx.scalar(e["name"][1], "env name")] = ctx.scalar(e["value"][1], "env value")
+        spec.env.update(_pairs(ctx, a["env"][1], "env", "name", "value"))
     if "respawn" in a:
         spec.respawn = ctx.truthy(a["respawn"][1], "respawn")
     if "respawn_delay" in a:
@@ -309,6 +295,19 @@ def _node(ctx: _Ctx, body) -> LaunchNode | None:
     if on_exit not in ("", "shutdown"):
         ctx.fail(a["on_exit"][1], f"on_exit supports 'shutdown', got '{on_exit}'")
     return LaunchNode(spec, pkg, on_exit == "shutdown", body.start_mark.line + 1)
+
+
+def _pairs(ctx: _Ctx, node, what: str, key: str, value: str) -> dict[str, str]:
+    """A list of {key: K, value: V} entries (remap {from, to}, env {name, value}) as a dict."""
+    if not isinstance(node, yaml.SequenceNode):
+        ctx.fail(node, f"{what} must be a list of {{{key}, {value}}}")
+    out = {}
+    for item in node.value:
+        e = _mapping(ctx, item, f"a {what} entry")
+        if set(e) != {key, value}:
+            ctx.fail(item, f"a {what} entry is {{{key}: A, {value}: B}}")
+        out[ctx.scalar(e[key][1], f"{what} {key}")] = ctx.scalar(e[value][1], f"{what} {value}")
+    return out
 
 
 def from_specs(specs: list[NodeSpec], origin: str | Path,
