@@ -85,7 +85,7 @@ def test_ctrl_c_stops_every_node_and_closes_the_bag(domain_id, tmp_path):
     wait_for_file(bag / "interrupted_0.mcap", 20_000)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 130, out[-2000:] + err
     assert "[launch] interrupted: stopping all nodes" in out
     r = BagReader(bag)
     assert r.complete and r.message_count > 0       # the recorder closed it on SIGINT

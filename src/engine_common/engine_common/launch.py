@@ -403,12 +403,16 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
     def interrupt(*_):
         raise KeyboardInterrupt
     old_term = signal.signal(signal.SIGTERM, interrupt)
+    old_int = signal.getsignal(signal.SIGINT)
     watch = None
     try:
         try:
             watch = RunStatusWatch(domain_id)
         except Exception as exc:   # no middleware: supervise the processes only
             say(f"not watching /engine/run_status ({exc})")
+        # rclpy.init put its own SIGINT handler in place, which shuts its context down and may
+        # not raise KeyboardInterrupt: Ctrl-C must stop the graph, so ours comes last
+        signal.signal(signal.SIGINT, interrupt)
         graph.start()
         say(f"started {len(desc.nodes)} node(s): {', '.join(n.spec.name for n in desc.nodes)}")
         stop_now = False
@@ -465,6 +469,7 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
         return 130
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
         if watch is not None:
             watch.close()
     if restarted:
