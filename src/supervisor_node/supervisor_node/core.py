@@ -211,17 +211,17 @@ class SupervisorCore:
                 and self.good_cycles < self.cfg.hand_back_cycles - 1)
 
     # -- deciding -------------------------------------------------------------------------
+    def _primary_will_do(self, cycle: int) -> bool:
+        """On the primary, untripped, and its answer for `cycle` is here and valid."""
+        p = self.answers.get(cycle, {}).get(self.cfg.primary, Answer())
+        return (not self.on_fallback and not self._tripped and self.alive[self.cfg.primary]
+                and p.complete and not p.invalid_why())
+
     def _needs(self, cycle: int) -> list[str]:
         """Sources whose answer for `cycle` the decision waits for."""
         p, f = self.cfg.primary, self.cfg.fallback
-        answers = self.answers.get(cycle, {})
-        p_ans = answers.get(p, Answer())
-        need = []
-        if self.alive[p]:
-            need.append(p)
-        primary_will_do = (not self.on_fallback and not self._tripped and self.alive[p]
-                           and p_ans.complete and not p_ans.invalid_why())
-        if f and self.alive[f] and not primary_will_do:
+        need = [p] if self.alive[p] else []
+        if f and self.alive[f] and not self._primary_will_do(cycle):
             need.append(f)
         return need
 
@@ -235,10 +235,9 @@ class SupervisorCore:
         open and the first answer is forwarded late (the plant counts the miss)."""
         if cycle in self.decided or cycle not in self.measured:
             return False
-        answers = self.answers.get(cycle, {})
-        p = answers.get(self.cfg.primary, Answer())
-        if not self.on_fallback and not self._tripped and p.complete and not p.invalid_why():
+        if self._primary_will_do(cycle):
             return True    # the usual case: forward the primary at once
+        answers = self.answers.get(cycle, {})
         if not any(self.alive.values()):
             return True
         f = self.cfg.fallback
