@@ -94,7 +94,7 @@ def test_play_into_a_second_recorder_gives_the_same_bag(recorded, tmp_path):
                            env=isolated_env(domain + 50), stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     try:
-        play(domain + 50, bag, "--topics", *played, "--wait-for-subscribers", "30")
+        play(domain + 50, bag, "--topics", *played, "--wait-for-subscribers", "1")
         out, _ = rec.communicate(timeout=30)   # it stops by itself: run done, final measurement held
     finally:
         if rec.poll() is None:
@@ -108,6 +108,41 @@ def test_play_into_a_second_recorder_gives_the_same_bag(recorded, tmp_path):
     it = iter(ma[topics.CLOCK])             # /clock is best effort: in order, none invented
     assert all(any(c == x for x in it) for c in mb[topics.CLOCK]) and mb[topics.CLOCK]
     assert b.topics[topics.MEASUREMENT].offered_qos_profiles[0]["reliability"] == "reliable"
+
+
+def test_play_waits_for_a_late_subscriber(recorded, tmp_path):
+    """--wait-for-subscribers: nothing is published before the reader is there, so a recorder
+    started seconds after the player still gets every message; without it, all would be lost."""
+    bag, domain = recorded
+    d = domain + 70
+    copy = tmp_path / "late"
+    played = [topics.MEASUREMENT, topics.RUN_STATUS]
+    player = subprocess.Popen([str(BIN / "engine-mpc"), "bag", "play", str(bag), "--topics",
+                               *played, "--wait-for-subscribers", "1"], env=isolated_env(d),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(3.0)             # the player is up and waiting
+        assert player.poll() is None, player.communicate()[0]
+        rec = subprocess.run([str(BIN / "engine-mpc"), "bag", "record", "-o", str(copy), *played],
+                             env=isolated_env(d), capture_output=True, text=True, timeout=60)
+        out, _ = player.communicate(timeout=30)
+    finally:
+        if player.poll() is None:
+            player.kill()
+    assert player.returncode == 0, out
+    assert rec.returncode == 0, rec.stderr
+    got = [m.msg.cycle for m in BagReader(copy).messages([topics.MEASUREMENT])]
+    assert got == list(range(CYCLES + 1))
+
+
+def test_play_gives_up_waiting_with_a_clear_line(recorded):
+    bag, domain = recorded
+    out = subprocess.run([str(BIN / "engine-mpc"), "bag", "play", str(bag), "--topics",
+                          topics.MEASUREMENT, "--wait-for-subscribers", "2", "--wait-timeout", "1"],
+                         env=isolated_env(domain + 71), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1
+    assert out.stderr.strip().splitlines() == [
+        f"error: waited 1 s for subscribers, nothing played: {topics.MEASUREMENT} has 0 of 2"]
 
 
 def test_replay_into_live_nodes_answers_as_recorded(recorded, tmp_path):
@@ -132,7 +167,7 @@ def test_replay_into_live_nodes_answers_as_recorded(recorded, tmp_path):
         wait_for_lines(graph, "bag_recorder", ["subscribed to /replay/reference",
                                                "subscribed to /replay/command"])
         play(d, bag, "--clock", "100", "--topics", topics.MEASUREMENT, topics.REFERENCE,
-             topics.RUN_STATUS, "--wait-for-subscribers", "30", "--delay", "0.5")
+             topics.RUN_STATUS, "--wait-for-subscribers", "1", f"{topics.MEASUREMENT}=2")
         codes = graph.wait(30.0)
     assert codes == {"reference_node": 0, "fixed_command_node": 0, "bag_recorder": 0}, graph.output
     live, replay = BagReader(bag), BagReader(answers)

@@ -30,9 +30,14 @@ def _parser() -> argparse.ArgumentParser:
     play.add_argument("--remap", "-m", nargs="+", default=[], metavar="FROM:=TO",
                       help="publish topic FROM as TO")
     play.add_argument("-d", "--delay", type=float, default=0.0, help="wait this long before playing")
-    play.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="TIMEOUT",
-                      help="before playing, wait up to TIMEOUT s until every played topic has a "
-                           "subscriber (a lockstep node answering the replay)")
+    play.add_argument("--wait-for-subscribers", nargs="+", default=[], metavar="N|TOPIC=N",
+                      help="before playing, wait until every played topic has N matched "
+                           "subscribers (TOPIC=N: that topic, as published), then 0.3 s more; "
+                           "nothing is published before, so a reader that starts late loses "
+                           "nothing")
+    play.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
+                      help="give up (exit 1, nothing played) when the subscribers are not there "
+                           "after S s (default %(default)g)")
     info = sub.add_parser("info", help="summary of a bag")
     info.add_argument("bag")
     rx = sub.add_parser("reindex", help="repair a bag whose writer was killed (summary, metadata.yaml)")
@@ -91,6 +96,30 @@ def _remaps(items: list[str]) -> dict[str, str]:
     return out
 
 
+def subscriber_counts(items: list[str], names: list[str], remap: dict[str, str]) -> dict[str, int]:
+    """--wait-for-subscribers N [TOPIC=N ...] -> {bag topic: N} for the played topics; a TOPIC
+    may be named as in the bag or as remapped."""
+    back = {to: frm for frm, to in remap.items()}
+    out: dict[str, int] = {}
+    for item in items:
+        topic, eq, n = item.rpartition("=")
+        try:
+            count = int(n)
+        except ValueError:
+            count = -1
+        if count < 0:
+            raise BagError(f"bad --wait-for-subscribers '{item}': use N or TOPIC=N (N >= 0)")
+        if not eq:
+            out.update({t: count for t in names})
+            continue
+        t = back.get(topic, topic)
+        if t not in names:
+            raise BagError(f"--wait-for-subscribers {item}: '{topic}' is not a played topic "
+                           f"(played: {', '.join(remap.get(x, x) for x in names)})")
+        out[t] = count
+    return {t: n for t, n in out.items() if n > 0}
+
+
 def play(args) -> int:
     from .reader import BagReader
     from .typesupport import message_class
@@ -104,6 +133,9 @@ def play(args) -> int:
     if unknown:
         raise BagError(f"topic(s) not in the bag: {', '.join(unknown)} "
                        f"(it holds {', '.join(sorted(reader.topics))})")
+    wanted = subscriber_counts(args.wait_for_subscribers, names, remap)
+    if args.wait_timeout <= 0:
+        raise BagError("--wait-timeout must be positive")
     classes = {t: message_class(reader.topics[t].type) for t in names}
     queue = sorted(reader.playable_messages(names), key=lambda m: m.log_time_ns)
 
@@ -124,21 +156,23 @@ def play(args) -> int:
                 for t in names}
         clock_pub = node.create_publisher(Clock, "/clock", project_qos.CLOCK) \
             if args.clock else None
-        if args.wait_for_subscribers > 0:
-            # every played topic heard, and the counts settled (several nodes may listen)
-            deadline = time.monotonic() + args.wait_for_subscribers
-            last, since = None, time.monotonic()
-            while time.monotonic() < deadline:
-                counts = [p.get_subscription_count() for p in pubs.values()]
-                missing = [remap.get(t, t) for t, p in pubs.items() if p.get_subscription_count() == 0]
-                if counts != last:
-                    last, since = counts, time.monotonic()
-                elif not missing and time.monotonic() - since >= 0.3:
+        if wanted:
+            deadline = time.monotonic() + args.wait_timeout
+            while True:
+                short = {t: (pubs[t].get_subscription_count(), n) for t, n in wanted.items()
+                         if pubs[t].get_subscription_count() < n}
+                if not short:
+                    # the writer has matched them; give the readers' side of the match a
+                    # moment (as the plant settles before cycle 0)
+                    settle = time.monotonic() + 0.3
+                    while time.monotonic() < settle:
+                        executor.spin_once(timeout_sec=0.05)
                     break
+                if time.monotonic() > deadline:
+                    raise BagError("waited " f"{args.wait_timeout:g} s for subscribers, nothing "
+                                   "played: " + ", ".join(f"{remap.get(t, t)} has {have} of {n}"
+                                                          for t, (have, n) in short.items()))
                 executor.spin_once(timeout_sec=0.05)
-            else:
-                print(f"warning: no subscriber for {', '.join(missing)}; playing anyway",
-                      file=sys.stderr)
         if args.delay > 0:
             time.sleep(args.delay)
         if not queue:
