@@ -19,6 +19,7 @@ setup(
     entry_points={
         "console_scripts": [
             "bag_recorder = engine_common.recorder:main",
+            "bag_replayer = engine_common.replayer:main",
         ],
         "engine-mpc.commands": [
             "launch = engine_common.launch:main",

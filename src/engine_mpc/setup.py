@@ -30,6 +30,7 @@ setup(
             "compare = engine_mpc.compare:main",
             "reproduce = engine_mpc.reproduce:main",
             "bench = engine_mpc.bench:main",
+            "replay = engine_mpc.replay:main",
         ],
     },
 )

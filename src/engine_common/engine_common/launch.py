@@ -380,8 +380,10 @@ class RunStatusWatch:
 
 
 def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
-        out=sys.stdout) -> int:
-    """Supervise the graph; returns the launch's exit code (0: every node ended cleanly)."""
+        out=sys.stdout, fail_fast: bool = False) -> int:
+    """Supervise the graph; returns the launch's exit code (0: every node ended cleanly).
+    fail_fast: a node that dies (and is not respawned) stops the whole graph, as if it had
+    `on_exit: shutdown` (a tool's graph that is useless without any one of its nodes)."""
     for n in desc.nodes:
         try:
             resolve_executable(n.spec.executable, n.package)
@@ -435,6 +437,7 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
                         say(f"respawning '{name}' in {respawn[name]:g} s")
                     else:
                         failed.append(f"node '{name}' died ({what})")
+                        stop_now = stop_now or fail_fast
                 else:
                     say(f"node '{name}' finished")
                 if name in shutdown_on and shutdown_deadline is None:

@@ -22,6 +22,7 @@ PLANT = "engine_sim_node"
 REFERENCE = "reference_node"
 RECORDER = "bag_recorder"
 SUPERVISOR = "command_supervisor"
+REPLAYER = "bag_replayer"
 SUPERVISOR_PACKAGE = "supervisor_node"
 FALLBACK = "ecu"
 # what every closed-loop bag holds besides the controllers' own commands and statuses
@@ -174,15 +175,9 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
     nodes.append(NodeSpec(REFERENCE, REFERENCE, dict(ref, **(reference or {})),
                           package="engine_sim_node"))
     for c, restart in ((spec, respawn), (fallback, False)):
-        if c is None:
-            continue
-        for n in c.nodes:
-            params = {o: options.get(o, "") for o in n.options}
-            target = c.command_topic if supervised else topics.COMMAND
-            own = n.command_topic or c.command_topic
-            remaps = {own: target} if n.role == "controller" and own != target else {}
-            nodes.append(NodeSpec(n.name, n.executable, dict(params, **extra.pop(n.name, {})),
-                                  remaps=remaps, package=c.package, respawn=restart))
+        if c is not None:
+            nodes += controller_nodes(c, options, extra, c.command_topic if supervised
+                                      else topics.COMMAND, restart)
     if supervised:
         nodes.append(NodeSpec(SUPERVISOR, SUPERVISOR, dict(
             primary=spec.name, fallback=fallback.name if fallback else "",
@@ -194,6 +189,49 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
                                                                          supervised)
         nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(bag), topics=want),
                               package="engine_common"))
+    for n in nodes:
+        n.params.update(extra.pop(n.name, {}))
+    if extra:
+        raise ValueError(f"node_params for nodes not in the graph: {', '.join(extra)}")
+    return LoopGraph(spec, nodes)
+
+
+def controller_nodes(c: ControllerSpec, options: dict, extra: dict, target: str,
+                     respawn: bool = False) -> list[NodeSpec]:
+    """The processes of one controller, its command published on `target`; `extra` (by node
+    name) parameters are taken out of the dict."""
+    out = []
+    for n in c.nodes:
+        params = {o: options.get(o, "") for o in n.options}
+        own = n.command_topic or c.command_topic
+        remaps = {own: target} if n.role == "controller" and own != target else {}
+        out.append(NodeSpec(n.name, n.executable, dict(params, **extra.pop(n.name, {})),
+                            remaps=remaps, package=c.package, respawn=respawn))
+    return out
+
+
+def replay_graph(ctrl: ControllerSpec | str, bag: str, out_bag: str, *, cycles: int = 0,
+                 options: dict | None = None, node_params: dict | None = None) -> LoopGraph:
+    """The controller's part of the closed-loop graph fed by a recorded run (`engine-mpc
+    replay`): the bag replayer in place of the plant and the reference player, the controller's
+    nodes (its estimator too) on their own command topic, and a recorder of what they answer
+    into `out_bag`. The replayer feeds one recorded cycle at a time, in lockstep."""
+    spec = controller(ctrl) if isinstance(ctrl, str) else ctrl
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(spec.options))
+    if unknown:
+        raise ValueError(f"controller '{spec.name}' takes no option(s) {', '.join(unknown)} "
+                         f"(its options: {', '.join(spec.options) or 'none'})")
+    extra = dict(node_params or {})
+    nodes = [NodeSpec(REPLAYER, REPLAYER, dict(
+        bag=str(bag), controller=spec.name, preview=spec.preview, cycles=int(cycles),
+        expected_roles=spec.roles + ["recorder"]), package="engine_common")]
+    nodes += controller_nodes(spec, options, extra, spec.command_topic)
+    want = [topics.MEASUREMENT, topics.REFERENCE, spec.command_topic, spec.status_topic,
+            *spec.watch, topics.RUN_STATUS]
+    nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(out_bag), topics=want,
+                                                   final_topic=spec.status_topic),
+                          package="engine_common"))
     for n in nodes:
         n.params.update(extra.pop(n.name, {}))
     if extra:
