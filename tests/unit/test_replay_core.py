@@ -9,10 +9,11 @@ import pytest
 from engine_common import topics
 from engine_common.bag.cli import subscriber_counts
 from engine_common.bag.errors import BagError
-from engine_common.bag.replay import (Feed, ReplayError, compare_commands, load_inputs, ranges,
-                                      write_report)
+from engine_common.bag.replay import Feed, ReplayError, compare_commands, load_inputs, ranges
+from engine_mpc.replay import write_report
 
 from bags import ECU, NMPC, cut
+
 
 @pytest.fixture(scope="module")
 def nmpc_inputs():

@@ -9,7 +9,6 @@ commands, so a difference is a change of behaviour, cycle by cycle.
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -277,55 +276,3 @@ def compare_commands(inputs: ReplayInputs, replayed: dict[int, tuple[float, floa
     return ReplayReport(inputs.bag, inputs.controller, tol, len(both), inputs.cycles[0],
                         inputs.cycles[-1], diffs, sorted(over), unanswered, unrecorded,
                         list(inputs.notes))
-
-
-def write_report(report: ReplayReport, inputs: ReplayInputs,
-                 replayed: dict[int, tuple[float, float, float]], out: str | Path) -> list[Path]:
-    """report.json, report.md and commands.png (recorded and replayed commands, and their
-    difference) into `out`."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "report.json").write_text(json.dumps(report.to_dict(), indent=2, default=float) + "\n")
-    (out / "report.md").write_text(report.markdown())
-    return [out / "report.json", out / "report.md", plot(report, inputs, replayed,
-                                                         out / "commands.png")]
-
-
-def plot(report: ReplayReport, inputs: ReplayInputs,
-         replayed: dict[int, tuple[float, float, float]], path: Path) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
-    cyc = inputs.cycles
-    for i, (ax, a) in enumerate(zip(axes, report.actuators)):
-        rec = [inputs.recorded.get(c, (math.nan,) * 3)[i] for c in cyc]
-        rep = [replayed.get(c, (math.nan,) * 3)[i] for c in cyc]
-        ax.plot(cyc, rec, color="0.5", lw=2.2, label="recorded")
-        ax.plot(cyc, rep, color="tab:red", lw=0.9, label="replayed")
-        ax.set_ylabel(f"{a.label} [{a.unit}]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    ax = axes[3]
-    # a log axis shows 1e-15 and 1 alike; an exact match sits on the floor
-    floor = min(report.tol, 1e-12) / 10 if report.tol > 0 else 1e-16
-    for i, a in enumerate(report.actuators):
-        d = [max(abs(inputs.recorded[c][i] - replayed[c][i]), floor)
-             if c in inputs.recorded and c in replayed else math.nan for c in cyc]
-        ax.plot(cyc, d, lw=0.9, label=f"|Δ{a.label}| [{a.unit}]")
-    ax.axhline(report.tol, color="k", ls=":", lw=0.8, label=f"tolerance {report.tol:g}")
-    ax.set_yscale("log")
-    ax.set_ylim(bottom=floor / 2)
-    if report.first_differing is not None:
-        for a_ in axes:
-            a_.axvline(report.first_differing, color="tab:orange", ls="--", lw=0.8)
-    ax.set_ylabel("|difference| (floor: equal)")
-    ax.set_xlabel("cycle")
-    ax.legend(loc="lower right", fontsize=7, ncol=4, framealpha=0.8)
-    ax.grid(alpha=0.3)
-    fig.suptitle(f"replay of {report.controller}: {Path(report.bag).name}: {report.verdict()}",
-                 fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
