@@ -1,0 +1,1 @@
+"""LPV-MPC: the paper's linear-parameter-varying baseline (docs/lpv_mpc.md)."""
