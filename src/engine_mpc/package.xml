@@ -13,6 +13,7 @@
   <exec_depend>benchmark_ecu_node</exec_depend>
   <exec_depend>nmpc_node</exec_depend>
   <exec_depend>imitation_node</exec_depend>
+  <exec_depend>lpv_mpc_node</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <test_depend>python3-pytest</test_depend>

@@ -18,8 +18,9 @@ def from_yaml(path, controller, **given):
 
 
 def test_every_builtin_controller_is_registered():
-    assert {"ecu", "nmpc", "imitation", "fixed"} <= set(controllers())
-    assert [n for n, s in controllers().items() if s.in_main_job][:3] == ["ecu", "nmpc", "imitation"]
+    assert {"ecu", "lpv", "nmpc", "imitation", "fixed"} <= set(controllers())
+    assert [n for n, s in controllers().items() if s.in_main_job][:4] == ["ecu", "lpv", "nmpc",
+                                                                          "imitation"]
 
 
 @pytest.fixture

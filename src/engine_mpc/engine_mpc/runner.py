@@ -183,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--policy", default=None,
                     help="imitation policy artifact (default: the committed one)")
     ap.add_argument("--maps-file", default="", help="ECU map file (default: the committed maps)")
+    ap.add_argument("--lpv-model", default="", help="LPV model of the LPV-MPC (default: the "
+                    "committed one)")
     ap.add_argument("--launch-file", default=None,
                     help="run this launch file instead of the built graph (default: the built "
                          "graph, the same as share/engine_mpc/launch/closed_loop.launch.yaml)")
@@ -196,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.get("ROS_DOMAIN_ID") or 100 + os.getpid() % 100)
     options = {"artifact": str(Path(args.artifact).resolve()) if args.artifact else "",
                "policy": str(Path(args.policy).resolve()) if args.policy else "",
-               "maps_file": args.maps_file}
+               "maps_file": args.maps_file,
+               "lpv_model": str(Path(args.lpv_model).resolve()) if args.lpv_model else ""}
     profiles = [p for p in args.profiles.split(",") if p]
     if args.controllers is None:
         chosen = [c for c in known if not unavailable(c, options)]

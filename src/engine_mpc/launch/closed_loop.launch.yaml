@@ -1,5 +1,5 @@
-# Closed-loop comparison graph: plant, reference player, ONE primary controller (ecu | nmpc |
-# imitation | fixed; nmpc brings its state estimator), the benchmark ECU beside it as the live
+# Closed-loop comparison graph: plant, reference player, ONE primary controller (ecu | lpv |
+# nmpc | imitation | fixed; nmpc brings its state estimator), the benchmark ECU beside it as the live
 # fallback, the command supervisor (the one publisher of /engine/command) and the bag recorder,
 # in lockstep (mode:=realtime for a wall-clock plant). It is the graph that
 # engine_common.loopgraph builds for `engine-mpc run` (a test holds the two equal); it runs the
@@ -13,7 +13,7 @@
 # ENGINE_MPC_COMMAND_KEY (engine-mpc launch makes one per launch; under ros2 launch export one,
 # e.g. `export ENGINE_MPC_COMMAND_KEY=$(openssl rand -hex 32)`).
 launch:
-- arg: {name: controller, default: ecu, description: "ecu | nmpc | imitation | fixed"}
+- arg: {name: controller, default: ecu, description: "ecu | lpv | nmpc | imitation | fixed"}
 - arg: {name: profile, default: paper_1500, description: "reference profile (built-in name or CSV file)"}
 - arg: {name: cycles, default: "0", description: "cycles to run (0: the whole profile)"}
 - arg: {name: bag, default: "bags/", description: "bag folder to create (ending in /: a new rosbag2_<time> in it)"}
@@ -24,19 +24,21 @@ launch:
 - arg: {name: artifact, default: "", description: "LSTM model artifact of the estimator and the NMPC (empty: the committed model)"}
 - arg: {name: policy, default: "", description: "imitation policy artifact (empty: the committed policy)"}
 - arg: {name: maps_file, default: "", description: "benchmark ECU map file (empty: the committed maps)"}
-- arg: {name: preview, default: "4", description: "reference preview for the NMPC (horizon 5 - 1)"}
+- arg: {name: lpv_model, default: "", description: "LPV model of the LPV-MPC (empty: the committed model)"}
+- arg: {name: preview, default: "4", description: "reference preview for the NMPC and the LPV-MPC (horizon 5 - 1)"}
 - arg: {name: mode, default: lockstep, description: "lockstep | realtime (the plant's clock)"}
 - arg: {name: real_time_factor, default: "1.0", description: "realtime: sim seconds per wall second"}
 - arg: {name: respawn, default: "false", description: "restart the primary controller's nodes when they die"}
 
 - let: {name: is_ecu, value: "$(eval \"'$(var controller)' == 'ecu'\")"}
+- let: {name: is_lpv, value: "$(eval \"'$(var controller)' == 'lpv'\")"}
 - let: {name: is_nmpc, value: "$(eval \"'$(var controller)' == 'nmpc'\")"}
 - let: {name: is_imitation, value: "$(eval \"'$(var controller)' == 'imitation'\")"}
 - let: {name: is_fixed, value: "$(eval \"'$(var controller)' == 'fixed'\")"}
 # the reference preview each controller uses beyond k+1 (others: none)
-- let: {name: previews, value: "{'nmpc': $(var preview)}"}
+- let: {name: previews, value: "{'nmpc': $(var preview), 'lpv': $(var preview)}"}
 # the lockstep roles of the controller's nodes: the plant waits for them (and for the ECU's)
-- let: {name: roles, value: "$(eval \"{'ecu': ['controller'], 'nmpc': ['estimator', 'controller'], 'imitation': ['controller'], 'fixed': ['controller']}['$(var controller)']\")"}
+- let: {name: roles, value: "$(eval \"{'ecu': ['controller'], 'lpv': ['controller'], 'nmpc': ['estimator', 'controller'], 'imitation': ['controller'], 'fixed': ['controller']}['$(var controller)']\")"}
 # topics besides its command whose publishers must stay alive for the controller to count alive
 - let: {name: watch, value: "{'nmpc': ['/nmpc/state']}"}
 # the benchmark ECU is the fallback of every other controller
@@ -68,6 +70,15 @@ launch:
     - {name: profile, value: $(var profile)}
     - {name: cycles, value: $(var cycles)}
     - {name: preview, value: "$(eval \"$(var previews).get('$(var controller)', 0)\")"}
+
+- node:
+    pkg: lpv_mpc_node
+    exec: lpv_mpc_node
+    name: lpv_mpc_node
+    if: $(var is_lpv)
+    respawn: $(var respawn)
+    param:
+    - {name: lpv_model, value: "$(var lpv_model)"}
 
 - node:
     pkg: nmpc_node
