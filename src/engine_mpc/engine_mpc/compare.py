@@ -140,15 +140,35 @@ def load_runs(bags: list[str | Path]) -> list[Run]:
     return sorted(runs, key=lambda r: (profiles.index(r.profile), _controller_key(r.controller)))
 
 
-def changes(runs: list[Run]) -> list[dict]:
-    """Change vs the benchmark ECU of the same profile, for every other controller."""
-    bm = {r.profile: r.summary for r in runs if r.controller == "ecu"}
+# the paper's second baseline: its table "Proposed MPC and Imitative MPC results compared to
+# LPV-MPC" gives the learning-based controllers relative to it
+LPV = "lpv"
+
+
+def changes(runs: list[Run], baseline: str = "ecu") -> list[dict]:
+    """Change vs `baseline` (the benchmark ECU; or the LPV-MPC) of the same profile, for every
+    controller other than the ECU and the baseline."""
+    bm = {r.profile: r.summary for r in runs if r.controller == baseline}
     out = []
     for r in runs:
-        if r.controller != "ecu" and r.profile in bm:
+        if r.controller not in (baseline, "ecu") and r.profile in bm:
             out.append(dict(controller=r.controller, profile=r.profile,
                             **metrics.change_vs_benchmark(r.summary, bm[r.profile])))
     return out
+
+
+def _change_table(ch: list[dict], title: str, base: str) -> list[str]:
+    lines = [title, "", f"NOx and FQ: 100 (X − {base}) / {base} [%]; load error: {base} − X "
+                        "[percentage points].", ""]
+    for profile in dict.fromkeys(c["profile"] for c in ch):
+        lines += [f"**{profile}**", "", "| controller | NOx [%] | FQ [%] | load error [points] |",
+                  "|---|---:|---:|---:|"]
+        for c in (c for c in ch if c["profile"] == profile):
+            lines.append(f"| {CONTROLLER_LABEL.get(c['controller'], c['controller'])} | "
+                         f"{c['nox_pct']:+.2f} | {c['fq_pct']:+.2f} | "
+                         f"{c['load_error_points']:+.2f} |")
+        lines.append("")
+    return lines
 
 
 def _f(x: float, digits: int) -> str:
@@ -174,16 +194,12 @@ def markdown(runs: list[Run]) -> str:
         lines.append("")
     ch = changes(runs)
     if ch:
-        lines += ["### Change vs the benchmark ECU (Table \"Percentage of improvement\")", "",
-                  "NOx and FQ: 100 (X − BM) / BM [%]; load error: BM − X [percentage points].", ""]
-        for profile in dict.fromkeys(c["profile"] for c in ch):
-            lines += [f"**{profile}**", "", "| controller | NOx [%] | FQ [%] | load error [points] |",
-                      "|---|---:|---:|---:|"]
-            for c in (c for c in ch if c["profile"] == profile):
-                lines.append(f"| {CONTROLLER_LABEL.get(c['controller'], c['controller'])} | "
-                             f"{c['nox_pct']:+.2f} | {c['fq_pct']:+.2f} | "
-                             f"{c['load_error_points']:+.2f} |")
-            lines.append("")
+        lines += _change_table(ch, "### Change vs the benchmark ECU (Table \"Percentage of "
+                                   "improvement\")", "BM")
+    ch = changes(runs, LPV)
+    if ch:
+        lines += _change_table(ch, "### Change vs the LPV-MPC (Table \"Proposed MPC and "
+                                   "Imitative MPC results compared to LPV-MPC\")", "LPV")
     return "\n".join(lines)
 
 
@@ -200,12 +216,19 @@ def write_csv(runs: list[Run], out: Path) -> list[Path]:
         w = csv.DictWriter(f, keys, extrasaction="ignore")
         w.writeheader()
         w.writerows(r.summary for r in runs)
-    p2 = out / "change_vs_benchmark.csv"
-    with open(p2, "w", newline="") as f:
-        w = csv.DictWriter(f, ["controller", "profile", "nox_pct", "fq_pct", "load_error_points"])
-        w.writeheader()
-        w.writerows(changes(runs))
-    return [p1, p2]
+    written = [p1]
+    for name, rows in (("change_vs_benchmark.csv", changes(runs)),
+                       ("change_vs_lpv.csv", changes(runs, LPV))):
+        if name == "change_vs_lpv.csv" and not rows:
+            continue      # no LPV-MPC run among the bags
+        p = out / name
+        with open(p, "w", newline="") as f:
+            w = csv.DictWriter(f, ["controller", "profile", "nox_pct", "fq_pct",
+                                   "load_error_points"])
+            w.writeheader()
+            w.writerows(rows)
+        written.append(p)
+    return written
 
 
 def zoom_window(profile: str, torque_ref_nm: np.ndarray) -> tuple[int, int]:
@@ -279,7 +302,8 @@ def compare(bags: list[str | Path], out: str | Path | None) -> tuple[list[Run], 
 def main(argv: list[str] | None = None) -> int:
     """the paper's comparison tables and figures from closed-loop bags"""
     ap = argparse.ArgumentParser(prog="engine-mpc compare", description=__doc__.split("\n\n")[0],
-                                 epilog="Writes results.md, results.csv, change_vs_benchmark.csv, "
+                                 epilog="Writes results.md, results.csv, change_vs_benchmark.csv "
+                                        "(and change_vs_lpv.csv with an LPV-MPC run), "
                                         "results.json and per profile PROFILE.png and "
                                         "PROFILE_zoom.png into --out.")
     ap.add_argument("bags", nargs="+", metavar="BAG", help="bag folders (or .mcap files), one run each")
