@@ -22,11 +22,12 @@ def test_quick_pipeline_end_to_end_and_resumable(tmp_path, domain_id):
                  (REPO / "src/benchmark_ecu_node/benchmark_ecu_node/maps/ecu_maps.yaml",)}
     res = reproduce(domain_id, "--quick", "--out", str(out))
     assert res.returncode == 0, res.stderr[-4000:]
-    for f in ("esm_dataset.npz", "lstm/model.json", "ecu_maps.yaml", "bags/comparison/results.md"):
+    for f in ("esm_dataset.npz", "lstm/model.json", "ecu_maps.yaml", "lpv/model.json",
+              "bags/comparison/results.md"):
         assert (out / f).exists(), f
     rows = json.loads((out / "bags/comparison/results.json").read_text())
     assert {r["profile"] for r in rows} == {"paper_1500", "paper_1200"}
-    assert {"ecu", "nmpc"} <= {r["controller"] for r in rows}
+    assert {"ecu", "lpv", "nmpc"} <= {r["controller"] for r in rows}
     assert all(p.stat().st_mtime_ns == t for p, t in committed.items())   # committed untouched
 
     again = reproduce(domain_id, "--quick", "--out", str(out))
@@ -40,6 +41,7 @@ def test_quick_pipeline_end_to_end_and_resumable(tmp_path, domain_id):
     state = dict(line.split()[:2] for line in dry.stdout.splitlines())
     assert state["datagen"] == "current" and state["train-model"] == "current"
     assert state["calibrate-ecu"] == "to" and state["run"] == "to"
+    assert state["identify-lpv"] == "current"       # it does not depend on the maps
 
 
 def test_quick_refuses_to_write_over_committed_artifacts(domain_id):

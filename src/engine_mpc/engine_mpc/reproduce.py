@@ -1,5 +1,6 @@
 """`engine-mpc reproduce`: the paper's pipeline from nothing, resumable. Steps: datagen ->
-train-model -> calibrate-ecu -> (imitation data and training, once available) -> run + compare.
+train-model -> calibrate-ecu -> identify-lpv -> (imitation data and training, once available)
+-> run + compare.
 
 A step is skipped when its outputs exist and its stamp (a hash of its command, its input files
 and the source code of the package that implements it) is current. Without --quick the steps
@@ -75,6 +76,10 @@ def plan(quick: bool, out: Path) -> list[Step]:
     graph_code = [_code(m) for m in ("engine_common", "engine_sim_node", "engine_lstm",
                                      "benchmark_ecu_node", "nmpc_node", "imitation_node",
                                      "engine_mpc")]
+    lpv = "identify-lpv" in COMMANDS
+    if lpv:
+        graph_code.append(_code("lpv_mpc_node"))
+        lpv_code = [_code(f"lpv_mpc_node.{m}") for m in ("model", "identify")]
     if quick:
         data, art = out / "esm_dataset.npz", out / "lstm"
         maps, bags = out / "ecu_maps.yaml", out / "bags"
@@ -87,6 +92,9 @@ def plan(quick: bool, out: Path) -> list[Step]:
         calib = ["calibrate-ecu", "--coarse", "--out", str(maps), "--no-png"]
         run = ["run", "--cycles", "60", "--out", str(bags), "--artifact", str(art),
                "--maps-file", str(maps)]
+        lpv_model = out / "lpv"
+        identify = ["identify-lpv", "--data", str(data), "--out", str(lpv_model),
+                    "--lstm-artifact", str(art)]
     else:
         from benchmark_ecu_node.maps import default_maps_path
         from engine_lstm.artifact import DEFAULT_ARTIFACT
@@ -96,9 +104,20 @@ def plan(quick: bool, out: Path) -> list[Step]:
         train = ["train-model", "--data", str(data), "--out", str(art), "--threads", "2"]
         calib = ["calibrate-ecu"]
         run = ["run", "--out", str(bags)]
+        if lpv:
+            from lpv_mpc_node.model import DEFAULT_MODEL
+            lpv_model = Path(DEFAULT_MODEL)
+            identify = ["identify-lpv", "--data", str(data), "--out", str(lpv_model)]
     steps = [Step("datagen", datagen, [data], [], esm_code),
              Step("train-model", train, [art / "model.json"], [data], lstm_code),
              Step("calibrate-ecu", calib, [maps], [], ecu_code)]
+    lpv_inputs = []
+    if lpv:
+        # the LPV model: the same data set as the LSTM; its validation compares with the LSTM
+        steps.append(Step("identify-lpv", identify, [lpv_model / "model.json"],
+                          [data, art / "model.json", art / "weights.npz"], lpv_code))
+        run += ["--lpv-model", str(lpv_model)]
+        lpv_inputs = [lpv_model / "model.json"]
     # the imitation pipeline (src/imitation_node): NMPC runs on random references, then training
     if "collect-imitation" in COMMANDS and "train-imitation" in COMMANDS:
         idir = out / "imitation" if quick else REPO / "bags" / "imitation"
@@ -125,7 +144,8 @@ def plan(quick: bool, out: Path) -> list[Step]:
     else:
         run_inputs = []
     steps.append(Step("run", run, [bags / "comparison" / "results.md"],
-                      [art / "model.json", art / "weights.npz", maps] + run_inputs, graph_code))
+                      [art / "model.json", art / "weights.npz", maps] + run_inputs + lpv_inputs,
+                      graph_code))
     return steps
 
 
