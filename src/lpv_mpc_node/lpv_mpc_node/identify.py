@@ -68,8 +68,15 @@ def validate(m, U, Y, segment, mask, lstm_art=None, steps: int = STEPS) -> dict:
 
 
 def _load_data(path: str):
+    import zipfile
+
     from engine_lstm.data import load_dataset
-    ds = load_dataset(path)
+    try:
+        ds = load_dataset(path)
+    except FileNotFoundError:
+        raise
+    except (ValueError, OSError, KeyError, zipfile.BadZipFile) as exc:
+        raise LpvModelError(f"{path}: not a data set from `engine-mpc datagen` ({exc})") from None
     if ds.u.shape[1] != 3:
         raise LpvModelError(f"{path}: the LPV model takes FQ, SOI and VGT, the data set has "
                             f"{ds.u.shape[1]} inputs")
