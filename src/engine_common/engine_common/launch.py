@@ -318,20 +318,27 @@ def from_specs(specs: list[NodeSpec], origin: str | Path,
         LaunchNode(s, s.package, s.name in shutdown_on) for s in specs])
 
 
+def parse_set(item: str, nodes) -> tuple[str, str, object]:
+    """--set NODE.PARAM=VALUE (VALUE as YAML; text where it is not) -> (node, param, value),
+    the node one of `nodes` (names)."""
+    target, eq, value = item.partition("=")
+    node, dot, param = target.partition(".")
+    if not eq or not dot or not node or not param:
+        raise LaunchError(f"bad --set '{item}': use NODE.PARAM=VALUE")
+    if node not in nodes:
+        raise LaunchError(f"--set {item}: no node '{node}' in the graph "
+                          f"(nodes: {', '.join(nodes)})")
+    try:
+        return node, param, yaml.safe_load(value) if value.strip() else ""
+    except yaml.YAMLError:
+        return node, param, value
+
+
 def apply_overrides(desc: LaunchDescription, sets: list[str]) -> None:
     names = {n.spec.name: n for n in desc.nodes}
     for item in sets:
-        target, eq, value = item.partition("=")
-        node, dot, param = target.partition(".")
-        if not eq or not dot or not node or not param:
-            raise LaunchError(f"bad --set '{item}': use NODE.PARAM=VALUE")
-        if node not in names:
-            raise LaunchError(f"--set {item}: no node '{node}' in the graph "
-                              f"(nodes: {', '.join(names)})")
-        try:
-            names[node].spec.params[param] = yaml.safe_load(value) if value.strip() else ""
-        except yaml.YAMLError:
-            names[node].spec.params[param] = value
+        node, param, value = parse_set(item, list(names))
+        names[node].spec.params[param] = value
 
 
 def _describe_exit(code: int) -> str:

@@ -20,7 +20,6 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
 
 PROG = "engine-mpc replay"
 
@@ -45,26 +44,20 @@ def declared_params(executable: str, package: str) -> set[str]:
 def parse_sets(items: list[str], nodes) -> dict[str, dict]:
     """--set NODE.PARAM=VALUE (VALUE as YAML) -> {node: {param: value}}, checked against the
     nodes of the graph and the parameters each declares."""
+    from engine_common.launch import LaunchError, parse_set
     by_name = {n.name: n for n in nodes}
     out: dict[str, dict] = {}
     known: dict[str, set[str]] = {}
     for item in items:
-        target, eq, value = item.partition("=")
-        node, dot, param = target.partition(".")
-        if not eq or not dot or not node or not param:
-            raise BadInput(f"bad --set '{item}': use NODE.PARAM=VALUE")
-        if node not in by_name:
-            raise BadInput(f"--set {item}: no node '{node}' in the replay graph "
-                           f"(nodes: {', '.join(by_name)})")
+        try:
+            node, param, v = parse_set(item, list(by_name))
+        except LaunchError as exc:
+            raise BadInput(str(exc)) from None
         if node not in known:
             known[node] = declared_params(by_name[node].executable, by_name[node].package)
         if known[node] and param not in known[node]:
             raise BadInput(f"--set {item}: node '{node}' has no parameter '{param}' "
                            f"(`{by_name[node].executable} --help` lists them)")
-        try:
-            v = yaml.safe_load(value) if value.strip() else ""
-        except yaml.YAMLError:
-            v = value
         out.setdefault(node, {})[param] = v
     return out
 

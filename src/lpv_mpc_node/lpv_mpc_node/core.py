@@ -11,21 +11,19 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
-from nmpc_node.config import NmpcConfig
+from nmpc_node.config import ConfigError, NmpcConfig, Settings, conic_options
 
 from .model import LpvArx
 
 _N = NmpcConfig()     # the NMPC's problem: every shared setting starts from its value
-QP_SOLVERS = ("daqp", "qrqp", "osqp")
+_NMPC_FIELDS = {f.name for f in fields(NmpcConfig)}
 
-
-class ConfigError(ValueError):
-    pass
+__all__ = ["ConfigError", "LpvConfig", "LpvEstimator", "LpvMpcCore", "LpvController"]
 
 
 def _setting(default, doc: str, range_: tuple | None = None):
@@ -33,7 +31,8 @@ def _setting(default, doc: str, range_: tuple | None = None):
 
 
 @dataclass(frozen=True)
-class LpvConfig:
+class LpvConfig(Settings):
+    what = "LPV-MPC"
     horizon: int = _setting(_N.horizon, "prediction horizon P [cycles]", (1, 50))
     control_horizon: int = _setting(_N.control_horizon, "control moves M [cycles]", (1, 50))
     w_torque: float = _setting(_N.w_torque, "weight of torque tracking")
@@ -66,54 +65,18 @@ class LpvConfig:
     qp_solver: str = _setting("daqp", "QP solver: daqp | qrqp | osqp")
 
     def __post_init__(self):
+        # every setting the NMPC also has is checked by the NMPC's own rules, with its reasons
+        shared = {f.name: getattr(self, f.name) for f in fields(self) if f.name in _NMPC_FIELDS}
         problems = []
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not math.isfinite(v):
-                problems.append(f"{f.name} must be finite, got {v}")
-        if not 1 <= self.horizon <= 50:
-            problems.append(f"horizon must lie in 1..50, got {self.horizon}")
-        if not 1 <= self.control_horizon <= self.horizon:
-            problems.append(f"control_horizon must lie in 1..horizon ({self.horizon}), got "
-                            f"{self.control_horizon}")
-        for name in ("w_torque", "w_nox", "w_fq", "w_du", "w_slack_quad", "w_slack_lin"):
-            if getattr(self, name) < 0:
-                problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.w_slack_quad <= 0 and self.w_slack_lin <= 0:
-            problems.append("the slack needs a positive penalty (w_slack_quad or w_slack_lin)")
-        for name in ("torque_scale_nm", "nox_scale_ppm", "fq_scale_mg", "du_scale_fq_mg",
-                     "du_scale_soi_cad", "du_scale_vgt_pct", "nox_max_ppm"):
-            if getattr(self, name) <= 0:
-                problems.append(f"{name} must be > 0, got {getattr(self, name)}")
-        for lo, hi, box in (("fq_min_mg", "fq_max_mg", FQ_MG),
-                            ("soi_min_cad", "soi_max_cad", SOI_CAD_ATDC),
-                            ("vgt_min_pct", "vgt_max_pct", VGT_PCT)):
-            a, b = getattr(self, lo), getattr(self, hi)
-            if not (box.lo <= a < b <= box.hi):
-                problems.append(f"{lo}..{hi} = {a}..{b} must be an interval inside the actuator "
-                                f"limits {box.lo:g}..{box.hi:g}")
-        if not 0.0 <= self.bias_filter < 1.0:
+        try:
+            NmpcConfig(**shared)
+        except ConfigError as exc:
+            problems.append(str(exc))
+        if not (isinstance(self.bias_filter, (int, float)) and 0.0 <= self.bias_filter < 1.0):
             problems.append(f"bias_filter must lie in [0, 1), got {self.bias_filter}")
-        if self.qp_solver not in QP_SOLVERS:
-            problems.append(f"qp_solver must be one of {QP_SOLVERS}, got '{self.qp_solver}'")
         if problems:
             raise ConfigError("; ".join(problems))
 
-    @property
-    def u_lo(self):
-        return (self.fq_min_mg, self.soi_min_cad, self.vgt_min_pct)
-
-    @property
-    def u_hi(self):
-        return (self.fq_max_mg, self.soi_max_cad, self.vgt_max_pct)
-
-    def replace(self, **changes) -> "LpvConfig":
-        d = asdict(self)
-        unknown = set(changes) - set(d)
-        if unknown:
-            raise ConfigError(f"unknown LPV-MPC setting(s): {sorted(unknown)}")
-        d.update(changes)
-        return LpvConfig(**d)
 
 
 # -- the output history and its bias ------------------------------------------------------------
@@ -206,12 +169,8 @@ class LpvMpcCore:
         self.n_z = 3 * M + 1
         H = ca.DM.ones(self.n_z, self.n_z).sparsity()
         A = ca.DM.ones(cfg.horizon, self.n_z).sparsity()
-        opts = {"error_on_fail": False}
-        if cfg.qp_solver == "qrqp":
-            opts.update(print_iter=False, print_header=False)
-        elif cfg.qp_solver == "osqp":
-            opts["osqp"] = {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True}
-        self.qp = ca.conic("lpv_qp", cfg.qp_solver, {"h": H, "a": A}, opts)
+        self.qp = ca.conic("lpv_qp", cfg.qp_solver, {"h": H, "a": A},
+                           conic_options(cfg.qp_solver))
         self.lbz = np.array(cfg.u_lo * M + (0.0,))
         self.ubz = np.array(cfg.u_hi * M + (math.inf,))
         self.du_scale = np.array([cfg.du_scale_fq_mg, cfg.du_scale_soi_cad, cfg.du_scale_vgt_pct])

@@ -18,14 +18,48 @@ class ConfigError(ValueError):
     pass
 
 
+def conic_options(qp_solver: str) -> dict:
+    """CasADi conic options of a QP solver of QP_SOLVERS: quiet, failures returned (and checked
+    by the caller), osqp at tight tolerances."""
+    opts = {"error_on_fail": False}
+    if qp_solver == "qrqp":
+        opts.update(print_iter=False, print_header=False)
+    elif qp_solver == "osqp":
+        opts["osqp"] = {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True}
+    return opts
+
+
 def _setting(default, doc: str, range_: tuple | None = None):
     """A field with its description and, where it is a hard limit, its range: the node declares
     its parameter from them (every other check is __post_init__'s, with its own reason)."""
     return field(default=default, metadata={"doc": doc, "range": range_})
 
 
+class Settings:
+    """What the MPC settings share (the NMPC's and the LPV-MPC's): the actuator box of the
+    problem and a checked copy with changes."""
+
+    what = "NMPC"
+
+    @property
+    def u_lo(self):
+        return (self.fq_min_mg, self.soi_min_cad, self.vgt_min_pct)
+
+    @property
+    def u_hi(self):
+        return (self.fq_max_mg, self.soi_max_cad, self.vgt_max_pct)
+
+    def replace(self, **changes):
+        d = asdict(self)
+        unknown = set(changes) - set(d)
+        if unknown:
+            raise ConfigError(f"unknown {self.what} setting(s): {sorted(unknown)}")
+        d.update(changes)
+        return type(self)(**d)
+
+
 @dataclass(frozen=True)
-class NmpcConfig:
+class NmpcConfig(Settings):
     horizon: int = _setting(5, "prediction horizon P [cycles]", (1, 50))
     control_horizon: int = _setting(1, "control moves M [cycles] (the command is held after M)",
                                     (1, 50))
@@ -121,21 +155,6 @@ class NmpcConfig:
         if problems:
             raise ConfigError("; ".join(problems))
 
-    @property
-    def u_lo(self):
-        return (self.fq_min_mg, self.soi_min_cad, self.vgt_min_pct)
-
-    @property
-    def u_hi(self):
-        return (self.fq_max_mg, self.soi_max_cad, self.vgt_max_pct)
-
-    def replace(self, **changes) -> "NmpcConfig":
-        d = asdict(self)
-        unknown = set(changes) - set(d)
-        if unknown:
-            raise ConfigError(f"unknown NMPC setting(s): {sorted(unknown)}")
-        d.update(changes)
-        return NmpcConfig(**d)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from .codegen import compiled
-from .config import NmpcConfig
+from .config import NmpcConfig, conic_options
 from engine_lstm.artifact import Artifact
 from engine_lstm.casadi_model import lstm_function
 
@@ -231,12 +231,8 @@ class SqpSolver:
         n, m = prob.n_w, cfg.horizon
         H = ca.DM.ones(n, n).sparsity()
         A = ca.DM.ones(m, n).sparsity()
-        opts = {"error_on_fail": False}
-        if cfg.qp_solver == "qrqp":
-            opts.update(print_iter=False, print_header=False)
-        elif cfg.qp_solver == "osqp":
-            opts["osqp"] = {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True}
-        self.qp = ca.conic("nmpc_qp", cfg.qp_solver, {"h": H, "a": A}, opts)
+        self.qp = ca.conic("nmpc_qp", cfg.qp_solver, {"h": H, "a": A},
+                           conic_options(cfg.qp_solver))
         self.w_prev: np.ndarray | None = None
         self.last_eval: Point | None = None
         # trust-region radius in units of each actuator's range (the slack is not limited)
