@@ -136,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--artifact", default="", help="LSTM model artifact (default: the committed one)")
     ap.add_argument("--policy", default="", help="imitation policy (default: the committed one)")
     ap.add_argument("--maps-file", default="", help="ECU maps (default: the committed maps)")
+    ap.add_argument("--lpv-model", default="", help="LPV model of the LPV-MPC (default: the "
+                    "committed one)")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                     help="change a parameter of a controller node for the replay "
                          "(e.g. nmpc_node.w_nox=2.0)")
@@ -171,7 +173,8 @@ def _replay(args) -> int:
         spec = loopgraph.controller(args.controller)
     except loopgraph.UnknownController as exc:
         raise BadInput(str(exc)) from None
-    given = {"artifact": args.artifact, "policy": args.policy, "maps_file": args.maps_file}
+    given = {"artifact": args.artifact, "policy": args.policy, "maps_file": args.maps_file,
+             "lpv_model": args.lpv_model}
     not_taken = [f"--{k.replace('_', '-')}" for k, v in given.items()
                  if v and k not in spec.options]
     if not_taken:
