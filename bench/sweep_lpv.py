@@ -23,20 +23,13 @@ import numpy as np
 from engine_common import topics
 from engine_common.bag import BagReader
 from engine_common.metrics import closed_loop_summary, run_summary
+from engine_mpc.runner import start_point
 from engine_sim_node.reference import load
 from lpv_mpc_node.closed_loop import LpvLoop, summary
 from lpv_mpc_node.core import LpvConfig
 from lpv_mpc_node.model import load_model
 
 PROFILE = "paper_1500"
-
-
-def start_point(profile):
-    from benchmark_ecu_node.ecu import BenchmarkEcu
-    from benchmark_ecu_node.maps import load_maps
-    u = BenchmarkEcu(load_maps()).command(float(profile.speed_rpm[0]),
-                                          float(profile.torque_ref_nm[0]))
-    return tuple(float(v) for v in u)
 
 
 def lpv_point(model, prof, start, w_nox: float) -> dict:
@@ -80,7 +73,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     t0 = time.monotonic()
     prof = load(PROFILE)
-    start = start_point(prof)
+    start = start_point(PROFILE, 0)[1:]     # the graph's: the ECU's command at row 0
     model = load_model()
     target = bag_point(a.nmpc_bag)
     print(f"NMPC ({a.nmpc_bag}): FQ {target['avg_fq_mg']:.3f} mg, NOx "

@@ -149,12 +149,7 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
     """
     spec = controller(ctrl) if isinstance(ctrl, str) else ctrl
     fallback = controller(FALLBACK) if supervised and spec.name != FALLBACK else None
-    options = dict(options or {})
-    known = graph_options(spec, supervised)
-    unknown = sorted(set(options) - set(known))
-    if unknown:
-        raise ValueError(f"controller '{spec.name}' takes no option(s) {', '.join(unknown)} "
-                         f"(its graph's options: {', '.join(known) or 'none'})")
+    options = _checked_options(spec, options, graph_options(spec, supervised))
     speed, fq, soi, vgt = (float(v) for v in start)
     roles = ["reference"] + spec.roles + (fallback.roles if fallback else []) + \
         (["supervisor"] if supervised else []) + (["recorder"] if bag is not None else []) + \
@@ -189,6 +184,20 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
                                                                          supervised)
         nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(bag), topics=want),
                               package="engine_common"))
+    return _graph(spec, nodes, extra)
+
+
+def _checked_options(spec: ControllerSpec, options: dict | None, known: list[str]) -> dict:
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ValueError(f"controller '{spec.name}' takes no option(s) {', '.join(unknown)} "
+                         f"(its graph's options: {', '.join(known) or 'none'})")
+    return options
+
+
+def _graph(spec: ControllerSpec, nodes: list[NodeSpec], extra: dict) -> LoopGraph:
+    """The graph, with the remaining per-node parameters applied; none may be left over."""
     for n in nodes:
         n.params.update(extra.pop(n.name, {}))
     if extra:
@@ -217,11 +226,7 @@ def replay_graph(ctrl: ControllerSpec | str, bag: str, out_bag: str, *, cycles: 
     nodes (its estimator too) on their own command topic, and a recorder of what they answer
     into `out_bag`. The replayer feeds one recorded cycle at a time, in lockstep."""
     spec = controller(ctrl) if isinstance(ctrl, str) else ctrl
-    options = dict(options or {})
-    unknown = sorted(set(options) - set(spec.options))
-    if unknown:
-        raise ValueError(f"controller '{spec.name}' takes no option(s) {', '.join(unknown)} "
-                         f"(its options: {', '.join(spec.options) or 'none'})")
+    options = _checked_options(spec, options, spec.options)
     extra = dict(node_params or {})
     nodes = [NodeSpec(REPLAYER, REPLAYER, dict(
         bag=str(bag), controller=spec.name, preview=spec.preview, cycles=int(cycles),
@@ -232,11 +237,7 @@ def replay_graph(ctrl: ControllerSpec | str, bag: str, out_bag: str, *, cycles: 
     nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(out_bag), topics=want,
                                                    final_topic=spec.status_topic),
                           package="engine_common"))
-    for n in nodes:
-        n.params.update(extra.pop(n.name, {}))
-    if extra:
-        raise ValueError(f"node_params for nodes not in the graph: {', '.join(extra)}")
-    return LoopGraph(spec, nodes)
+    return _graph(spec, nodes, extra)
 
 
 def graph_options(spec: ControllerSpec, supervised: bool = True) -> list[str]:

@@ -87,14 +87,13 @@ def _load_data(path: str):
 
 
 def _print(res: dict) -> None:
-    for split in ("validation",):
-        v = res[split]
-        print(f"{split}, {v['predictions']} predictions of {v['steps']} steps "
-              f"(NRMSE at step {v['steps']} | over steps 1-{v['steps']}):")
-        for name in ("lpv", "lstm", "persistence"):
-            if name in v:
-                a, b = v[name][f"step_{v['steps']}"], v[name][f"steps_1_{v['steps']}"]
-                print(f"  {name:<12} " + ", ".join(f"{k} {a[k]:.2f} % | {b[k]:.2f} %" for k in KEYS))
+    v, n = res["validation"], res["validation"]["steps"]
+    print(f"validation, {v['predictions']} predictions of {n} steps "
+          f"(NRMSE at step {n} | over steps 1-{n}):")
+    for name in ("lpv", "lstm", "persistence"):
+        if name in v:
+            a, b = v[name][f"step_{n}"], v[name][f"steps_1_{n}"]
+            print(f"  {name:<12} " + ", ".join(f"{k} {a[k]:.2f} % | {b[k]:.2f} %" for k in KEYS))
 
 
 def _lstm_artifact(path: str):

@@ -21,7 +21,7 @@ from engine_common.graph import Param, declare_params, run_node
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
 from engine_interfaces.msg import ControllerStatus, EngineMeasurement, TorqueReference
 
-from .core import ConfigError, LpvConfig
+from .core import ConfigError, LpvConfig, LpvController, LpvEstimator, LpvMpcCore
 from .model import DEFAULT_MODEL, LpvModelError, load_model
 
 _DEFAULT = LpvConfig()
@@ -43,7 +43,6 @@ class LpvMpcNode(LockstepController):
         super().__init__("lpv_mpc_node", "lpv", {
             "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)}, what="LPV-MPC")
-        from .core import LpvController, LpvEstimator, LpvMpcCore
         self._core_cls = LpvMpcCore
         p = self.p = declare_params(self, PARAMS)
         try:
@@ -85,7 +84,6 @@ class LpvMpcNode(LockstepController):
         return SetParametersResult(successful=True)
 
     def compute(self, cycle: int, inputs: dict) -> Control:
-        from .core import LpvController
         m, ref = inputs["measurement"], inputs["reference"]
         t0 = time.perf_counter()
         hist = self.est.update(m.cycle, (m.fq_mg, m.soi_cad_atdc, m.vgt_pct),

@@ -7,8 +7,9 @@ coefficients are polynomials in a scheduling variable, the engine load.
 in z-scored units, y = [torque, P_man, NOx], u = [FQ, SOI, VGT] (u_k is applied in cycle k, as
 for the LSTM). Identified by one linear least-squares fit on the same data set and training split
 as the LSTM (docs/lpv_mpc.md says why this structure). The MPC freezes it at the current load:
-`frozen(ρ)` is an LTI ARX model, and `horizon(...)` its predictions over the horizon as an affine
-function of the control moves, which makes the MPC one convex QP.
+`frozen(ρ)` is an LTI ARX model, and its predictions over the horizon are affine in the control
+moves (`symbolic`, the CasADi form the MPC builds its QP from; `horizon`, the same in numpy),
+which makes the MPC one convex QP.
 """
 from __future__ import annotations
 
@@ -72,11 +73,6 @@ class LpvArx:
         """The scheduling variable, normalised as in the fit."""
         return (np.asarray(torque_nm, float) - self.y_mean[0]) / self.y_std[0]
 
-    def _expand(self, base: np.ndarray, rho: np.ndarray) -> np.ndarray:
-        """(..., n_base) regressors and (...,) load -> (..., n_params): base ⊗ [1, ρ, ρ², ...]."""
-        powers = np.stack([rho ** d for d in range(self.structure.degree + 1)], axis=-1)
-        return (base[..., :, None] * powers[..., None, :]).reshape(*base.shape[:-1], -1)
-
     def frozen(self, torque_nm: float):
         """The LTI ARX model at one load, normalised units: A (na, 3, 3), B (nb, 3, 3), c (3,),
         with ỹ_k = Σ A_i ỹ_{k-i} + Σ B_j ũ_{k-j} + c."""
@@ -95,6 +91,9 @@ class LpvArx:
         z = [u_{k+1}, ..., u_{k+M}] (3M, physical units) for i = 0..P-1.
 
         y_past: (na, 3) y_k, y_{k-1}, ... (most recent first); u_past: (nb-1, 3) u_k, ...
+
+        The numpy form, kept beside `symbolic` (the CasADi form the MPC runs) as its independent
+        check: the unit tests hold the two equal and judge the QP's optimum with this one.
         """
         s = self.structure
         A, B, c = self.frozen(torque_nm)
