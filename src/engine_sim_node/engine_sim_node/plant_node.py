@@ -396,6 +396,9 @@ class EngineSimNode(GraphNode):
     def end_run(self) -> None:
         self.done = True
         self.watchdog.disarm()
+        if self.p["supervisor"]:
+            # a short run may end before the 1 s endpoint check saw a foreign publisher
+            self.check_endpoints()
         # the supervisor's status of the last cycle follows its command: wait for it (a little)
         # so that the final status counts the last cycle too
         t0 = time.monotonic()
