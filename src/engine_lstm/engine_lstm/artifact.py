@@ -95,26 +95,68 @@ class ArtifactError(ValueError):
     pass
 
 
+def _expected_shapes(arch: Architecture) -> dict[str, tuple[int, ...]]:
+    """Shape of every array of an artifact of `arch` (net (a) sees u; net (b) sees u, torque
+    and P_man)."""
+    H, F = arch.n_lstm, arch.n_fc
+    shapes: dict[str, tuple[int, ...]] = dict(u_mean=(arch.n_u,), u_std=(arch.n_u,),
+                                             y_mean=(len(OUTPUT_NAMES),), y_std=(len(OUTPUT_NAMES),))
+    for net, n_in, n_out in (("a", arch.n_u, len(NET_A_OUTPUTS)),
+                             ("b", arch.n_u + len(NET_A_OUTPUTS), len(NET_B_OUTPUTS))):
+        shapes.update({f"{net}.fc_in_W": (F, n_in), f"{net}.fc_in_b": (F,),
+                       f"{net}.lstm_Wih": (4 * H, F), f"{net}.lstm_Whh": (4 * H, H),
+                       f"{net}.lstm_b": (4 * H,), f"{net}.fc_hidden_W": (F, H),
+                       f"{net}.fc_hidden_b": (F,), f"{net}.fc_out_W": (n_out, F),
+                       f"{net}.fc_out_b": (n_out,)})
+    return shapes
+
+
 def load_artifact(folder: str | Path) -> Artifact:
+    """The artifact of `folder`, verified before anything computes with it: kind and version,
+    the weights file against the SHA-256 that model.json records, every array's shape, finite
+    values and positive scales. ArtifactError says, in one line, what is wrong."""
     folder = Path(folder)
     try:
         meta = json.loads((folder / "model.json").read_text())
-        npz = np.load(folder / "weights.npz")
     except FileNotFoundError as exc:
         raise ArtifactError(f"{folder}: not a model artifact ({exc.filename} missing)") from None
-    except json.JSONDecodeError as exc:
-        raise ArtifactError(f"{folder}/model.json: {exc}") from None
-    if meta.get("kind") != "engine_lstm":
-        raise ArtifactError(f"{folder}: not an engine LSTM artifact (kind {meta.get('kind')!r})")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ArtifactError(f"{folder}/model.json: not a model description ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("kind") != "engine_lstm":
+        kind = meta.get("kind") if isinstance(meta, dict) else None
+        raise ArtifactError(f"{folder}: not an engine LSTM artifact (kind {kind!r})")
     if meta.get("version") != ARTIFACT_VERSION:
         raise ArtifactError(f"{folder}: artifact version {meta.get('version')} "
                             f"(this code reads {ARTIFACT_VERSION})")
-    arch = Architecture(**meta["architecture"])
+    npz_path = folder / "weights.npz"
+    if not npz_path.is_file():
+        raise ArtifactError(f"{folder}: not a model artifact (weights.npz missing)")
+    # the hash first: a damaged or edited weights file is refused before numpy parses it
+    if meta.get("weights_sha256") != file_sha256(npz_path):
+        raise ArtifactError(f"{npz_path}: does not match the SHA-256 recorded in model.json "
+                            "(the file was changed or damaged; retrain or restore it)")
+    try:
+        arch = Architecture(**meta["architecture"])
+        with np.load(npz_path) as npz:
+            arrays = {k: np.asarray(npz[k], dtype=np.float64) for k in npz.files}
+    except Exception as exc:   # zipfile, pickle, KeyError, TypeError: all mean "unreadable"
+        raise ArtifactError(f"{folder}: unreadable artifact ({type(exc).__name__}: {exc})") \
+            from None
+    for name, shape in _expected_shapes(arch).items():
+        if name not in arrays:
+            raise ArtifactError(f"{npz_path}: lacks '{name}'")
+        if arrays[name].shape != shape:
+            raise ArtifactError(f"{npz_path}: '{name}' has shape {arrays[name].shape}, "
+                                f"expected {shape} for {arch}")
+        if not np.all(np.isfinite(arrays[name])):
+            raise ArtifactError(f"{npz_path}: '{name}' holds non-finite values")
+    if np.any(arrays["u_std"] <= 0) or np.any(arrays["y_std"] <= 0):
+        raise ArtifactError(f"{npz_path}: a normalisation scale is not positive")
     weights: dict[str, dict[str, np.ndarray]] = {"a": {}, "b": {}}
-    for key in npz.files:
+    for key, value in arrays.items():
         if "." in key:
             net, name = key.split(".", 1)
-            weights[net][name] = npz[key]
-    return Artifact(arch, npz["u_mean"], npz["u_std"], npz["y_mean"], npz["y_std"], weights,
-                    meta.get("training", {}), meta.get("dataset_sha256", ""),
+            weights.setdefault(net, {})[name] = value
+    return Artifact(arch, arrays["u_mean"], arrays["u_std"], arrays["y_mean"], arrays["y_std"],
+                    weights, meta.get("training", {}), meta.get("dataset_sha256", ""),
                     meta.get("metrics", {}), meta["version"])

@@ -6,9 +6,13 @@ from engine_common.loopgraph import ControllerNode, ControllerSpec
 
 
 def _unavailable(options: dict) -> str:
-    from .policy import DEFAULT_POLICY
-    pol = Path(options.get("policy") or DEFAULT_POLICY)
-    return "" if (pol / "policy.json").exists() else f"no imitation policy artifact at {pol}"
+    # verified as the node will load it: a damaged policy is refused before the graph starts
+    from .policy import DEFAULT_POLICY, PolicyError, load_policy
+    try:
+        load_policy(Path(options.get("policy") or DEFAULT_POLICY))
+    except PolicyError as exc:
+        return str(exc)
+    return ""
 
 
 IMITATION = ControllerSpec(

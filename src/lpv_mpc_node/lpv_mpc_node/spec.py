@@ -1,14 +1,16 @@
 """The LPV-MPC as a controller of the closed-loop graph (entry point `engine-mpc.controllers`)."""
-from pathlib import Path
 
 from engine_common.loopgraph import ControllerNode, ControllerSpec
 
 
 def _unavailable(options: dict) -> str:
-    from .model import DEFAULT_MODEL
-    m = Path(options.get("lpv_model") or DEFAULT_MODEL)
-    m = m / "model.json" if m.is_dir() or not m.suffix else m
-    return "" if m.exists() else f"no LPV model at {m}"
+    # verified as the node will load it: a damaged model is refused before the graph starts
+    from .model import LpvModelError, load_model
+    try:
+        load_model(options.get("lpv_model") or None)
+    except LpvModelError as exc:
+        return str(exc)
+    return ""
 
 
 LPV = ControllerSpec(

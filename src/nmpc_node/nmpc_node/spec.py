@@ -7,9 +7,13 @@ from engine_common.loopgraph import ControllerNode, ControllerSpec
 
 
 def _unavailable(options: dict) -> str:
-    from engine_lstm.artifact import DEFAULT_ARTIFACT
-    art = Path(options.get("artifact") or DEFAULT_ARTIFACT)
-    return "" if (art / "model.json").exists() else f"no LSTM model artifact at {art}"
+    # verified as the nodes will load it: a damaged model is refused before the graph starts
+    from engine_lstm.artifact import DEFAULT_ARTIFACT, ArtifactError, load_artifact
+    try:
+        load_artifact(Path(options.get("artifact") or DEFAULT_ARTIFACT))
+    except ArtifactError as exc:
+        return str(exc)
+    return ""
 
 
 NMPC = ControllerSpec(
