@@ -10,13 +10,15 @@ from engine_common import metrics, topics
 from engine_mpc import compare
 from engine_common.bag import BagWriter
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
-                                   TorqueReference)
+                                   RunStatus, TorqueReference)
 
 TYPES = {topics.MEASUREMENT: "engine_interfaces/msg/EngineMeasurement",
          topics.REFERENCE: "engine_interfaces/msg/TorqueReference",
          topics.COMMAND: "engine_interfaces/msg/ActuatorCommand",
          topics.ECU_STATUS: "engine_interfaces/msg/ControllerStatus",
-         topics.NMPC_STATUS: "engine_interfaces/msg/ControllerStatus"}
+         topics.NMPC_STATUS: "engine_interfaces/msg/ControllerStatus",
+         topics.RUN_STATUS: "engine_interfaces/msg/RunStatus"}
+CLEAN = dict(done=True, outcome="done", reason="final reference reached")
 
 
 def synthetic(rng, n, source, profile, nox_scale=1.0):
@@ -26,10 +28,11 @@ def synthetic(rng, n, source, profile, nox_scale=1.0):
                 fq=rng.uniform(30, 50, n + 1), ms=rng.uniform(0.01, 5, n + 1))
 
 
-def write_bag(path, run, duplicates=True, topics_=None, final=True, status=True):
+def write_bag(path, run, duplicates=True, topics_=None, final=True, status=True, end=CLEAN):
     """Cycle k: measurement k, then reference k+1, command k+1, status k+1 (lockstep order);
-    duplicates: every 10th measurement re-sent with garbage (only the first counts)."""
-    names = topics_ or [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND]
+    duplicates: every 10th measurement re-sent with garbage (only the first counts); `end`: the
+    fields of the plant's final run status (None: no run status)."""
+    names = topics_ or [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.RUN_STATUS]
     st = topics.ECU_STATUS if run["source"] == "ecu" else topics.NMPC_STATUS
     if status:
         names = names + [st]
@@ -57,6 +60,8 @@ def write_bag(path, run, duplicates=True, topics_=None, final=True, status=True)
                 put(w, topics.COMMAND, ActuatorCommand(cycle=k + 1, fq_mg=run["fq"][k + 1],
                                                        source=run["source"]))
                 put(w, st, ControllerStatus(cycle=k + 1, solve_time_ms=run["ms"][k + 1]))
+        if end is not None:
+            put(w, topics.RUN_STATUS, RunStatus(cycle=n, cycles=n + 1, reproducible=True, **end))
     return path
 
 
@@ -149,3 +154,43 @@ def test_two_bags_of_the_same_run_are_refused(tmp_path):
     a, b = write_bag(tmp_path / "a", run), write_bag(tmp_path / "b", run)
     with pytest.raises(compare.CompareError, match="both ecu on p"):
         compare.load_runs([a, b])
+
+
+def test_only_clean_runs_are_compared_unless_degraded_ones_are_asked_for(tmp_path, capsys):
+    rng = np.random.default_rng(4)
+    ecu = synthetic(rng, 20, "ecu", "p")
+    nmpc = synthetic(rng, 20, "nmpc", "p")
+    clean = write_bag(tmp_path / "ecu", ecu)
+    degraded = write_bag(tmp_path / "deg", nmpc, end=dict(CLEAN, outcome="degraded",
+                                                           fallback_cycles=7, misses=1))
+    aborted = write_bag(tmp_path / "ab", nmpc, end=dict(
+        done=True, outcome="aborted", reason="aborted in the safe state at cycle 12: no "
+        "controller left alive"))
+    running = write_bag(tmp_path / "run", nmpc, end=dict(done=False, outcome="running"))
+    untold = write_bag(tmp_path / "none", nmpc, end=None)
+    with pytest.raises(compare.CompareError, match=r"degraded \(7 fallback cycles, 1 deadline "
+                       r"misses\); compare takes clean runs only \(--allow-degraded"):
+        compare.read_run(degraded)
+    for bag, needle in ((aborted, "aborted in the safe state"), (running, "still running"),
+                        (untold, "no run status recorded")):
+        for allow in (False, True):
+            with pytest.raises(compare.CompareError, match="never compared") as exc:
+                compare.read_run(bag, allow_degraded=allow)
+            assert needle in str(exc.value)
+    # v1 statuses (no outcome field): a done run with misses is degraded all the same
+    v1 = write_bag(tmp_path / "v1", nmpc, end=dict(done=True, misses=3,
+                                                    reason="final reference reached"))
+    with pytest.raises(compare.CompareError, match="3 deadline misses"):
+        compare.read_run(v1)
+
+    out = tmp_path / "cmp"
+    assert compare.main([str(clean), str(degraded), "--out", str(out)]) == 1
+    assert "--allow-degraded" in capsys.readouterr().err
+    assert compare.main([str(clean), str(degraded), "--out", str(out), "--allow-degraded",
+                         "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["outcome"] for r in rows] == ["done", "degraded"]
+    md = (out / "results.md").read_text()
+    assert "| LSTM-NMPC (degraded) |" in md and "7 fallback cycles" in md
+    assert "LSTM-NMPC (degraded)" in md.split("Change vs the benchmark ECU")[1]
+    assert "degraded" in (out / "results.csv").read_text()

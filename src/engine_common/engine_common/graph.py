@@ -1,6 +1,7 @@
 """rclpy side of the lockstep protocol: readiness handshake, end-of-run, and a node `main`."""
 from __future__ import annotations
 
+import signal
 import sys
 from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
@@ -11,6 +12,7 @@ from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
 
 from engine_interfaces.msg import NodeReady, RunStatus
@@ -119,6 +121,10 @@ class GraphNode(Node):
         if self.exit_code is None:
             self.exit_code = code
 
+    def interrupted(self, executor) -> None:
+        """Ctrl-C or SIGTERM: the context is still up, so a node can say so on its topics
+        (and spin `executor` briefly to send it) before it is destroyed."""
+
     def exit_when_run_done(self, linger_s: float = 0.5) -> RunDoneWatcher:
         """Leave the graph shortly after the plant reports the end of the run."""
         def done(_status: RunStatus) -> None:
@@ -171,6 +177,10 @@ def help_text(prog: str, description: str, specs: Sequence[Param]) -> str:
     return "\n".join(lines)
 
 
+def _raise_interrupt(*_):
+    raise KeyboardInterrupt
+
+
 def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
              prog: str = "", description: str = "", params: Sequence[Param] = ()) -> int:
     """`main` of every node: --help, init, spin until the node finishes or Ctrl-C, clean shutdown."""
@@ -179,8 +189,11 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
     if "-h" in user or "--help" in user:
         print(help_text(prog or argv[0], description, params))
         return 0
-    rclpy.init(args=argv)
-    node = None
+    # rclpy's own handler would shut the context down at once; ours lets a node still publish
+    # why it stops (the plant's aborted run status). SIGTERM (a launch's second step) alike.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    node = executor = None
     try:
         node = factory()
         executor = SingleThreadedExecutor()
@@ -188,7 +201,15 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         while rclpy.ok() and node.exit_code is None:
             executor.spin_once(timeout_sec=0.1)
         return node.exit_code or 0
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except KeyboardInterrupt:
+        if node is not None and executor is not None and rclpy.ok():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second Ctrl-C must not cut it short
+            try:
+                node.interrupted(executor)
+            except Exception as exc:   # noqa: BLE001 (the process is stopping either way)
+                print(f"error while stopping: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 0 if node is None or node.exit_code is None else node.exit_code
+    except ExternalShutdownException:
         return 0 if node is None or node.exit_code is None else node.exit_code
     except ParameterException as exc:   # out of range / wrong type: refuse with the reason
         print(f"error: parameter refused: {exc}", file=sys.stderr)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import yaml
 
-from . import auth
+from . import auth, outcome
 from .ament import PackageNotFound, package_share
 from .procgraph import NodeSpec, ProcessGraph, resolve_executable
 
@@ -485,15 +485,20 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
     if restarted:
         say("restarted: " + ", ".join(f"{n} ({k}x)" for n, k in restarted.items()))
     status = watch.status if watch is not None else None
-    if status is not None and (status.misses or not status.reproducible):
-        failed.append(f"the run ended with {status.misses} miss(es)"
-                      f"{'' if status.reproducible else ', not reproducible'} ({status.reason})")
+    if status is not None:
+        result, text = outcome.of_status(status)
+        if result == outcome.ABORTED:
+            failed.append(f"the run was {text}")
+        elif status.misses or not status.reproducible:
+            failed.append(f"the run ended with {status.misses} miss(es)"
+                          f"{'' if status.reproducible else ', not reproducible'} ({status.reason})")
     if status is None and watch is not None and shutdown_on:
         say("the plant's final run status was not heard (misses not checked)")
     if status is not None:
-        say(f"run status: {status.cycles} measurements, {status.misses} misses, "
-            f"{status.rejected} rejected commands, {status.fallback_cycles} cycles on the "
-            f"fallback, {status.switches} switches ({status.reason})")
+        say(f"run {outcome.of_status(status)[1]}: {status.cycles} measurements, "
+            f"{status.misses} misses, {status.rejected} rejected commands, "
+            f"{status.fallback_cycles} cycles on the fallback, {status.switches} switches "
+            f"({status.reason})")
     if failed:
         print(f"engine-mpc launch: error: {'; '.join(failed)}", file=sys.stderr)
         return 1

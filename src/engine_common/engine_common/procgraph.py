@@ -19,6 +19,8 @@ from typing import IO
 
 from .auth import KEY_ENV
 
+RECORDERS = ("bag_recorder",)   # executables stopped after every other node of a graph
+
 
 @dataclass
 class NodeSpec:
@@ -168,8 +170,20 @@ class ProcessGraph:
 
     def stop(self, grace_s: float = 3.0) -> dict[str, int | None]:
         self.stopped_by_us = {n for n, p in self.procs.items() if p.poll() is None}
+        # recorders last: what the others say as they stop (the plant's aborted run status)
+        # is recorded before the bag closes
+        last = {s.name for s in self.nodes if s.executable in RECORDERS}
+        for group in ([p for n, p in self.procs.items() if n not in last],
+                      [p for n, p in self.procs.items() if n in last]):
+            self._stop(group, grace_s)
+        for t in self._threads:
+            t.join(timeout=1.0)
+        return self.poll()
+
+    @staticmethod
+    def _stop(procs: list, grace_s: float) -> None:
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            alive = [p for p in self.procs.values() if p.poll() is None]
+            alive = [p for p in procs if p.poll() is None]
             if not alive:
                 break
             for p in alive:
@@ -180,9 +194,6 @@ class ProcessGraph:
             deadline = time.monotonic() + wait
             while time.monotonic() < deadline and any(p.poll() is None for p in alive):
                 time.sleep(0.05)
-        for t in self._threads:
-            t.join(timeout=1.0)
-        return self.poll()
 
     def __enter__(self) -> "ProcessGraph":
         return self.start()

@@ -11,3 +11,6 @@ string reason
 # Version 2: the command supervisor's account (0 without a supervisor)
 uint32 fallback_cycles          # cycles whose applied command came from the fallback controller
 uint32 switches                 # changes of the supervisor's active source
+# Version 3: the run's outcome, and the plant's own overruns counted apart from the misses
+string outcome                  # running | done | degraded | aborted (engine_common.outcome)
+uint32 overruns                 # real time: cycles the plant itself stepped late (its own stall)

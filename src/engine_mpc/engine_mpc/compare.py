@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine_common import metrics, topics
+from engine_common import metrics, outcome, topics
 from engine_common.bag import BagError, BagReader
 from engine_common.limits import NOX_LIMIT_PPM
 from engine_common.loopgraph import controllers
@@ -31,7 +31,7 @@ CONTROLLER_COLOR = {n: s.color for n, s in _SPECS.items() if s.color}
 # the paper's zoomed figures (cycles), around a torque step
 PAPER_ZOOM = {"paper_1500": (800, 1050), "paper_1200": (450, 650)}
 JSON_KEYS = ("controller", "profile", "avg_nox_ppm", "cum_nox_ppm", "load_error_pct", "cum_fq_g",
-             "avg_fq_mg", "exec_mean_ms", "exec_max_ms")
+             "avg_fq_mg", "exec_mean_ms", "exec_max_ms", "outcome")
 NEEDED = (topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND)
 
 
@@ -55,14 +55,32 @@ class Run:
     vgt_pct: np.ndarray
     solve_time_ms: np.ndarray    # cycles 1..N that have a status
     summary: dict = field(default_factory=dict)
+    outcome: str = outcome.DONE  # engine_common.outcome, from the bag's last run status
+    outcome_text: str = "done"
+
+    @property
+    def label(self) -> str:
+        """The controller's table label; a run that is not clean says so in every table."""
+        base = CONTROLLER_LABEL.get(self.controller, self.controller)
+        return base if self.outcome == outcome.DONE else f"{base} ({self.outcome})"
 
     @property
     def n(self) -> int:
         return len(self.cycle) - 1
 
 
-def read_run(path: str | Path) -> Run:
-    """One run from a bag; CompareError naming the bag when it is missing, corrupt or incomplete."""
+def run_outcome(reader: BagReader) -> tuple[str, str]:
+    """(outcome, description) of the run in a bag: its last final run status, else its last."""
+    statuses = [m.msg for m in reader.messages([topics.RUN_STATUS])] \
+        if topics.RUN_STATUS in reader.topics else []
+    done = [s for s in statuses if s.done]
+    return outcome.of_status(done[-1] if done else (statuses[-1] if statuses else None))
+
+
+def read_run(path: str | Path, allow_degraded: bool = False) -> Run:
+    """One run from a bag; CompareError naming the bag when it is missing, corrupt or incomplete,
+    or when its run was not clean (degraded runs pass with `allow_degraded`, aborted ones never:
+    their cycles would not be the profile's)."""
     path = Path(path)
     try:
         reader = BagReader(path)
@@ -70,14 +88,26 @@ def read_run(path: str | Path) -> Run:
         if missing:
             raise CompareError(f"bag '{path}' lacks topic(s) {', '.join(missing)} "
                                f"(it holds: {', '.join(sorted(reader.topics)) or 'nothing'})")
+        result, result_text = run_outcome(reader)
+        if result in (outcome.ABORTED, outcome.RUNNING):
+            raise CompareError(f"bag '{path}': the run was not completed: {result_text}; an "
+                               "aborted run is never compared")
+        if result != outcome.DONE and not allow_degraded:
+            raise CompareError(f"bag '{path}': the run is {result_text}; compare takes clean "
+                               "runs only (--allow-degraded takes it, marked in every table)")
         meas = reader.by_cycle(topics.MEASUREMENT)
         refs = reader.by_cycle(topics.REFERENCE)
         cmds = reader.by_cycle(topics.COMMAND)
         sources = sorted({c.source for c in cmds.values()})
-        if len(sources) != 1:
+        sup = next(iter(reader.messages([topics.SUPERVISOR_STATUS])), None) \
+            if topics.SUPERVISOR_STATUS in reader.topics else None
+        if sup is not None and sup.msg.primary:
+            controller = sup.msg.primary   # a supervised run is its primary's, fallback or not
+        elif len(sources) != 1:
             raise CompareError(f"bag '{path}': commands from {len(sources)} sources "
                                f"({', '.join(sources) or 'none'}); one run is one controller")
-        controller = sources[0]
+        else:
+            controller = sources[0]
         status_topic = next((t for t in (topics.controller_status(controller),
                                          topics.CONTROLLER_STATUS) if t in reader.topics), None)
         statuses = reader.by_cycle(status_topic) if status_topic else {}
@@ -105,11 +135,13 @@ def read_run(path: str | Path) -> Run:
               nox_ppm=col("nox_ppm"), p_man_pa=col("p_man_pa"), fq_mg=col("fq_mg"),
               soi_cad_atdc=col("soi_cad_atdc"), vgt_pct=col("vgt_pct"),
               solve_time_ms=np.array([statuses[k].solve_time_ms for k in range(1, n + 1)
-                                      if k in statuses], float))
+                                      if k in statuses], float),
+              outcome=result, outcome_text=result_text)
     run.summary = metrics.closed_loop_summary(run.torque_nm[1:], run.torque_ref_nm[1:],
                                               run.nox_ppm[1:], run.fq_mg[1:], run.solve_time_ms)
     run.summary.update(controller=controller, profile=run.profile, speed_rpm=run.speed_rpm,
-                       bag=str(path), status_cycles=int(run.solve_time_ms.size))
+                       bag=str(path), status_cycles=int(run.solve_time_ms.size),
+                       outcome=result, outcome_text=result_text)
     return run
 
 
@@ -127,8 +159,8 @@ def _controller_key(c: str):
     return (CONTROLLER_ORDER.index(c) if c in CONTROLLER_ORDER else len(CONTROLLER_ORDER), c)
 
 
-def load_runs(bags: list[str | Path]) -> list[Run]:
-    runs = [read_run(b) for b in bags]
+def load_runs(bags: list[str | Path], allow_degraded: bool = False) -> list[Run]:
+    runs = [read_run(b, allow_degraded) for b in bags]
     seen: dict[tuple, Path] = {}
     for r in runs:
         key = (r.controller, r.profile)
@@ -152,7 +184,7 @@ def changes(runs: list[Run], baseline: str = "ecu") -> list[dict]:
     out = []
     for r in runs:
         if r.controller not in (baseline, "ecu") and r.profile in bm:
-            out.append(dict(controller=r.controller, profile=r.profile,
+            out.append(dict(controller=r.controller, profile=r.profile, label=r.label,
                             **metrics.change_vs_benchmark(r.summary, bm[r.profile])))
     return out
 
@@ -164,8 +196,7 @@ def _change_table(ch: list[dict], title: str, base: str) -> list[str]:
         lines += [f"**{profile}**", "", "| controller | NOx [%] | FQ [%] | load error [points] |",
                   "|---|---:|---:|---:|"]
         for c in (c for c in ch if c["profile"] == profile):
-            lines.append(f"| {CONTROLLER_LABEL.get(c['controller'], c['controller'])} | "
-                         f"{c['nox_pct']:+.2f} | {c['fq_pct']:+.2f} | "
+            lines.append(f"| {c['label']} | {c['nox_pct']:+.2f} | {c['fq_pct']:+.2f} | "
                          f"{c['load_error_points']:+.2f} |")
         lines.append("")
     return lines
@@ -186,11 +217,15 @@ def markdown(runs: list[Run]) -> str:
                   "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in rs:
             s = r.summary
-            lines.append(f"| {CONTROLLER_LABEL.get(r.controller, r.controller)} | "
-                         f"{_f(s['cum_nox_ppm'], 1)} | {_f(s['avg_nox_ppm'], 1)} | "
+            lines.append(f"| {r.label} | {_f(s['cum_nox_ppm'], 1)} | {_f(s['avg_nox_ppm'], 1)} | "
                          f"{_f(s['load_error_pct'], 2)} | {_f(s['cum_fq_g'], 1)} | "
                          f"{_f(s['avg_fq_mg'], 1)} | {_f(s['exec_mean_ms'], 3)} | "
                          f"{_f(s['exec_p99_ms'], 3)} | {_f(s['exec_max_ms'], 3)} |")
+        lines.append("")
+    marked = [r for r in runs if r.outcome != outcome.DONE]
+    if marked:
+        lines += ["Runs that were not clean, taken with --allow-degraded:", ""]
+        lines += [f"- {r.label}, {r.profile}: {r.outcome_text} (`{r.bag}`)" for r in marked]
         lines.append("")
     ch = changes(runs)
     if ch:
@@ -210,7 +245,7 @@ def json_rows(runs: list[Run]) -> list[dict]:
 def write_csv(runs: list[Run], out: Path) -> list[Path]:
     keys = ["controller", "profile", "speed_rpm", "cycles", "cum_nox_ppm", "avg_nox_ppm",
             "load_error_pct", "cum_fq_g", "avg_fq_mg", "exec_mean_ms", "exec_p99_ms",
-            "exec_max_ms", "bag"]
+            "exec_max_ms", "outcome", "bag"]
     p1 = out / "results.csv"
     with open(p1, "w", newline="") as f:
         w = csv.DictWriter(f, keys, extrasaction="ignore")
@@ -224,7 +259,7 @@ def write_csv(runs: list[Run], out: Path) -> list[Path]:
         p = out / name
         with open(p, "w", newline="") as f:
             w = csv.DictWriter(f, ["controller", "profile", "nox_pct", "fq_pct",
-                                   "load_error_points"])
+                                   "load_error_points"], extrasaction="ignore")
             w.writeheader()
             w.writerows(rows)
         written.append(p)
@@ -255,8 +290,7 @@ def figure(runs: list[Run], path: Path, window: tuple[int, int] | None = None) -
         for r in runs:
             sl = slice(lo, hi + 1)
             ax.plot(r.cycle[sl], getattr(r, attr)[sl] * scale, lw=1.0,
-                    color=CONTROLLER_COLOR.get(r.controller), label=CONTROLLER_LABEL.get(
-                        r.controller, r.controller))
+                    color=CONTROLLER_COLOR.get(r.controller), label=r.label)
         if attr == "torque_nm":
             r = runs[0]
             ax.plot(r.cycle[lo:hi + 1], r.torque_ref_nm[lo:hi + 1], "--", color="tab:red",
@@ -293,8 +327,9 @@ def write_outputs(runs: list[Run], out: Path) -> list[Path]:
     return files
 
 
-def compare(bags: list[str | Path], out: str | Path | None) -> tuple[list[Run], list[Path]]:
-    runs = load_runs(bags)
+def compare(bags: list[str | Path], out: str | Path | None,
+            allow_degraded: bool = False) -> tuple[list[Run], list[Path]]:
+    runs = load_runs(bags, allow_degraded)
     files = write_outputs(runs, Path(out)) if out is not None else []
     return runs, files
 
@@ -312,10 +347,13 @@ def main(argv: list[str] | None = None) -> int:
                          "first bag)")
     ap.add_argument("--no-files", action="store_true", help="print only, write nothing")
     ap.add_argument("--json", action="store_true", help="print the rows as JSON instead of markdown")
+    ap.add_argument("--allow-degraded", action="store_true",
+                    help="compare runs that were degraded (fallback cycles, misses, rejected "
+                         "commands) too, marked in every table; aborted runs are never compared")
     args = ap.parse_args(argv)
     out = None if args.no_files else Path(args.out or Path(args.bags[0]).resolve().parent / "comparison")
     try:
-        runs, files = compare(args.bags, out)
+        runs, files = compare(args.bags, out, args.allow_degraded)
     except CompareError as exc:
         print(f"engine-mpc compare: error: {exc}", file=sys.stderr)
         return 1

@@ -15,7 +15,7 @@ import threading
 import time
 from pathlib import Path
 
-from engine_common import auth, launch
+from engine_common import auth, launch, outcome
 from engine_common.ament import package_share
 from engine_common import loopgraph
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
@@ -34,6 +34,14 @@ def main_job_controllers() -> list[str]:
 
 class RunError(Exception):
     """A run that cannot start or did not finish; the message says which and why."""
+
+
+class DegradedRun(Exception):
+    """A run that finished, but not cleanly (fallback cycles, misses, rejected commands)."""
+
+    def __init__(self, bag: Path, text: str):
+        super().__init__(f"{bag.name}: the run is {text}")
+        self.bag = bag
 
 
 def unavailable(controller: str, options: dict | None = None) -> str:
@@ -151,7 +159,12 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     t0 = time.monotonic()
     progress = _Progress(domain_id, name, total, out).start()
     with open(logs / f"{name}.log", "w") as log:
-        watchdog = threading.Timer(timeout_s, lambda: os.kill(os.getpid(), 15))
+        timed_out = threading.Event()
+
+        def time_out():
+            timed_out.set()
+            os.kill(os.getpid(), 15)
+        watchdog = threading.Timer(timeout_s, time_out)
         watchdog.daemon = True
         watchdog.start()
         try:
@@ -159,12 +172,31 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
         finally:
             watchdog.cancel()
             progress.stop()
+    if rc == 130 and not timed_out.is_set():
+        raise KeyboardInterrupt    # Ctrl-C stops the whole job, not only this run
+    if timed_out.is_set():
+        raise RunError(f"{name}: no end of run after {timeout_s:.0f} s: stopped (the bag "
+                       "keeps what was recorded, with an aborted run status)")
     if rc != 0:
         tail = (logs / f"{name}.log").read_text().splitlines()[-15:]
         raise RunError(f"{name}: the launch ended with code {rc}; last lines of "
                        f"{logs / (name + '.log')}:\n" + "\n".join(tail))
+    result, text = bag_outcome(bag)
+    if result != outcome.DONE:
+        raise DegradedRun(bag, text)
     print(f"[run] {name}: done in {time.monotonic() - t0:.0f} s -> {bag}", file=out, flush=True)
     return bag
+
+
+def bag_outcome(bag: Path) -> tuple[str, str]:
+    """The recorded run's outcome (engine_common.outcome), from its bag."""
+    from engine_common.bag import BagError, BagReader
+
+    from .compare import run_outcome
+    try:
+        return run_outcome(BagReader(bag))
+    except BagError as exc:
+        return outcome.ABORTED, f"aborted (its bag cannot be read: {exc})"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -192,6 +224,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="ROS domain of the runs (default: ROS_DOMAIN_ID, else one from the pid)")
     ap.add_argument("--compare-out", default=None, help="tables/figures folder (default: OUT/comparison)")
     ap.add_argument("--no-compare", action="store_true")
+    ap.add_argument("--allow-degraded", action="store_true",
+                    help="compare runs that finished degraded too (marked in every table); "
+                         "without it they are left out and the job exits 1")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = args.domain_id if args.domain_id is not None else int(
@@ -233,9 +268,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[run] run {i}/{total}: {c} on {p}", file=sys.stderr, flush=True)
         try:
             bags.append(run_one(p, c, out, args.cycles, domain, options, launch_path))
+        except KeyboardInterrupt:
+            print(f"engine-mpc run: interrupted during {run_name(p, c)} (its bag says "
+                  "aborted); the remaining runs are not started", file=sys.stderr)
+            return 130
         except RunError as exc:   # the other runs still run and are compared
             print(f"engine-mpc run: error: {exc}", file=sys.stderr)
             failed.append(run_name(p, c))
+        except DegradedRun as exc:
+            if args.allow_degraded:
+                print(f"[run] {exc} (compared, marked: --allow-degraded)", file=sys.stderr)
+                bags.append(exc.bag)
+            else:
+                print(f"engine-mpc run: error: {exc}; left out of the comparison "
+                      "(--allow-degraded takes it)", file=sys.stderr)
+                failed.append(run_name(p, c))
     print(f"[run] {total - len(failed)} of {total} run(s) done in {time.monotonic() - t0:.0f} s"
           + (f"; failed: {', '.join(failed)}" if failed else ""), file=sys.stderr)
     rc = 1 if failed else 0
@@ -243,4 +290,5 @@ def main(argv: list[str] | None = None) -> int:
         return rc
     from .compare import main as compare_main
     cmp_out = args.compare_out or str(out / "comparison")
-    return compare_main([str(b) for b in bags] + ["--out", cmp_out]) or rc
+    return compare_main([str(b) for b in bags] + ["--out", cmp_out]
+                        + (["--allow-degraded"] if args.allow_degraded else [])) or rc

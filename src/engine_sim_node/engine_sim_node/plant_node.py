@@ -17,7 +17,7 @@ import time
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 
-from engine_common import auth, msgs, qos, topics
+from engine_common import auth, msgs, outcome, qos, topics
 from engine_common.graph import (Alarm, GraphNode, Param, ReadinessMonitor, declare_params,
                                  run_node)
 from engine_common.limits import FQ_MG, SAFE_COMMAND, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
@@ -153,7 +153,8 @@ class EngineSimNode(GraphNode):
             self.startup_timer.cancel()
             reason = "start-up timeout, graph not ready: missing " + ", ".join(missing)
             self.get_logger().error(reason)
-            self._publish_status(done=True, reason=reason)
+            self.done = True
+            self._publish_status(done=True, reason=reason, result=outcome.ABORTED)
             self.create_timer(0.3, lambda: self.finish(1))
 
     def start_run(self) -> None:
@@ -376,13 +377,19 @@ class EngineSimNode(GraphNode):
             self.alarm.at(self.next_deadline)
 
     # -- end of run ----------------------------------------------------------------------
-    def _publish_status(self, done: bool, reason: str) -> None:
+    def counts(self) -> outcome.Counts:
+        sup = self.supervisor_status
+        return outcome.Counts(sup.fallback_cycles if sup else 0, self.core.miss_count,
+                              self.core.rejected_count, self.overruns, self.reproducible)
+
+    def _publish_status(self, done: bool, reason: str, result: str = outcome.RUNNING) -> None:
         sup = self.supervisor_status
         msg = RunStatus(cycle=max(self.core.cycle, 0), done=done, cycles=self.core.cycle + 1,
                         misses=self.core.miss_count, rejected=self.core.rejected_count,
                         reproducible=self.reproducible, mode=self.p["mode"], reason=reason,
                         fallback_cycles=sup.fallback_cycles if sup else 0,
-                        switches=sup.switch_count if sup else 0)
+                        switches=sup.switch_count if sup else 0, outcome=result,
+                        overruns=self.overruns)
         msg.header.stamp = msgs.stamp(self.core.t_s)
         self.pub_status.publish(msg)
 
@@ -390,8 +397,22 @@ class EngineSimNode(GraphNode):
         self.done = True
         self.watchdog.disarm()
         self.get_logger().error(reason)
-        self._publish_status(done=True, reason=reason)
+        self._publish_status(done=True, reason=reason, result=outcome.ABORTED)
         self.create_timer(self.p["linger_s"] or 0.01, lambda: self.finish(1))
+
+    def interrupted(self, executor) -> None:
+        """Stopped from outside (Ctrl-C, a launch shutting down, a timeout) before the run's
+        end: the run status says aborted, and the recorder (stopped after us) keeps it."""
+        if self.done:
+            return
+        self.done = True
+        reason = (f"interrupted at cycle {self.core.cycle} (the plant was stopped before the "
+                  "final reference)" if self.running else "interrupted during start-up")
+        self.get_logger().error(reason)
+        self._publish_status(done=True, reason=reason, result=outcome.ABORTED)
+        t_end = time.monotonic() + 0.3
+        while time.monotonic() < t_end:      # let the latched status reach the recorder
+            executor.spin_once(timeout_sec=0.05)
 
     def end_run(self) -> None:
         self.done = True
@@ -413,13 +434,19 @@ class EngineSimNode(GraphNode):
         timer = self.create_timer(0.01, when_heard)
 
     def _finish_run(self) -> None:
-        self._publish_status(done=True, reason="final reference reached")
+        counts = self.counts()
+        result = outcome.final_outcome(True, counts)
+        self._publish_status(done=True, reason=outcome.FINAL_REASON, result=result)
         sup = self.supervisor_status
         extra = (f", {sup.fallback_cycles} cycles on the fallback {sup.fallback}, "
                  f"{sup.switch_count} switches" if sup else "")
-        self.get_logger().info(
-            f"run done: {self.core.cycle} cycles, {self.core.miss_count} misses, "
-            f"{self.core.rejected_count} rejected commands{extra}")
+        text = (f"run {outcome.describe(result, '', counts)}: {self.core.cycle} cycles, "
+                f"{self.core.miss_count} misses, {self.overruns} plant overruns, "
+                f"{self.core.rejected_count} rejected commands{extra}")
+        if result == outcome.DONE:
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warn(text)
         self.create_timer(self.p["linger_s"] or 0.01, lambda: self.finish(0))
 
 
