@@ -112,5 +112,12 @@ def test_param_list_get_set(live):
     assert refused.returncode == 1 and "Setting parameter failed" in refused.stderr
     ro = cli(domain, "param", "set", "/reference_node", "profile", "paper_1200")
     assert ro.returncode == 1 and "read-only" in ro.stderr.lower()
+    # what is read once at start-up refuses a change rather than answer success and ignore it
+    for name, value in (("command_source", "rogue"), ("real_time_factor", "1.0")):
+        r = cli(domain, "param", "set", "/engine_sim_node", name, value)
+        assert r.returncode == 1 and "read-only" in r.stderr.lower(), (name, r.stderr)
+    # a live one takes effect: the fixed command node sends the new VGT from the next cycle
+    seen = cli(domain, "topic", "echo", "/engine/command", "--once", "--timeout", "10").stdout
+    assert "vgt_pct: 90.5" in seen, seen
     gone = cli(domain, "param", "get", "/ghost_node", "x", "--timeout", "1")
     assert gone.returncode == 1 and "Node not found" in gone.stderr

@@ -89,6 +89,9 @@ def test_ctrl_c_stops_every_node_and_closes_the_bag(domain_id, tmp_path):
     assert "[launch] interrupted: stopping all nodes" in out
     r = BagReader(bag)
     assert r.complete and r.message_count > 0       # the recorder closed it on SIGINT
+    # the plant said why the run ended, and the recorder (stopped after it) kept that
+    last = [m.msg for m in r.messages([topics.RUN_STATUS])][-1]
+    assert last.done and last.outcome == "aborted" and "interrupted" in last.reason
 
 
 def test_a_run_with_a_miss_ends_the_launch_non_zero(domain_id, tmp_path):

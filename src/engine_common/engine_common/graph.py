@@ -135,19 +135,32 @@ class GraphNode(Node):
 @dataclass(frozen=True)
 class Param:
     """A node parameter: declared with a descriptor (so `-p` and `--params-file` are validated)
-    and listed by `--help`."""
+    and listed by `--help`. Read-only unless `live`: a value read once at start-up must not
+    answer a run-time `param set` with success and change nothing; a live one takes effect
+    (the dict `declare_params` returns follows it, and a node may validate it first)."""
 
     name: str
     default: object
     description: str
     range: tuple[float, float] | None = None
-    read_only: bool = False
+    read_only: bool = False   # kept for clarity at call sites: read-only is the default
+    live: bool = False
+
+    @property
+    def fixed(self) -> bool:
+        return self.read_only or not self.live
 
 
 def declare_params(node: Node, specs: Sequence[Param]) -> dict[str, object]:
+    """Declare `specs` on `node`; the returned dict holds their values and follows successful
+    run-time changes of the live ones."""
     values = {}
+    live = {s.name for s in specs if not s.fixed}
+    if live:
+        node.add_post_set_parameters_callback(
+            lambda params: values.update({q.name: q.value for q in params if q.name in live}))
     for spec in specs:
-        desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+        desc = ParameterDescriptor(description=spec.description, read_only=spec.fixed)
         if spec.range is not None:
             lo, hi = spec.range
             if isinstance(spec.default, int) and not isinstance(spec.default, bool):
@@ -173,6 +186,7 @@ def help_text(prog: str, description: str, specs: Sequence[Param]) -> str:
     width = max((len(s.name) for s in specs), default=0)
     for s in specs:
         extra = f" [{s.range[0]:g} .. {s.range[1]:g}]" if s.range else ""
+        extra += "" if s.fixed else " (live: param set takes effect)"
         lines.append(f"  {s.name:<{width}}  {s.description} (default: {s.default!r}){extra}")
     return "\n".join(lines)
 

@@ -495,10 +495,10 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
     if status is None and watch is not None and shutdown_on:
         say("the plant's final run status was not heard (misses not checked)")
     if status is not None:
-        say(f"run {outcome.of_status(status)[1]}: {status.cycles} measurements, "
-            f"{status.misses} misses, {status.rejected} rejected commands, "
-            f"{status.fallback_cycles} cycles on the fallback, {status.switches} switches "
-            f"({status.reason})")
+        say(f"run status: {status.cycles} measurements, {status.misses} misses, "
+            f"{status.rejected} rejected commands, {status.fallback_cycles} cycles on the "
+            f"fallback, {status.switches} switches ({status.reason}): "
+            f"{outcome.of_status(status)[1]}")
     if failed:
         print(f"engine-mpc launch: error: {'; '.join(failed)}", file=sys.stderr)
         return 1

@@ -17,9 +17,10 @@ from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeas
 INJECT_KINDS = ("nan", "inf", "out_of_range", "stale", "future", "conflicting")
 
 PARAMS = (
-    Param("fq_mg", 40.0, "main fuel quantity [mg]", (FQ_MG.lo, FQ_MG.hi)),
-    Param("soi_cad_atdc", 2.0, "main SOI [CAD aTDC]", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi)),
-    Param("vgt_pct", 85.0, "VGT rate [%]", (VGT_PCT.lo, VGT_PCT.hi)),
+    Param("fq_mg", 40.0, "main fuel quantity [mg]", (FQ_MG.lo, FQ_MG.hi), live=True),
+    Param("soi_cad_atdc", 2.0, "main SOI [CAD aTDC]", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi),
+          live=True),
+    Param("vgt_pct", 85.0, "VGT rate [%]", (VGT_PCT.lo, VGT_PCT.hi), live=True),
     Param("source", "fixed", "source field of the commands"),
     Param("inject", [], "bad commands to send, as CYCLE:KIND (KIND: " + ", ".join(INJECT_KINDS) + ")"),
     Param("drop_cycles", [], "cycles whose first reply is dropped (as if lost), e.g. ['5']"),
@@ -43,7 +44,7 @@ class FixedCommandNode(LockstepNode):
         super().__init__("fixed_command_node", "controller", {
             "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)})
-        p = declare_params(self, PARAMS)
+        p = self.p = declare_params(self, PARAMS)
         try:
             self.inject = parse_inject(list(p["inject"]))
             self.drop = {int(c) for c in p["drop_cycles"]}
@@ -51,7 +52,6 @@ class FixedCommandNode(LockstepNode):
             self.get_logger().error(str(exc))
             self.finish(2)
             return
-        self.values = (p["fq_mg"], p["soi_cad_atdc"], p["vgt_pct"])
         self.aprbs = None
         if p["aprbs_seed"] >= 0:
             import numpy as np
@@ -66,6 +66,11 @@ class FixedCommandNode(LockstepNode):
         self.pub_status = self.create_publisher(ControllerStatus,
                                                 topics.controller_status(self.source), qos.LOCKSTEP)
         self.start_lockstep()
+
+    @property
+    def values(self) -> tuple[float, float, float]:
+        """The fixed command: read each cycle, so a `param set` applies from the next one."""
+        return (self.p["fq_mg"], self.p["soi_cad_atdc"], self.p["vgt_pct"])
 
     def answer(self, k1: int, inputs: dict) -> ActuatorCommand:
         t = msgs.seconds(inputs["measurement"].header.stamp)

@@ -58,7 +58,8 @@ PARAMS = (
     Param("initial_speed_rpm", 1500.0, "initial steady state: speed [rpm]",
           (SPEED_RPM.lo, SPEED_RPM.hi)),
     Param("noise_seed", -1, "seed of the measurement noise; -1 turns noise off", (-1, 2**31 - 1)),
-    Param("linger_s", 1.0, "stay this long after the end of the run before exiting", (0.0, 60.0)),
+    Param("linger_s", 1.0, "stay this long after the end of the run before exiting", (0.0, 60.0),
+          live=True),
 )
 
 

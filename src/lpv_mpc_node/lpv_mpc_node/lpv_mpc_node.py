@@ -26,12 +26,14 @@ from .model import DEFAULT_MODEL, LpvModelError, load_model
 
 _DEFAULT = LpvConfig()
 CONFIG_PARAMS = tuple(Param(f.name, getattr(_DEFAULT, f.name), f.metadata["doc"],
-                            f.metadata["range"]) for f in fields(LpvConfig))
+                            f.metadata["range"], live=True) for f in fields(LpvConfig))
 PARAMS = (
     Param("lpv_model", "", "LPV model folder (empty: the committed model)", read_only=True),
-    Param("safe_fq_mg", 30.0, "safe command sent when no good one exists yet", (FQ_MG.lo, FQ_MG.hi)),
-    Param("safe_soi_cad_atdc", 6.0, "safe command: SOI", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi)),
-    Param("safe_vgt_pct", 85.0, "safe command: VGT", (VGT_PCT.lo, VGT_PCT.hi)),
+    Param("safe_fq_mg", 30.0, "safe command sent when no good one exists yet", (FQ_MG.lo, FQ_MG.hi),
+          live=True),
+    Param("safe_soi_cad_atdc", 6.0, "safe command: SOI", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi),
+          live=True),
+    Param("safe_vgt_pct", 85.0, "safe command: VGT", (VGT_PCT.lo, VGT_PCT.hi), live=True),
     Param("fail_cycles", [], "fault injection for tests: make the QP fail at these cycles"),
 ) + CONFIG_PARAMS
 

@@ -26,15 +26,17 @@ from .controller import NmpcController
 
 _DEFAULT = NmpcConfig()
 CONFIG_PARAMS = tuple(Param(f.name, getattr(_DEFAULT, f.name), f.metadata["doc"],
-                            f.metadata["range"]) for f in fields(NmpcConfig))
+                            f.metadata["range"], live=True) for f in fields(NmpcConfig))
 PARAMS = (
     Param("artifact", "", "LSTM model artifact folder (empty: the committed model)",
           read_only=True),
     Param("budget_ms", 0.0, "real-time mode: wall-clock budget per solve, 0 for none "
-          "(lockstep runs are capped by max_sqp_iter only)", (0.0, 10_000.0)),
-    Param("safe_fq_mg", 30.0, "safe command sent when no good one exists yet", (FQ_MG.lo, FQ_MG.hi)),
-    Param("safe_soi_cad_atdc", 6.0, "safe command: SOI", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi)),
-    Param("safe_vgt_pct", 85.0, "safe command: VGT", (VGT_PCT.lo, VGT_PCT.hi)),
+          "(lockstep runs are capped by max_sqp_iter only)", (0.0, 10_000.0), live=True),
+    Param("safe_fq_mg", 30.0, "safe command sent when no good one exists yet", (FQ_MG.lo, FQ_MG.hi),
+          live=True),
+    Param("safe_soi_cad_atdc", 6.0, "safe command: SOI", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi),
+          live=True),
+    Param("safe_vgt_pct", 85.0, "safe command: VGT", (VGT_PCT.lo, VGT_PCT.hi), live=True),
     Param("fail_cycles", [], "fault injection for tests: make the solver fail at these cycles"),
 ) + CONFIG_PARAMS
 
