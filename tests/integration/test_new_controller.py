@@ -102,6 +102,7 @@ def toy_installed(tmp_path, monkeypatch):
     # the documented edit of the launch file: the node block and the controller's roles
     text = launch_file().read_text()
     text = text.replace("'fixed': ['controller']}", "'fixed': ['controller'], 'toy': ['controller']}")
+    text = text.replace("{value: fixed}]", "{value: fixed}, {value: toy}]")
     marker = "# the benchmark ECU: the primary"
     assert marker in text and "'toy': ['controller']" in text
     yaml_file = tmp_path / "closed_loop.launch.yaml"

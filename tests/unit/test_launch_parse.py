@@ -95,6 +95,9 @@ launch:
     ("launch:\n- node: {pkg: a, exec: b}\n- node: {pkg: a, exec: b}\n", 3, "two nodes named 'b'"),
     ("nodes: []\n", 1, "one key, 'launch:'"),
     ("launch:\n- arg: {name: needed}\n", 2, "has no default"),
+    ("launch:\n- arg: {name: c, default: mpc, choice: [{value: ecu}, {value: nmpc}]}\n", 2,
+     "launch argument 'c': 'mpc' is not valid; valid options are: ecu, nmpc"),
+    ("launch:\n- arg: {name: c, default: a, choice: a}\n", 2, "choice must be a list"),
 ])
 def test_malformed_files_are_refused_with_line_and_reason(tmp_path, text, line, reason):
     p = write(tmp_path, text)

@@ -125,3 +125,48 @@ def test_a_qp_failure_after_progress_keeps_the_point_reached(art, monkeypatch):
     core.reset_warm_start()
     first = core.solve(x0, u, [300.0], np.zeros(3), 1500.0)
     assert not first.ok and "injected" in first.reason
+
+
+def test_a_nan_step_reported_as_success_is_named(art, monkeypatch):
+    """DAQP has answered 'success' with a NaN step: the reason says so, not 'QP failed: 1'."""
+    import casadi as ca
+    core = NmpcCore(art, NmpcConfig())
+    u = np.array([35.0, 5.0, 85.0])
+    x0 = NumpyLstm(art).steady_state(u)[0]
+    real = core.solver.qp
+
+    class NanStep:
+        def __call__(self, **kw):
+            sol = real(**kw)
+            return {"x": ca.DM(np.full(sol["x"].shape[0], np.nan)), "lam_a": sol["lam_a"]}
+
+        def stats(self):
+            return {"success": True, "return_status": 1}
+
+    monkeypatch.setattr(core.solver, "qp", NanStep())
+    res = core.solve(x0, u, [250.0], np.zeros(3), 1500.0)
+    assert not res.ok and "non-finite step" in res.reason and "reported success" in res.reason
+
+
+def test_an_exact_hessian_that_is_not_finite_is_no_exception(art, monkeypatch):
+    """eigh of a NaN Hessian raises LinAlgError: it must not escape solve (it would end the
+    node); Gauss-Newton's model stands in, and a solver error is a status."""
+    import casadi as ca
+    core = NmpcCore(art, NmpcConfig(hessian="exact"))
+    u = np.array([35.0, 5.0, 85.0])
+    x0 = NumpyLstm(art).steady_state(u)[0]
+    real = core.prob.newton
+
+    def nan_hessian(w, p, lam):
+        H, *rest = real(w, p, lam)
+        return (ca.DM(np.full(H.shape, np.nan)), *rest)
+
+    monkeypatch.setattr(core.prob, "newton", nan_hessian)
+    res = core.solve(x0, u, [250.0], np.zeros(3), 1500.0)
+    assert res.ok and np.all(np.isfinite(res.u))
+
+    def raises(*a):
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
+    monkeypatch.setattr(core.solver, "_model", raises)
+    res = core.solve(x0, u, [250.0], np.zeros(3), 1500.0)
+    assert not res.ok and res.status == "failed" and "LinAlgError" in res.reason

@@ -50,11 +50,21 @@ def write(tmp_path, text):
     ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,100\n", ":3: expected 3 columns"),
     ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,nan,1500\n", ":3: torque_ref_nm"),
     ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,100,9000\n", ":3: speed_rpm"),
+    ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n1,1e9,1500\n",
+     ":3: torque_ref_nm must lie in 0..600 N m, got 1e.09"),
     ("cycle,torque_ref_nm,speed_rpm\n0,100,1500\n", "at least one cycle"),
 ])
 def test_malformed_csv_is_refused_naming_the_line(tmp_path, text, needle):
     with pytest.raises(ProfileError, match=needle.replace("(", r"\(")):
         load_csv(write(tmp_path, text))
+
+
+def test_a_csv_saved_with_a_utf8_bom_reads_as_any_other(tmp_path):
+    f = tmp_path / "bom.csv"
+    f.write_bytes("cycle,torque_ref_nm,speed_rpm\r\n0,100,1500\r\n1,120,1500\r\n"
+                  .encode("utf-8-sig"))
+    prof = load_csv(f)
+    assert prof.cycles == 1 and list(prof.torque_ref_nm) == [100.0, 120.0]
 
 
 def test_csv_round_trip_and_truncation(tmp_path):

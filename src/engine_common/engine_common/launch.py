@@ -1,7 +1,7 @@
 """`engine-mpc launch`: run a graph described in the ROS 2 launch YAML format, one process per node.
 
 Implements the subset of `ros2 launch` YAML our graphs use, so that the same file runs under a full
-ROS 2 install: `arg` {name, default, description}, `let` {name, value}, `node` {pkg, exec, name,
+ROS 2 install: `arg` {name, default, description, choice}, `let` {name, value}, `node` {pkg, exec, name,
 namespace, param [{name, value} | {from: FILE}], remap [{from, to}], env [{name, value}], args,
 output, on_exit, respawn, respawn_delay, if, unless}; substitutions $(var N), $(env N [DEFAULT]),
 $(dirname), $(find-pkg-share P), $(eval EXPR).
@@ -206,7 +206,7 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
         if kind == "arg":
             a = _mapping(ctx, body, "arg")
             for k, (kn, _) in a.items():
-                if k not in ("name", "default", "description"):
+                if k not in ("name", "default", "description", "choice"):
                     ctx.fail(kn, f"unknown arg attribute '{k}'")
             if "name" not in a:
                 ctx.fail(body, "arg needs a 'name'")
@@ -218,6 +218,11 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
                 ctx.vars[name] = ctx.scalar(a["default"][1], f"default of {name}")
             else:
                 ctx.fail(body, f"launch argument '{name}' has no default: give {name}:=VALUE")
+            if "choice" in a:   # as ros2 launch: `choice: [{value: A}, {value: B}]`
+                choices = _choices(ctx, a["choice"][1])
+                if ctx.vars[name] not in choices:
+                    ctx.fail(body, f"launch argument '{name}': '{ctx.vars[name]}' is not valid; "
+                                   f"valid options are: {', '.join(choices)}")
             desc.args[name] = ctx.vars[name]
         elif kind == "let":
             a = _mapping(ctx, body, "let")
@@ -332,6 +337,18 @@ def parse_set(item: str, nodes) -> tuple[str, str, object]:
         return node, param, yaml.safe_load(value) if value.strip() else ""
     except yaml.YAMLError:
         return node, param, value
+
+
+def _choices(ctx, node) -> list[str]:
+    if not isinstance(node, yaml.SequenceNode):
+        ctx.fail(node, "choice must be a list of {value: V}")
+    out = []
+    for item in node.value:
+        m = _mapping(ctx, item, "a choice")
+        if set(m) != {"value"}:
+            ctx.fail(item, "a choice is {value: V}")
+        out.append(ctx.scalar(m["value"][1], "choice value"))
+    return out
 
 
 def apply_overrides(desc: LaunchDescription, sets: list[str]) -> None:

@@ -24,6 +24,9 @@ SOI_CAD_ATDC = Range(-2.0, 11.0)
 VGT_PCT = Range(70.0, 100.0)
 # Dynamometer speed range the model is meant for [rpm].
 SPEED_RPM = Range(800.0, 2500.0)
+# Torque demand a profile may ask for [N m]: full load of this engine is about 455 N m; a
+# demand beyond this bound is a unit or typing error in the profile, not a load to follow.
+TORQUE_REF_NM = Range(0.0, 600.0)
 # Soft engine-out NOx limit used by the controllers [ppm].
 NOX_LIMIT_PPM = 500.0
 

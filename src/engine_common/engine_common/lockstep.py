@@ -147,3 +147,15 @@ def missing_roles(expected: list[str], ready: Mapping[str, bool],
     nodes; a graph declares what it is made of, not what its nodes are called."""
     short = Counter(expected) - Counter(roles.get(n, "") for n, ok in ready.items() if ok)
     return list(short.elements())
+
+
+class LogBudget:
+    """Which occurrences of a repeated event to log: the first `first`, then every `every`th
+    (each one is still counted): a run with thousands of misses must not drown its log."""
+
+    def __init__(self, first: int = 10, every: int = 100):
+        self.first, self.every, self.count = first, every, 0
+
+    def hit(self) -> bool:
+        self.count += 1
+        return self.count <= self.first or self.count % self.every == 0

@@ -11,14 +11,13 @@ weights to keep, as plain arrays).
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 import torch
-from tqdm import tqdm
+from engine_common.progress import bar as progress_bar
 
 from .data import windows
 
@@ -120,7 +119,7 @@ def fit_sequences(make_model: Callable[[], torch.nn.Module], X: np.ndarray, Y: n
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=lr_drop_period, gamma=lr_drop_factor)
     result = FitResult()
     t0 = time.monotonic()
-    bar = tqdm(range(epochs), desc=desc, disable=not progress, file=sys.stderr)
+    bar = progress_bar(range(epochs), desc=desc, disable=not progress)
     for epoch in bar:
         model.train()
         order = rng.permutation(len(train_starts))

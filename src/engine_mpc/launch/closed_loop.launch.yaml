@@ -7,13 +7,13 @@
 #   engine-mpc launch ros_ws/launch/closed_loop.launch.yaml controller:=nmpc profile:=paper_1500 bag:=bags/paper_1500_nmpc
 # The plant starts settled at the initial_* values; `engine-mpc run` passes the benchmark ECU's
 # map command at the profile's row 0, the same start for every controller. Adding a controller:
-# its node block below, its roles in `roles`, if it uses one its preview in `previews`, and
+# its name in the controller arg's `choice`, its node block below, its roles in `roles`, if it uses one its preview in `previews`, and
 # any topic besides its command that must stay alive in `watch` (docs/design.md, "Adding a
 # controller"). Command authority: the plant and the supervisor get the run's key from
 # ENGINE_MPC_COMMAND_KEY (engine-mpc launch makes one per launch; under ros2 launch export one,
 # e.g. `export ENGINE_MPC_COMMAND_KEY=$(openssl rand -hex 32)`).
 launch:
-- arg: {name: controller, default: ecu, description: "ecu | lpv | nmpc | imitation | fixed"}
+- arg: {name: controller, default: ecu, description: "ecu | lpv | nmpc | imitation | fixed", choice: [{value: ecu}, {value: lpv}, {value: nmpc}, {value: imitation}, {value: fixed}]}
 - arg: {name: profile, default: paper_1500, description: "reference profile (built-in name or CSV file)"}
 - arg: {name: cycles, default: "0", description: "cycles to run (0: the whole profile)"}
 - arg: {name: bag, default: "bags/", description: "bag folder to create (ending in /: a new rosbag2_<time> in it)"}

@@ -84,9 +84,9 @@ def generate(cycles: int = 100_000, seed: int = 0, speed_rpm: float = 1500.0,
     bar = None
     if progress:
         try:
-            from tqdm import tqdm
-            bar = tqdm(total=lmax * n_seg, unit="cyc", unit_scale=True, file=sys.stderr,
-                       desc="datagen", mininterval=0.5)
+            from engine_common.progress import bar as progress_bar
+            bar = progress_bar(total=lmax * n_seg, unit="cyc", unit_scale=True, desc="datagen",
+                               mininterval=0.5)
         except ImportError:  # pragma: no cover
             bar = None
     for k in it:

@@ -21,7 +21,7 @@ from engine_common import auth, msgs, outcome, qos, topics
 from engine_common.graph import (Alarm, GraphNode, Param, ReadinessMonitor, declare_params,
                                  run_node)
 from engine_common.limits import FQ_MG, SAFE_COMMAND, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
-from engine_common.lockstep import SilenceWatchdog, missing_nodes, missing_roles
+from engine_common.lockstep import LogBudget, SilenceWatchdog, missing_nodes, missing_roles
 from engine_common.units import cycle_period_s
 from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, RunStatus,
                                    SupervisorStatus, TorqueReference)
@@ -92,6 +92,7 @@ class EngineSimNode(GraphNode):
         self.supervisor_status: SupervisorStatus | None = None
         self.supervisor_seen = False
         self.reproducible = True
+        self.miss_log, self.auth_log = LogBudget(), LogBudget(20, 100)
         self.running = self.done = False
         self.last_measurement = None
 
@@ -190,7 +191,7 @@ class EngineSimNode(GraphNode):
                        "rejected")
                 self.core.reject(why)
                 # every one is counted; the log says the first 20, then every 100th
-                if self.unauthenticated <= 20 or self.unauthenticated % 100 == 0:
+                if self.auth_log.hit():
                     self.get_logger().warn(f"{why} ({self.unauthenticated} so far)")
                 return
         elif self.p["command_source"] and msg.source != self.p["command_source"]:
@@ -370,6 +371,9 @@ class EngineSimNode(GraphNode):
         k1 = self.core.expected_cycle
         if not self.core.has_command:
             self.core.count_miss(f"deadline miss: command {k1} late")
+            if self.miss_log.hit():   # counted apart from the plant's own overruns above
+                self.get_logger().warn(f"deadline miss at cycle {k1}: no command in time, "
+                                       f"holding the last one ({self.core.miss_count} so far)")
         ref = self.refs.get(k1) or (self.refs[max(self.refs)] if self.refs else None)
         self.step(ref.speed_rpm if ref else self.last_measurement.speed_rpm)
         if restart:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine_common.limits import SPEED_RPM
+from engine_common.limits import SPEED_RPM, TORQUE_REF_NM
 
 CSV_HEADER = ("cycle", "torque_ref_nm", "speed_rpm")
 BUILTIN = ("paper_1500", "paper_1200", "random")
@@ -56,7 +56,7 @@ def load_csv(path: str | Path, name: str | None = None) -> Profile:
     """Read `cycle,torque_ref_nm,speed_rpm` rows; cycles must run 0, 1, 2, ... without gaps."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")   # a spreadsheet's BOM is no header error
     except OSError as exc:
         raise ProfileError(f"{path}: cannot read profile: {exc.strerror}") from None
     rows = list(csv.reader(text.splitlines()))
@@ -74,8 +74,9 @@ def load_csv(path: str | Path, name: str | None = None) -> Profile:
             raise ProfileError(f"{path}:{lineno}: not a number in {row!r}") from None
         if cycle != len(torque):
             raise ProfileError(f"{path}:{lineno}: cycle {cycle} out of order, expected {len(torque)}")
-        if not (math.isfinite(t) and t >= 0):
-            raise ProfileError(f"{path}:{lineno}: torque_ref_nm must be finite and >= 0, got {t}")
+        if not (math.isfinite(t) and TORQUE_REF_NM.contains(t)):
+            raise ProfileError(f"{path}:{lineno}: torque_ref_nm must lie in "
+                               f"{TORQUE_REF_NM.lo:g}..{TORQUE_REF_NM.hi:g} N m, got {t:g}")
         if not (math.isfinite(n) and SPEED_RPM.contains(n)):
             raise ProfileError(f"{path}:{lineno}: speed_rpm must lie in "
                                f"{SPEED_RPM.lo:g}..{SPEED_RPM.hi:g}, got {n}")

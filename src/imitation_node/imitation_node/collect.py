@@ -88,13 +88,12 @@ def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain:
     from engine_common.monitor import Collector
     from engine_common.procgraph import ProcessGraph
     from engine_interfaces.msg import EngineMeasurement
-    from tqdm import tqdm
+    from engine_common.progress import bar as progress_bar
     if bag_dir.exists():
         shutil.rmtree(bag_dir)
     specs = graph_specs(bag_dir, cycles, seed, speed0, artifact, preview)
     t0 = time.monotonic()
-    bar = tqdm(total=cycles, desc=bag_dir.name, unit="cycle", disable=not progress,
-               file=sys.stderr)
+    bar = progress_bar(total=cycles, desc=bag_dir.name, unit="cycle", disable=not progress)
     with Collector(domain, "collect_progress", {topics.MEASUREMENT: EngineMeasurement},
                    needs=[]) as mon, ProcessGraph(specs, domain) as g:
         seen = [0]

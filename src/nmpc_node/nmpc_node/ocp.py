@@ -249,7 +249,10 @@ class SqpSolver:
         prob = self.prob
         if exact:
             H, grad, _, _, _ = (a.full() for a in prob.newton(pt.w, p, lam))
-            return convexify(H), grad.ravel()
+            # a non-finite exact Hessian (the network saturated in float64) cannot be
+            # convexified (eigh raises): Gauss-Newton's model is always defined
+            if np.all(np.isfinite(H)) and np.all(np.isfinite(grad)):
+                return convexify(H), grad.ravel()
         H = 2.0 * pt.Jr.T @ pt.Jr + 1e-8 * np.eye(prob.n_w)
         return H, 2.0 * pt.Jr.T @ pt.r + prob.c_lin
 
@@ -261,8 +264,12 @@ class SqpSolver:
         sol = self.qp(h=H, g=grad, a=pt.Jg, lba=-np.inf, uba=-pt.g,
                       lbx=np.maximum(prob.lbw - pt.w, -tr), ubx=np.minimum(prob.ubw - pt.w, tr))
         dw = sol["x"].full().ravel()
-        if not self.qp.stats().get("success", True) or not np.all(np.isfinite(dw)):
-            return f"QP failed: {self.qp.stats().get('return_status', '?')}"
+        stats = self.qp.stats()
+        if not stats.get("success", True):
+            return f"QP failed: {stats.get('return_status', '?')}"
+        if not np.all(np.isfinite(dw)):   # DAQP can report success with a NaN step
+            return (f"QP failed: non-finite step (the QP solver reported success, status "
+                    f"{stats.get('return_status', '?')})")
         # a QP solver's 'success' is checked, not trusted (qrqp's was wrong on such QPs)
         viol = float(np.max(pt.g + pt.Jg @ dw))
         if viol > 1e-6:
@@ -386,8 +393,10 @@ class NmpcCore:
         guess = initial_guess(self.prob, self.solver.w_prev, u_prev) if w0 is None else w0
         try:
             w, iters, status, reason = self.solver.solve(p, guess, self.cfg.max_sqp_iter, budget_s)
-        except RuntimeError as exc:
-            w, iters, status, reason = guess, 0, "failed", f"solver error: {exc}"
+        except (RuntimeError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            # a failed solve is a status and a reason, never an exception that ends the node
+            w, iters, status, reason = guess, 0, "failed", \
+                f"solver error: {type(exc).__name__}: {exc}"
         ok = status != "failed" and np.all(np.isfinite(w))
         if not ok:
             self.reset_warm_start()
