@@ -31,6 +31,7 @@ setup(
             "reproduce = engine_mpc.reproduce:main",
             "bench = engine_mpc.bench:main",
             "replay = engine_mpc.replay:main",
+            "faults = engine_mpc.faults:main",
         ],
     },
 )

@@ -1,0 +1,341 @@
+"""`engine-mpc faults`: the fault suite. Each scenario runs the supervised closed loop of
+engine_common.loopgraph at 1500 rpm (lockstep, or real time where it applies), injects one fault
+as a bench engineer would (kill -9 or a 2 s SIGSTOP of a node, solver failures, bad or rogue
+commands, a killed recorder, a corrupt model file), and judges the outcome against the one
+expected (docs/reliability.md): how many cycles ran on the fallback, deadline misses, the largest
+torque deviation from the demand around the fault, cycles lost from the bag, the final status.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+PROFILE = "paper_1500"
+CYCLES = 180
+# the fault at cycle 125, the torque deviation taken over cycles 120..170: paper_1500 holds its
+# demand there (steps at 60, 115 and 246), so what is measured is the fault's, not a step's
+FAULT_AT = 125
+WINDOW = (-5, 45)
+STOP_S = 2.0
+ROGUE_COMMAND = (70.0, -2.0, 100.0)   # far above the demand, as a wrong source would send
+
+
+@dataclass(frozen=True)
+class Expect:
+    """The outcome a scenario must have; None: not judged."""
+
+    outcome: str
+    fallback: bool | None = None      # some cycles on the fallback (True) or none (False)
+    misses: int | None = 0
+    lost: int | None = 0              # cycles missing from the bag
+    rejected: bool | None = None      # some commands rejected
+    reason: str = ""                  # a phrase the final status's reason holds
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    what: str
+    expect: Expect
+    controller: str = "nmpc"
+    mode: str = "lockstep"
+    action: str = ""                  # kill:NODE | stop:NODE | rogue | corrupt_model
+    supervised: bool = True
+    node_params: dict = field(default_factory=dict)
+    plant: dict = field(default_factory=dict)
+
+
+def _both(name, what, expect, **kw):
+    return [Scenario(name, what, expect, **kw),
+            Scenario(name + "_rt", what + " (real time, half speed)", expect, mode="realtime", **kw)]
+
+
+DEGRADED = Expect("degraded", fallback=True)
+CLEAN = Expect("done", fallback=False)
+SCENARIOS: list[Scenario] = [
+    Scenario("nominal", "no fault (the reference)", CLEAN),
+    *_both("kill_nmpc", "kill -9 of the NMPC: the ECU takes over", DEGRADED, action="kill:nmpc_node"),
+    *_both("stop_nmpc", "SIGSTOP 2 s of the NMPC: the ECU bridges, the NMPC returns", DEGRADED,
+           action="stop:nmpc_node"),
+    Scenario("kill_estimator", "kill -9 of the state estimator: the NMPC counts dead", DEGRADED,
+             action="kill:state_estimator_node"),
+    Scenario("stop_estimator", "SIGSTOP 2 s of the state estimator", DEGRADED,
+             action="stop:state_estimator_node"),
+    Scenario("kill_imitation", "kill -9 of the imitation controller", DEGRADED,
+             controller="imitation", action="kill:imitation_node"),
+    Scenario("stop_imitation", "SIGSTOP 2 s of the imitation controller", DEGRADED,
+             controller="imitation", action="stop:imitation_node"),
+    Scenario("kill_ecu_fallback", "kill -9 of the ECU, the NMPC's fallback: the run goes on",
+             CLEAN, action="kill:benchmark_ecu_node"),
+    Scenario("stop_ecu_fallback", "SIGSTOP 2 s of the ECU, the NMPC's fallback", CLEAN,
+             action="stop:benchmark_ecu_node"),
+    Scenario("kill_ecu_alone", "kill -9 of the ECU as the only controller: safe state, aborted",
+             Expect("aborted", fallback=False, reason="safe state"), controller="ecu",
+             action="kill:benchmark_ecu_node"),
+    Scenario("stop_ecu_alone", "SIGSTOP 2 s of the ECU as the only controller: past its 1 s "
+             "lease it counts dead, no source is left: safe state, aborted",
+             Expect("aborted", fallback=False, reason="safe state"), controller="ecu",
+             action="stop:benchmark_ecu_node"),
+    Scenario("solver_failures", "NMPC solver failures injected at 10 cycles", DEGRADED,
+             node_params={"nmpc_node": {"fail_cycles": [str(c) for c in range(FAULT_AT,
+                                                                               FAULT_AT + 10)]}}),
+    Scenario("bad_commands", "NaN, inf, out-of-range, stale, future and conflicting commands "
+             "straight to the plant: rejected or clamped, counted, the last valid one held",
+             Expect("degraded", fallback=False, rejected=True), controller="fixed",
+             supervised=False, node_params={"fixed_command_node": {"inject": [
+                 f"{FAULT_AT + 2 * i}:{k}" for i, k in enumerate(
+                     ("nan", "inf", "out_of_range", "stale", "future", "conflicting"))]}}),
+    Scenario("rogue_publisher", "a rogue publisher on /engine/command: none of its commands "
+             "applied, each rejected and counted", Expect("degraded", fallback=False,
+                                                           rejected=True),
+             controller="ecu", action="rogue"),
+    Scenario("kill_recorder", "kill -9 of the bag recorder, then `bag reindex`: the run goes "
+             "on, the bag keeps all but its last second", Expect("done", fallback=False,
+                                                                 lost=None),
+             controller="ecu", action="kill:bag_recorder"),
+    Scenario("corrupt_model", "a truncated LSTM weights file: refused before the graph starts; "
+             "launched anyway, its nodes refuse it and the run aborts at start-up",
+             Expect("aborted", misses=None, lost=None, reason="start-up timeout"),
+             action="corrupt_model", plant={"startup_timeout_s": 8.0}),
+]
+
+
+@dataclass
+class Result:
+    scenario: str
+    mode: str
+    what: str
+    fallback_cycles: int = 0
+    misses: int = 0
+    overruns: int = 0
+    rejected: int = 0
+    max_torque_dev_nm: float | None = None
+    lost_cycles: int | None = None
+    outcome: str = ""
+    reason: str = ""
+    notes: list[str] = field(default_factory=list)
+    verdict: str = ""
+    wall_s: float = 0.0
+
+
+def judge(s: Scenario, r: Result) -> list[str]:
+    """What differs from the expected outcome (empty: the scenario passes)."""
+    e, bad = s.expect, []
+    if r.outcome != e.outcome:
+        bad.append(f"outcome {r.outcome}, expected {e.outcome}")
+    if e.fallback is not None and (r.fallback_cycles > 0) != e.fallback:
+        bad.append(f"{r.fallback_cycles} fallback cycles, expected "
+                   f"{'some' if e.fallback else 'none'}")
+    if e.misses is not None and r.misses != e.misses:
+        bad.append(f"{r.misses} deadline misses, expected {e.misses}")
+    if e.lost is not None and r.lost_cycles != e.lost:
+        bad.append(f"{r.lost_cycles} cycles lost from the bag, expected {e.lost}")
+    if e.rejected is not None and (r.rejected > 0) != e.rejected:
+        bad.append(f"{r.rejected} rejected commands, expected {'some' if e.rejected else 'none'}")
+    if e.reason and e.reason not in r.reason:
+        bad.append(f"reason '{r.reason}' lacks '{e.reason}'")
+    return bad + [n for n in r.notes if n.startswith("FAIL")]
+
+
+# -- running one scenario --------------------------------------------------------------------
+def _corrupt_copy(folder: Path) -> Path:
+    from engine_lstm.artifact import DEFAULT_ARTIFACT
+    art = folder / "corrupt_lstm"
+    shutil.rmtree(art, ignore_errors=True)
+    shutil.copytree(DEFAULT_ARTIFACT, art)
+    data = (art / "weights.npz").read_bytes()
+    (art / "weights.npz").write_bytes(data[: len(data) // 2])
+    return art
+
+
+def run_scenario(s: Scenario, domain: int, work: Path) -> Result:
+    from engine_common import outcome, qos, topics
+    from engine_common.bag import BagReader
+    from engine_common.bag.tools import reindex
+    from engine_common.loopgraph import PLANT, closed_loop_graph
+    from engine_common.monitor import Collector
+    from engine_common.procgraph import ProcessGraph
+    from engine_interfaces.msg import EngineMeasurement, RunStatus, TorqueReference
+
+    from .runner import start_point, unavailable
+    t0 = time.monotonic()
+    res = Result(s.name, s.mode, s.what)
+    bag = work / s.name
+    shutil.rmtree(bag, ignore_errors=True)
+    options = {}
+    if s.action == "corrupt_model":
+        art = _corrupt_copy(work)
+        why = unavailable("nmpc", {"artifact": str(art)})
+        res.notes.append(f"engine-mpc run refuses it: {why}" if why else
+                         "FAIL: engine-mpc run would start it")
+        options["artifact"] = str(art)
+    plant = dict(s.plant, mode=s.mode)
+    if s.mode == "realtime":
+        plant["real_time_factor"] = 0.5   # a 2-core machine keeps up with the whole graph
+    graph = closed_loop_graph(s.controller, PROFILE, start_point(PROFILE, CYCLES), cycles=CYCLES,
+                              bag=str(bag), options=options, node_params=s.node_params,
+                              plant=plant, supervised=s.supervised)
+    mon = Collector(domain, "fault_injector", listen={topics.MEASUREMENT: EngineMeasurement,
+                                                      topics.REFERENCE: TorqueReference},
+                    needs=[])
+    final: list[RunStatus] = []
+    mon.node.create_subscription(RunStatus, topics.RUN_STATUS,
+                                 lambda m: final.append(m) if m.done else None, qos.LATCHED)
+    pg = ProcessGraph(graph.nodes, domain, log_dir=work / "logs" / s.name)
+    kill_time = None
+    try:
+        pg.start()
+        plant_proc = pg.procs[PLANT]
+
+        def cycle() -> int:
+            m = mon.messages[topics.MEASUREMENT]
+            return m[-1].cycle if m else -1
+        ended = lambda: plant_proc.poll() is not None   # noqa: E731
+        mon.spin_until(lambda: cycle() >= FAULT_AT or ended(), 120)
+        kind, _, target = s.action.partition(":")
+        if kind in ("kill", "stop") and not ended():
+            pid = pg.procs[target].pid
+            if kind == "kill":
+                kill_time = time.monotonic()
+                os.kill(pid, signal.SIGKILL)
+            else:
+                os.kill(pid, signal.SIGSTOP)
+                mon.spin_until(lambda: False, STOP_S)
+                os.kill(pid, signal.SIGCONT)
+        elif kind == "rogue":
+            _rogue(mon, topics, qos, cycle, ended)
+        mon.spin_until(ended, 180 if s.mode == "lockstep" else 240)
+        mon.spin_until(lambda: bool(final), 2.0)
+    finally:
+        pg.stop()
+        mon.close()
+    status = final[-1] if final else None
+    res.outcome, res.reason = outcome.of_status(status)
+    if status is not None:
+        res.outcome, res.reason = getattr(status, "outcome", "") or res.outcome, status.reason
+        res.fallback_cycles, res.misses = int(status.fallback_cycles), int(status.misses)
+        res.overruns, res.rejected = int(status.overruns), int(status.rejected)
+    # the bag: repaired first when its recorder was killed
+    if not (bag / "metadata.yaml").exists() and bag.exists():
+        try:
+            reindex(bag)
+            res.notes.append("bag reindexed")
+        except Exception as exc:  # noqa: BLE001 (reported as a failure of the scenario)
+            res.notes.append(f"FAIL: bag reindex: {exc}")
+    try:
+        r = BagReader(bag)
+        meas, refs = r.by_cycle(topics.MEASUREMENT), r.by_cycle(topics.REFERENCE)
+        ran = status.cycles if status is not None else len(mon.by_cycle(topics.MEASUREMENT))
+        res.lost_cycles = ran - len([c for c in meas if c < ran])
+        lo, hi = FAULT_AT + WINDOW[0], FAULT_AT + WINDOW[1]
+        devs = [abs(meas[c].torque_nm - refs[c].torque_ref_nm) for c in range(lo, hi + 1)
+                if c in meas and c in refs]
+        res.max_torque_dev_nm = round(max(devs), 1) if devs else None
+        if s.action == "rogue":
+            applied = [c for c, m in meas.items()
+                       if (m.fq_mg, m.soi_cad_atdc, m.vgt_pct) == ROGUE_COMMAND]
+            res.notes.append(f"rogue commands applied: {len(applied)}" if not applied else
+                             f"FAIL: rogue commands applied at cycles {applied[:5]}")
+        if kill_time is not None and target == "bag_recorder":
+            # what the recorder had heard more than 1.5 s before its death must be in the bag
+            arrivals = zip(mon.messages[topics.MEASUREMENT], mon.arrival[topics.MEASUREMENT])
+            due = {m.cycle for m, t in arrivals if t < kill_time - 1.5}
+            missing = sorted(due - set(meas))
+            res.notes.append(f"bag keeps cycles 0..{max(meas)} of {ran - 1}" if not missing
+                             else f"FAIL: cycles {missing[:5]} heard > 1.5 s before the kill "
+                                  "are not in the bag")
+    except Exception as exc:  # noqa: BLE001
+        if s.expect.lost is not None:
+            res.notes.append(f"FAIL: bag unreadable: {exc}")
+    if s.action == "corrupt_model":
+        log = "\n".join(pg.output.get("nmpc_node", []))
+        res.notes.append("the NMPC's log names the damage" if "does not match the SHA-256" in log
+                         else "FAIL: the NMPC's log does not say why it refused the model")
+    bad = judge(s, res)
+    res.verdict = "pass" if not bad else "FAIL: " + "; ".join(bad)
+    res.wall_s = round(time.monotonic() - t0, 1)
+    return res
+
+
+def _rogue(mon, topics, qos, cycle, ended) -> None:
+    """Publish unsigned commands, claiming to be the ECU, for every measurement of 30 cycles."""
+    from engine_common import msgs
+    from engine_interfaces.msg import ActuatorCommand
+    pub = mon.node.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
+    sent = set()
+    end = cycle() + 30
+
+    def poll():
+        k = cycle()
+        if k not in sent:
+            sent.add(k)
+            pub.publish(msgs.command(k + 1, *ROGUE_COMMAND, "ecu"))
+    mon.spin_until(lambda: cycle() >= end or ended(), 60, poll)
+    mon.node.destroy_publisher(pub)
+
+
+# -- the table -------------------------------------------------------------------------------
+COLUMNS = ("scenario", "mode", "fallback_cycles", "misses", "max_torque_dev_nm", "lost_cycles",
+           "outcome", "verdict")
+
+
+def markdown(results: list[Result]) -> str:
+    head = ("| scenario | mode | cycles on fallback | deadline misses | max torque deviation "
+            "[N m] | cycles lost from bag | final status | verdict |")
+    lines = [head, "|---|---|---:|---:|---:|---:|---|---|"]
+    for r in results:
+        dev = "–" if r.max_torque_dev_nm is None else f"{r.max_torque_dev_nm:.1f}"
+        lost = "–" if r.lost_cycles is None else str(r.lost_cycles)
+        lines.append(f"| {r.scenario} | {r.mode} | {r.fallback_cycles} | {r.misses} | {dev} | "
+                     f"{lost} | {r.outcome} | {r.verdict} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """the fault suite: inject each fault into the closed loop and judge the outcome"""
+    ap = argparse.ArgumentParser(prog="engine-mpc faults", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", action="append", default=[], metavar="NAME",
+                    help="run only this scenario (repeatable; default: all). Known: "
+                         + ", ".join(s.name for s in SCENARIOS))
+    ap.add_argument("--json", action="store_true", help="print the results as JSON")
+    ap.add_argument("--out", default=None, help="keep the bags and logs here (default: a "
+                    "temporary folder, removed)")
+    ap.add_argument("--domain-id", type=int, default=None,
+                    help="ROS domain of the runs (default: one from the pid)")
+    args = ap.parse_args(argv)
+    known = {s.name: s for s in SCENARIOS}
+    unknown = [n for n in args.scenario if n not in known]
+    if unknown:
+        print(f"engine-mpc faults: error: unknown scenario(s) {', '.join(unknown)} (known: "
+              f"{', '.join(known)})", file=sys.stderr)
+        return 2
+    chosen = [known[n] for n in args.scenario] or SCENARIOS
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    domain = args.domain_id if args.domain_id is not None else 100 + os.getpid() % 100
+    work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="engine_mpc_faults_"))
+    work.mkdir(parents=True, exist_ok=True)
+    results = []
+    try:
+        for i, s in enumerate(chosen, start=1):
+            print(f"[faults] {i}/{len(chosen)} {s.name}: {s.what}", file=sys.stderr, flush=True)
+            r = run_scenario(s, domain, work)
+            print(f"[faults] {s.name}: {r.outcome}, {r.fallback_cycles} fallback cycles, "
+                  f"{r.misses} misses, {r.rejected} rejected, lost {r.lost_cycles} "
+                  f"({r.wall_s:.0f} s): {r.verdict}", file=sys.stderr, flush=True)
+            results.append(r)
+    finally:
+        if not args.out:
+            shutil.rmtree(work, ignore_errors=True)
+    if args.json:
+        print(json.dumps([asdict(r) for r in results], indent=1))
+    else:
+        print(markdown(results))
+    return 0 if all(r.verdict == "pass" for r in results) else 1
