@@ -48,6 +48,9 @@ PARAMS = (
     Param("monitor_nox_ppm", 0.0, "performance monitor: fall back when NOx exceeds this for "
           "monitor_cycles cycles (0: off)", (0.0, 100000.0)),
     Param("monitor_cycles", 5, "performance monitor: cycles in a row", (1, 100000)),
+    Param("dead_confirm_s", 0.5, "lockstep: with no source left alive, wait this long for one "
+          "to come back before the cycle goes out with none (and the plant ends the run in its "
+          "safe state)", (0.0, 60.0)),
 )
 
 
@@ -140,6 +143,11 @@ class SupervisorNode(GraphNode):
         self.last_key: tuple | None = None
         self.published: dict[int, ActuatorCommand] = {}
         self.alarm = Alarm(self, self.on_tick) if self.realtime else None
+        # DDS has reported a healthy, idle source's liveliness lost for some 50 ms at the very
+        # moment another source's lapsed (seen with a SIGSTOPped fallback): in lockstep, where
+        # waiting costs nothing, "no source left" is confirmed before it ends the run
+        self.none_alive_since: float | None = None
+        self.confirm = Alarm(self, self.try_decide)
         self.announcer = ReadyAnnouncer(self, "supervisor",
                                         needs + [topics.MEASUREMENT, topics.REFERENCE])
         self.exit_when_run_done()
@@ -158,6 +166,8 @@ class SupervisorNode(GraphNode):
         if self.core.set_alive(source, alive):
             dead = [t for t, c in self._counts[source].items() if c == 0]
             if alive:
+                self.none_alive_since = None
+                self.confirm.cancel()
                 self.get_logger().info(f"{source} is alive again")
             else:
                 self.get_logger().warn(f"{source} lost liveliness (no live publisher of "
@@ -225,6 +235,15 @@ class SupervisorNode(GraphNode):
         c = self.core.last_decided + 1 if cycle is None else cycle
         cut = c in self.past_cutoff
         if self.core.ready(c, cutoff=cut):
+            if not self.realtime and not any(self.core.alive.values()):
+                now = time.monotonic()
+                if self.none_alive_since is None:
+                    self.none_alive_since = now
+                    self.get_logger().warn(f"cycle {c}: no source alive; waiting "
+                                           f"{self.p['dead_confirm_s']:g} s for one to return")
+                if now - self.none_alive_since < self.p["dead_confirm_s"]:
+                    self.confirm.at(self.none_alive_since + self.p["dead_confirm_s"])
+                    return
             self.forward(self.core.decide(c, cutoff=cut))
 
     def on_tick(self) -> None:
