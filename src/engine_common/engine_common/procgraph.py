@@ -82,9 +82,11 @@ def resolve_executable(name: str, package: str = "") -> str:
 
 class ProcessGraph:
     def __init__(self, nodes: list[NodeSpec], domain_id: int | None, log_dir: str | Path | None = None,
-                 echo: IO | None = None, env: dict | None = None):
+                 echo: IO | None = None, env: dict | None = None, prefix: list[str] = ()):
         """`env`: run in this environment (a launch in the user's own ROS set-up) instead of an
-        isolated one; `domain_id` then overrides its ROS_DOMAIN_ID unless None."""
+        isolated one; `domain_id` then overrides its ROS_DOMAIN_ID unless None. `prefix`: run
+        every node's command under it (engine_common.netns: on another host)."""
+        self.prefix = list(prefix)
         names = [n.name for n in nodes]
         if len(set(names)) != len(names):
             raise ValueError(f"node names must be unique: {names}")
@@ -126,7 +128,7 @@ class ProcessGraph:
     def start_node(self, name: str) -> subprocess.Popen:
         """Start (or restart) one node; its output goes on in the same log."""
         spec = next(s for s in self.nodes if s.name == name)
-        proc = subprocess.Popen(self.command(spec), env=dict(self.env, **spec.env),
+        proc = subprocess.Popen(self.prefix + self.command(spec), env=dict(self.env, **spec.env),
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, text=True, start_new_session=True)
         restart = name in self.procs

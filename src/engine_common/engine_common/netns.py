@@ -1,0 +1,112 @@
+"""Two hosts on one machine: two Linux network namespaces joined by a veth pair, each with its
+own loopback and address, multicast routed over the link (DDS discovery needs it). What runs in
+one namespace reaches the other only across the link, as between two machines on one switch;
+the graph's nodes are started in either with `prefix(side)` before their command. Needs root
+(or CAP_NET_ADMIN) and iproute2; `unavailable()` says why not, for a test to skip with.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+
+
+class LinkError(RuntimeError):
+    pass
+
+
+def _ip(*args: str) -> str:
+    r = subprocess.run(["ip", *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise LinkError(f"ip {' '.join(args)}: {r.stderr.strip() or r.returncode}")
+    return r.stdout
+
+
+def unavailable() -> str:
+    """Why two namespaces cannot be made here ('' when they can)."""
+    if shutil.which("ip") is None:
+        return "iproute2 ('ip') is not installed"
+    if os.geteuid() != 0:
+        return "network namespaces need root (or CAP_NET_ADMIN)"
+    name = f"emck{os.getpid() % 100000}"
+    try:
+        _ip("netns", "add", name)
+    except LinkError as exc:
+        return f"network namespaces cannot be made here ({exc})"
+    _ip("netns", "del", name)
+    return ""
+
+
+class Link:
+    """Namespaces `<tag>a` and `<tag>b`, addresses 10.231.N.1 and .2 on one /24."""
+
+    def __init__(self, tag: str = "", subnet: int | None = None):
+        tag = tag or f"em{os.getpid() % 10000}"
+        self.ns = {"a": f"{tag}a", "b": f"{tag}b"}
+        self.dev = {"a": f"{tag}a0", "b": f"{tag}b0"}   # interface names: 15 characters at most
+        n = os.getpid() % 250 + 1 if subnet is None else subnet
+        self.addr = {"a": f"10.231.{n}.1", "b": f"10.231.{n}.2"}
+
+    def __enter__(self) -> "Link":
+        try:
+            for side in "ab":
+                _ip("netns", "add", self.ns[side])
+            _ip("link", "add", self.dev["a"], "type", "veth", "peer", "name", self.dev["b"])
+            for side in "ab":
+                ns, dev = self.ns[side], self.dev[side]
+                _ip("link", "set", dev, "netns", ns)
+                _ip("-n", ns, "addr", "add", f"{self.addr[side]}/24", "dev", dev)
+                _ip("-n", ns, "link", "set", "lo", "up")
+                _ip("-n", ns, "link", "set", dev, "up")
+                _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)
+        except LinkError:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for side in "ab":   # the veth pair goes with its namespaces
+            subprocess.run(["ip", "netns", "del", self.ns[side]], capture_output=True)
+
+    def prefix(self, side: str) -> list[str]:
+        """The command prefix that runs a process on host `side` ('a' or 'b')."""
+        return ["ip", "netns", "exec", self.ns[side]]
+
+    def bytes_received(self, side: str) -> int:
+        """Bytes that reached host `side` over the link."""
+        out = _ip("-n", self.ns[side], "-s", "-j", "link", "show", self.dev[side])
+        import json
+        return int(json.loads(out)[0]["stats64"]["rx"]["bytes"])
+
+
+def run_split(link: Link, nodes: list, on_b: set[str], domain_id: int, log_dir=None,
+              plant: str = "engine_sim_node", timeout_s: float = 300.0) -> dict[str, int | None]:
+    """Run one graph across the two hosts: the nodes named in `on_b` on host b, the others on
+    host a, discovery over the link (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET); until `plant`
+    exits. Returns every node's exit code."""
+    import time
+    from pathlib import Path
+
+    from .procgraph import ProcessGraph, isolated_env
+    env = dict(isolated_env(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
+    side = {"a": [n for n in nodes if n.name not in on_b], "b": [n for n in nodes if n.name in on_b]}
+    missing = on_b - {n.name for n in side["b"]}
+    if missing:
+        raise ValueError(f"no node(s) {', '.join(sorted(missing))} in the graph")
+    graphs = {s: ProcessGraph(side[s], domain_id, env=env, prefix=link.prefix(s),
+                              log_dir=Path(log_dir) / s if log_dir else None) for s in "ab"}
+    codes: dict[str, int | None] = {}
+    try:
+        graphs["b"].start()
+        graphs["a"].start()
+        deadline = time.monotonic() + timeout_s
+        while graphs["a"].procs[plant].poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+    finally:
+        # host a first: its recorder keeps the plant's last words; then host b
+        for s in "ab":
+            codes.update(graphs[s].stop())
+    return codes
