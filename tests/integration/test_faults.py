@@ -17,18 +17,20 @@ from engine_mpc import faults
 HERE = ("stop_nmpc", "kill_estimator", "stop_estimator", "kill_imitation", "stop_imitation",
         "stop_ecu_fallback", "kill_ecu_alone", "stop_ecu_alone", "solver_failures",
         "kill_recorder", "corrupt_model")
+# the quick form: 70 cycles, the fault at 30 (the verdict does not judge the torque window)
+CYCLES, FAULT_AT = 70, 30
 SCENARIOS = {s.name: s for s in faults.SCENARIOS}
 
 
 @pytest.mark.parametrize("name", HERE)
 def test_scenario_keeps_its_expected_outcome(name, domain_id, tmp_path):
     s = SCENARIOS[name]
-    r = faults.run_scenario(s, domain_id, tmp_path)
+    r = faults.run_scenario(s, domain_id, tmp_path, cycles=CYCLES, fault_at=FAULT_AT)
     assert r.verdict == "pass", r
     assert r.outcome == s.expect.outcome
     if s.expect.fallback:
         # the fallback took over after the fault and not before it
-        assert 0 < r.fallback_cycles <= faults.CYCLES - faults.FAULT_AT + 1, r
+        assert 0 < r.fallback_cycles <= CYCLES - FAULT_AT + 1, r
 
 
 def test_every_scenario_is_held_by_a_test():

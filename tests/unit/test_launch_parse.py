@@ -186,3 +186,21 @@ def test_a_dying_node_is_respawned_or_reported_and_only_shutdown_nodes_end_the_l
     starts = (tmp_path / "flaky.log").read_text().split("\n")
     assert len([s for s in starts if s]) >= 3 and starts[0] == "start " + "k" * 64
     assert (tmp_path / "mortal.log").read_text().strip() == "nokey"
+
+
+def test_only_and_without_pick_the_part_of_a_graph_one_machine_runs(monkeypatch):
+    from engine_common.launch import select_nodes
+    monkeypatch.setenv("ENGINE_MPC_COMMAND_KEY", "ab" * 32)
+    loop = ROOT / "ros_ws" / "launch" / "closed_loop.launch.yaml"
+    controller_host = load(loop, {"controller": "nmpc"})
+    select_nodes(controller_host, ["state_estimator_node", "nmpc_node"], [])
+    assert [n.spec.name for n in controller_host.nodes] == ["state_estimator_node", "nmpc_node"]
+    plant_host = load(loop, {"controller": "nmpc"})
+    select_nodes(plant_host, [], ["state_estimator_node", "nmpc_node"])
+    names = [n.spec.name for n in plant_host.nodes]
+    assert "nmpc_node" not in names and names[0] == "engine_sim_node" and \
+        "command_supervisor" in names and "benchmark_ecu_node" in names
+    # the plant still waits for the controller host's nodes to announce themselves
+    assert plant_host.nodes[0].spec.params["expected_roles"].count("estimator") == 1
+    with pytest.raises(LaunchError, match="no node\\(s\\) ghost"):
+        select_nodes(load(loop, {"controller": "nmpc"}), ["ghost"], [])

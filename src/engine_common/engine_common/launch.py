@@ -339,6 +339,19 @@ def parse_set(item: str, nodes) -> tuple[str, str, object]:
         return node, param, value
 
 
+def select_nodes(desc: LaunchDescription, only: list[str], without: list[str]) -> None:
+    """Keep the nodes named in `only` (all when empty), less those in `without`."""
+    names = [n.spec.name for n in desc.nodes]
+    unknown = [n for n in only + without if n not in names]
+    if unknown:
+        raise LaunchError(f"no node(s) {', '.join(unknown)} in {desc.path} (nodes: "
+                          f"{', '.join(names)})")
+    desc.nodes = [n for n in desc.nodes if (not only or n.spec.name in only)
+                  and n.spec.name not in without]
+    if not desc.nodes:
+        raise LaunchError("--only/--without left no node to start")
+
+
 def _choices(ctx, node) -> list[str]:
     if not isinstance(node, yaml.SequenceNode):
         ctx.fail(node, "choice must be a list of {value: V}")
@@ -536,6 +549,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="print the node commands and exit")
     ap.add_argument("--grace", type=float, default=10.0,
                     help="after the run ends, wait this long for nodes to exit by themselves")
+    ap.add_argument("--only", action="append", default=[], metavar="NODE",
+                    help="start only this node of the file (repeatable): the part of a graph "
+                         "that runs on this machine (docs/reliability.md, \"Two hosts\")")
+    ap.add_argument("--without", action="append", default=[], metavar="NODE",
+                    help="start every node of the file but this one (repeatable)")
     args = ap.parse_intermixed_args(argv)
     given = {}
     for item in args.launch_args:
@@ -550,6 +568,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         desc = load(args.file, given)
         apply_overrides(desc, args.set)
+        select_nodes(desc, args.only, args.without)
     except LaunchError as exc:
         print(f"engine-mpc launch: error: {exc}", file=sys.stderr)
         return 2

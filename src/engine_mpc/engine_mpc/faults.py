@@ -17,6 +17,7 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Callable
 
 PROFILE = "paper_1500"
 CYCLES = 180
@@ -49,7 +50,7 @@ class Scenario:
     mode: str = "lockstep"
     action: str = ""                  # kill:NODE | stop:NODE | rogue | corrupt_model
     supervised: bool = True
-    node_params: dict = field(default_factory=dict)
+    node_params: Callable[[int], dict] | None = None   # fault cycle -> parameters by node
     plant: dict = field(default_factory=dict)
 
 
@@ -85,13 +86,13 @@ SCENARIOS: list[Scenario] = [
              Expect("aborted", fallback=False, reason="safe state"), controller="ecu",
              action="stop:benchmark_ecu_node"),
     Scenario("solver_failures", "NMPC solver failures injected at 10 cycles", DEGRADED,
-             node_params={"nmpc_node": {"fail_cycles": [str(c) for c in range(FAULT_AT,
-                                                                               FAULT_AT + 10)]}}),
+             node_params=lambda at: {"nmpc_node": {"fail_cycles": [str(c) for c in
+                                                                     range(at, at + 10)]}}),
     Scenario("bad_commands", "NaN, inf, out-of-range, stale, future and conflicting commands "
              "straight to the plant: rejected or clamped, counted, the last valid one held",
              Expect("degraded", fallback=False, rejected=True), controller="fixed",
-             supervised=False, node_params={"fixed_command_node": {"inject": [
-                 f"{FAULT_AT + 2 * i}:{k}" for i, k in enumerate(
+             supervised=False, node_params=lambda at: {"fixed_command_node": {"inject": [
+                 f"{at + 2 * i}:{k}" for i, k in enumerate(
                      ("nan", "inf", "out_of_range", "stale", "future", "conflicting"))]}}),
     Scenario("rogue_publisher", "a rogue publisher on /engine/command: none of its commands "
              "applied, each rejected and counted", Expect("degraded", fallback=False,
@@ -104,7 +105,7 @@ SCENARIOS: list[Scenario] = [
     Scenario("corrupt_model", "a truncated LSTM weights file: refused before the graph starts; "
              "launched anyway, its nodes refuse it and the run aborts at start-up",
              Expect("aborted", misses=None, lost=None, reason="start-up timeout"),
-             action="corrupt_model", plant={"startup_timeout_s": 8.0}),
+             action="corrupt_model", plant={"startup_timeout_s": 5.0}),
 ]
 
 
@@ -156,7 +157,10 @@ def _corrupt_copy(folder: Path) -> Path:
     return art
 
 
-def run_scenario(s: Scenario, domain: int, work: Path) -> Result:
+def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
+                 fault_at: int = FAULT_AT) -> Result:
+    """Run one scenario; `cycles` and `fault_at` shorten it (the tests' quick form; the
+    torque window is then not the suite's)."""
     from engine_common import outcome, qos, topics
     from engine_common.bag import BagReader
     from engine_common.bag.tools import reindex
@@ -180,8 +184,9 @@ def run_scenario(s: Scenario, domain: int, work: Path) -> Result:
     plant = dict(s.plant, mode=s.mode)
     if s.mode == "realtime":
         plant["real_time_factor"] = 0.5   # a 2-core machine keeps up with the whole graph
-    graph = closed_loop_graph(s.controller, PROFILE, start_point(PROFILE, CYCLES), cycles=CYCLES,
-                              bag=str(bag), options=options, node_params=s.node_params,
+    graph = closed_loop_graph(s.controller, PROFILE, start_point(PROFILE, cycles), cycles=cycles,
+                              bag=str(bag), options=options,
+                              node_params=s.node_params(fault_at) if s.node_params else None,
                               plant=plant, supervised=s.supervised)
     mon = Collector(domain, "fault_injector", listen={topics.MEASUREMENT: EngineMeasurement,
                                                       topics.REFERENCE: TorqueReference},
@@ -199,7 +204,7 @@ def run_scenario(s: Scenario, domain: int, work: Path) -> Result:
             m = mon.messages[topics.MEASUREMENT]
             return m[-1].cycle if m else -1
         ended = lambda: plant_proc.poll() is not None   # noqa: E731
-        mon.spin_until(lambda: cycle() >= FAULT_AT or ended(), 120)
+        mon.spin_until(lambda: cycle() >= fault_at or ended(), 120)
         kind, _, target = s.action.partition(":")
         if kind in ("kill", "stop") and not ended():
             pid = pg.procs[target].pid
@@ -235,7 +240,7 @@ def run_scenario(s: Scenario, domain: int, work: Path) -> Result:
         meas, refs = r.by_cycle(topics.MEASUREMENT), r.by_cycle(topics.REFERENCE)
         ran = status.cycles if status is not None else len(mon.by_cycle(topics.MEASUREMENT))
         res.lost_cycles = ran - len([c for c in meas if c < ran])
-        lo, hi = FAULT_AT + WINDOW[0], FAULT_AT + WINDOW[1]
+        lo, hi = fault_at + WINDOW[0], fault_at + WINDOW[1]
         devs = [abs(meas[c].torque_nm - refs[c].torque_ref_nm) for c in range(lo, hi + 1)
                 if c in meas and c in refs]
         res.max_torque_dev_nm = round(max(devs), 1) if devs else None
