@@ -121,3 +121,40 @@ def test_reference_node_refuses_a_malformed_profile(domain_id, tmp_path):
         out = "\n".join(graph.output["reference_node"])
     assert codes["reference_node"] == 2
     assert "bad.csv:3" in out
+
+
+def test_realtime_plant_stall_is_an_overrun_not_a_burst_of_catch_up_steps(domain_id):
+    """SIGSTOP of the plant itself for 0.4 s (5 cycles at 80 ms): it counts one overrun, apart
+    from the controller's misses, and restarts its schedule rather than stepping the lost cycles
+    back to back."""
+    import os
+    import re
+    import signal
+    import time
+    specs = demo_graph("paper_1500", 70, (46.0, 2.0, 85.0), 1500.0,
+                       extra_plant=dict(mode="realtime", real_time_factor=1.0),
+                       monitor="test_monitor")
+    with Collector(domain_id, "test_monitor") as mon, ProcessGraph(specs, domain_id) as graph:
+        assert mon.spin_until(lambda: any(m.cycle >= 30 for m in
+                                          mon.messages[topics.MEASUREMENT]), 60)
+        pid = graph.procs["engine_sim_node"].pid
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(0.4)
+        os.kill(pid, signal.SIGCONT)
+        status = mon.wait_done(60)
+        graph.wait(15.0)
+        log = "\n".join(graph.output["engine_sim_node"])
+    assert status is not None and status.done and status.outcome == "degraded", status
+    assert status.overruns == 1, status
+    assert "behind its schedule" in log and "schedule restarted" in log
+    # misses are the controller's, counted apart: none from the plant's own stall (a start-up
+    # miss or two on this machine is the sibling test's business)
+    missed = [int(c) for c in re.findall(r"deadline miss at cycle (\d+)", log)]
+    assert status.misses == len(missed) and not [c for c in missed if c >= 30], missed
+    arrivals = [t for t, m in zip(mon.arrival[topics.MEASUREMENT],
+                                  mon.messages[topics.MEASUREMENT]) if m.cycle >= 1]
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    stall = max(range(len(gaps)), key=gaps.__getitem__)
+    assert gaps[stall] > 0.3
+    # after the stall: no catch-up burst (every step at least half a period after the last)
+    assert min(gaps[stall + 1:]) > 0.040, gaps[stall + 1:stall + 6]
