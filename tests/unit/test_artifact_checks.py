@@ -48,7 +48,7 @@ def test_the_committed_artifact_verifies():
     (_with_nan, False, "does not match the SHA-256"),
     (_with_nan, True, "'a.lstm_Whh' holds non-finite values"),
     (_truncate, False, "does not match the SHA-256"),
-    (_truncate, True, "unreadable artifact"),
+    (_truncate, True, "unreadable weights file"),
 ])
 def test_a_damaged_lstm_artifact_is_refused_with_one_line(tmp_path, damage, rehash, expected):
     art = _copy(tmp_path)

@@ -95,6 +95,28 @@ class ArtifactError(ValueError):
     pass
 
 
+def read_arrays(npz_path: Path, shapes: dict[str, tuple[int, ...]], scales: tuple[str, ...],
+                error: type[Exception]) -> dict[str, np.ndarray]:
+    """The float64 arrays of a weights file, each checked: present, of its shape, finite, and
+    the normalisation `scales` positive; `error` says what is wrong, in one line."""
+    try:
+        with np.load(npz_path, allow_pickle=False) as npz:
+            arrays = {k: np.asarray(npz[k], dtype=np.float64) for k in npz.files}
+    except Exception as exc:   # zipfile, pickle, KeyError, TypeError: all mean "unreadable"
+        raise error(f"{npz_path}: unreadable weights file ({type(exc).__name__}: {exc})") \
+            from None
+    for name, shape in shapes.items():
+        if name not in arrays:
+            raise error(f"{npz_path}: lacks '{name}'")
+        if arrays[name].shape != shape:
+            raise error(f"{npz_path}: '{name}' has shape {arrays[name].shape}, expected {shape}")
+        if not np.all(np.isfinite(arrays[name])):
+            raise error(f"{npz_path}: '{name}' holds non-finite values")
+    if any(np.any(arrays[s] <= 0) for s in scales):
+        raise error(f"{npz_path}: a normalisation scale is not positive")
+    return arrays
+
+
 def _expected_shapes(arch: Architecture) -> dict[str, tuple[int, ...]]:
     """Shape of every array of an artifact of `arch` (net (a) sees u; net (b) sees u, torque
     and P_man)."""
@@ -137,21 +159,9 @@ def load_artifact(folder: str | Path) -> Artifact:
                             "(the file was changed or damaged; retrain or restore it)")
     try:
         arch = Architecture(**meta["architecture"])
-        with np.load(npz_path) as npz:
-            arrays = {k: np.asarray(npz[k], dtype=np.float64) for k in npz.files}
-    except Exception as exc:   # zipfile, pickle, KeyError, TypeError: all mean "unreadable"
-        raise ArtifactError(f"{folder}: unreadable artifact ({type(exc).__name__}: {exc})") \
-            from None
-    for name, shape in _expected_shapes(arch).items():
-        if name not in arrays:
-            raise ArtifactError(f"{npz_path}: lacks '{name}'")
-        if arrays[name].shape != shape:
-            raise ArtifactError(f"{npz_path}: '{name}' has shape {arrays[name].shape}, "
-                                f"expected {shape} for {arch}")
-        if not np.all(np.isfinite(arrays[name])):
-            raise ArtifactError(f"{npz_path}: '{name}' holds non-finite values")
-    if np.any(arrays["u_std"] <= 0) or np.any(arrays["y_std"] <= 0):
-        raise ArtifactError(f"{npz_path}: a normalisation scale is not positive")
+    except (KeyError, TypeError) as exc:
+        raise ArtifactError(f"{folder}/model.json: bad architecture ({exc})") from None
+    arrays = read_arrays(npz_path, _expected_shapes(arch), ("u_std", "y_std"), ArtifactError)
     weights: dict[str, dict[str, np.ndarray]] = {"a": {}, "b": {}}
     for key, value in arrays.items():
         if "." in key:

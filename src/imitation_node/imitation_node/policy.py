@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine_lstm.artifact import file_sha256
+from engine_lstm.artifact import file_sha256, read_arrays
 
 from .features import FEATURE_NAMES, OUTPUT_NAMES
 
@@ -124,20 +124,9 @@ def load_policy(folder: str | Path) -> PolicyArtifact:
         raise PolicyError(f"{folder}: weights.npz does not match policy.json (hash differs)")
     try:
         arch = PolicyArchitecture(**meta["architecture"])
-        with np.load(npz_path, allow_pickle=False) as npz:
-            arrays = {k: np.asarray(npz[k], dtype=np.float64) for k in npz.files}
-    except (KeyError, TypeError, ValueError, OSError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:
         raise PolicyError(f"{folder}: unreadable policy ({exc})") from None
-    for name, shape in arch.shapes().items():
-        if name not in arrays:
-            raise PolicyError(f"{folder}: weights.npz lacks '{name}'")
-        if arrays[name].shape != shape:
-            raise PolicyError(f"{folder}: '{name}' has shape {arrays[name].shape}, "
-                              f"architecture says {shape}")
-        if not np.all(np.isfinite(arrays[name])):
-            raise PolicyError(f"{folder}: '{name}' holds non-finite values")
-    if np.any(arrays["x_std"] <= 0) or np.any(arrays["y_std"] <= 0):
-        raise PolicyError(f"{folder}: normalisation scales must be > 0")
+    arrays = read_arrays(npz_path, arch.shapes(), ("x_std", "y_std"), PolicyError)
     art = PolicyArtifact(arch, arrays["x_mean"], arrays["x_std"], arrays["y_mean"],
                          arrays["y_std"], {k: arrays[k] for k in WEIGHT_NAMES},
                          meta.get("training", {}), meta.get("dataset_sha256", ""),
