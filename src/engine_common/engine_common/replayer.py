@@ -15,7 +15,7 @@ import time
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, RunStatus, TorqueReference
 from rosgraph_msgs.msg import Clock
 
-from . import msgs, qos, topics
+from . import msgs, outcome, qos, topics
 from .bag import BagError
 from .bag.replay import Feed, load_inputs
 from .graph import GraphNode, Param, ReadinessMonitor, declare_params, run_node, steady_timer
@@ -132,11 +132,11 @@ class BagReplayer(GraphNode):
             self.pub_meas.publish(self.inputs.measurements[c - 1])
             self.pub_ref.publish(self.inputs.references[c])
 
-    def _status(self, done: bool, reason: str) -> None:
+    def _status(self, done: bool, reason: str, result: str = outcome.RUNNING) -> None:
         answered = len(self.feed.answers)
         last = self.feed.cycles[self.feed.index - 1] if self.feed.index else 0
         msg = RunStatus(cycle=last, done=done, cycles=answered, misses=0, rejected=0,
-                        reproducible=True, mode="replay", reason=reason)
+                        reproducible=True, mode="replay", reason=reason, outcome=result)
         if self.feed.index:
             msg.header.stamp = self.inputs.references[last].header.stamp
         self.pub_status.publish(msg)
@@ -146,7 +146,7 @@ class BagReplayer(GraphNode):
             return
         self.done = True
         self.watchdog.disarm()
-        self._status(True, reason)
+        self._status(True, reason, outcome.DONE if code == 0 else outcome.ABORTED)
         text = f"{reason}: {len(self.feed.answers)} of {len(self.feed.cycles)} cycles answered"
         # rclpy fixes a call site's severity: one call site per level
         if code == 0:
