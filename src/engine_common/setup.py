@@ -10,7 +10,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools", "numpy", "PyYAML", "mcap", "mcap-ros2-support"],
+    install_requires=["setuptools", "numpy", "PyYAML", "mcap", "mcap-ros2-support", "tqdm"],
     zip_safe=True,
     maintainer="engine-mpc maintainers",
     maintainer_email="maintainers@engine-mpc.dev",

@@ -82,8 +82,12 @@ def test_bad_input_gives_one_line_and_exit_2(tmp_path, domain_id):
                                                                 "mpc"))
     assert "has no parameter 'wnox'" in _one_line_error(
         replay(domain_id, NMPC, "--controller", "nmpc", "--set", "nmpc_node.wnox=1.0"))
-    # a value the node refuses: the graph starts, the node says why, the replay stops at once
+    # a bad artifact option is refused before any graph starts (the controller's check loads it)
     line = _one_line_error(replay(domain_id, ECU, "--controller", "ecu", "--maps-file",
-                                  tmp_path / "none.yaml", "--out", tmp_path / "o"),
-                           started=True)
+                                  tmp_path / "none.yaml", "--out", tmp_path / "o"))
+    assert "cannot run 'ecu'" in line and "none.yaml" in line
+    # a value only the node sees: the graph starts, the node says why, the replay stops at once
+    line = _one_line_error(replay(domain_id, ECU, "--controller", "ecu", "--set",
+                                  f"benchmark_ecu_node.maps_file={tmp_path / 'none.yaml'}",
+                                  "--out", tmp_path / "o"), started=True)
     assert "benchmark_ecu_node: maps refused: " in line and "none.yaml" in line

@@ -35,6 +35,7 @@ THIRD_PARTY = {
     "mcap": ("python3-mcap", "mcap"),
     "mcap_ros2": ("python3-mcap-ros2-support", "mcap-ros2-support"),
     "matplotlib": ("python3-matplotlib", "matplotlib"),
+    "tqdm": ("python3-tqdm", "tqdm"),
     "rclpy": ("rclpy", None),
     "rcl_interfaces": ("rcl_interfaces", None),
     "rosgraph_msgs": ("rosgraph_msgs", None),
