@@ -207,6 +207,9 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
     # why it stops (the plant's aborted run status). SIGTERM (a launch's second step) alike.
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Python leaves SIGINT ignored in a process started so (a background job's child), where
+    # rclpy's handler used to catch it anyway
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     node = executor = None
     try:
         node = factory()
@@ -217,7 +220,9 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         return node.exit_code or 0
     except KeyboardInterrupt:
         if node is not None and executor is not None and rclpy.ok():
-            signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second Ctrl-C must not cut it short
+            # a second Ctrl-C, or the SIGTERM that follows, must not cut it short
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             try:
                 node.interrupted(executor)
             except Exception as exc:   # noqa: BLE001 (the process is stopping either way)

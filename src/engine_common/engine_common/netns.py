@@ -33,7 +33,7 @@ def unavailable() -> str:
         _ip("netns", "add", name)
     except LinkError as exc:
         return f"network namespaces cannot be made here ({exc})"
-    _ip("netns", "del", name)
+    subprocess.run(["ip", "netns", "del", name], capture_output=True)
     return ""
 
 
@@ -46,15 +46,20 @@ class Link:
         self.dev = {"a": f"{tag}a0", "b": f"{tag}b0"}   # interface names: 15 characters at most
         n = os.getpid() % 250 + 1 if subnet is None else subnet
         self.addr = {"a": f"10.231.{n}.1", "b": f"10.231.{n}.2"}
+        self._made: list[str] = []      # namespaces this object created (and alone deletes)
+        self._veth = False              # the pair still in the root namespace
 
     def __enter__(self) -> "Link":
         try:
             for side in "ab":
                 _ip("netns", "add", self.ns[side])
+                self._made.append(self.ns[side])
             _ip("link", "add", self.dev["a"], "type", "veth", "peer", "name", self.dev["b"])
+            self._veth = True
             for side in "ab":
                 ns, dev = self.ns[side], self.dev[side]
                 _ip("link", "set", dev, "netns", ns)
+                self._veth = side == "a"    # b's end is still here until it moves too
                 _ip("-n", ns, "addr", "add", f"{self.addr[side]}/24", "dev", dev)
                 _ip("-n", ns, "link", "set", "lo", "up")
                 _ip("-n", ns, "link", "set", dev, "up")
@@ -68,8 +73,13 @@ class Link:
         self.close()
 
     def close(self) -> None:
-        for side in "ab":   # the veth pair goes with its namespaces
-            subprocess.run(["ip", "netns", "del", self.ns[side]], capture_output=True)
+        if self._veth:      # a pair not (wholly) moved yet: deleting one end deletes both
+            subprocess.run(["ip", "link", "del", self.dev["a"]], capture_output=True)
+            subprocess.run(["ip", "link", "del", self.dev["b"]], capture_output=True)
+            self._veth = False
+        for ns in self._made:   # a moved pair goes with its namespaces
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        self._made = []
 
     def prefix(self, side: str) -> list[str]:
         """The command prefix that runs a process on host `side` ('a' or 'b')."""

@@ -177,11 +177,13 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     if timed_out.is_set():
         raise RunError(f"{name}: no end of run after {timeout_s:.0f} s: stopped (the bag "
                        "keeps what was recorded, with an aborted run status)")
+    result, text = bag_outcome(bag)
+    if rc == 1 and result == outcome.DEGRADED:
+        raise DegradedRun(bag, text)   # the launch fails a run with misses: it did finish
     if rc != 0:
         tail = (logs / f"{name}.log").read_text().splitlines()[-15:]
         raise RunError(f"{name}: the launch ended with code {rc}; last lines of "
                        f"{logs / (name + '.log')}:\n" + "\n".join(tail))
-    result, text = bag_outcome(bag)
     if result != outcome.DONE:
         raise DegradedRun(bag, text)
     print(f"[run] {name}: done in {time.monotonic() - t0:.0f} s -> {bag}", file=out, flush=True)

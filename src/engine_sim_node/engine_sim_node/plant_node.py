@@ -92,6 +92,7 @@ class EngineSimNode(GraphNode):
         self.supervisor_status: SupervisorStatus | None = None
         self.supervisor_seen = False
         self.reproducible = True
+        self.final_sent = False       # a done run status went out
         self.miss_log, self.auth_log = LogBudget(), LogBudget(20, 100)
         self.running = self.done = False
         self.last_measurement = None
@@ -397,6 +398,7 @@ class EngineSimNode(GraphNode):
                         overruns=self.overruns)
         msg.header.stamp = msgs.stamp(self.core.t_s)
         self.pub_status.publish(msg)
+        self.final_sent = self.final_sent or done
 
     def abort(self, reason: str) -> None:
         self.done = True
@@ -408,13 +410,16 @@ class EngineSimNode(GraphNode):
     def interrupted(self, executor) -> None:
         """Stopped from outside (Ctrl-C, a launch shutting down, a timeout) before the run's
         end: the run status says aborted, and the recorder (stopped after us) keeps it."""
-        if self.done:
+        if self.final_sent:
             return
-        self.done = True
-        reason = (f"interrupted at cycle {self.core.cycle} (the plant was stopped before the "
-                  "final reference)" if self.running else "interrupted during start-up")
-        self.get_logger().error(reason)
-        self._publish_status(done=True, reason=reason, result=outcome.ABORTED)
+        if self.done:   # the end was reached; its status waited for the supervisor's last word
+            self._finish_run()
+        else:
+            self.done = True
+            reason = (f"interrupted at cycle {self.core.cycle} (the plant was stopped before "
+                      "the final reference)" if self.running else "interrupted during start-up")
+            self.get_logger().error(reason)
+            self._publish_status(done=True, reason=reason, result=outcome.ABORTED)
         t_end = time.monotonic() + 0.3
         while time.monotonic() < t_end:      # let the latched status reach the recorder
             executor.spin_once(timeout_sec=0.05)
