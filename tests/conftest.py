@@ -14,7 +14,15 @@ sys.path.insert(0, os.path.dirname(__file__))   # tests/helpers.py
 _domains = itertools.count(start=1 + os.getpid() % 50)
 
 
+@pytest.fixture(scope="session")
+def new_domain():
+    """Hands out ROS domains 1..200, no domain twice before all 200 are out: graphs of different
+    tests never hear each other, and none starts where a node killed with -9 may have left a
+    stale shared-memory port behind."""
+    return lambda: 1 + (next(_domains) * 7) % 200
+
+
 @pytest.fixture
-def domain_id() -> int:
-    """A fresh ROS domain per test (1..200), so graphs of different tests never hear each other."""
-    return 1 + (next(_domains) * 7) % 200
+def domain_id(new_domain) -> int:
+    """A fresh ROS domain per test."""
+    return new_domain()

@@ -37,9 +37,9 @@ def play(domain, bag, *args, timeout=60):
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
+def recorded(tmp_path_factory, new_domain):
     bag = tmp_path_factory.mktemp("bags") / "run"
-    domain = 100 + int(time.time()) % 40
+    domain = new_domain()
     specs = closed_loop_graph("fixed", "paper_1500", (1500.0, 46.0, 2.0, 85.0), cycles=CYCLES,
                               bag=str(bag), record=RECORDED, supervised=False,
                               node_params={"fixed_command_node": dict(

@@ -3,7 +3,6 @@ reference player and a fixed-command controller."""
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -15,8 +14,8 @@ BIN = Path(sys.executable).parent
 
 
 @pytest.fixture(scope="module")
-def live():
-    domain = 150 + (int(time.time()) % 40)
+def live(new_domain):
+    domain = new_domain()
     specs = [
         NodeSpec("engine_sim_node", "engine_sim_node",
                  dict(mode="realtime", real_time_factor=2.0, initial_fq_mg=46.0,
@@ -26,8 +25,9 @@ def live():
     ]
     with ProcessGraph(specs, domain) as graph:
         # the graph is up once the controller's commands flow
-        first = cli(domain, "topic", "echo", "/engine/command", "--once", "--timeout", "30")
-        assert first.returncode == 0, graph.output
+        first = cli(domain, "topic", "echo", "/engine/command", "--once", "--timeout", "30",
+                    timeout=45)
+        assert first.returncode == 0, (first.stderr, graph.output)
         yield domain, graph
 
 

@@ -89,14 +89,24 @@ def test_bad_commands_are_handled_and_the_graph_stays_up(domain_id):
 
 def test_realtime_mode_runs_at_the_configured_rate(domain_id):
     # 1500 rpm: 80 ms per cycle; at a real-time factor of 2 the plant steps every 40 ms
-    mon, status, _, _ = run_graph(domain_id, cycles=75,
-                                  plant=dict(mode="realtime", real_time_factor=2.0))
+    mon, status, _, out = run_graph(domain_id, cycles=75,
+                                    plant=dict(mode="realtime", real_time_factor=2.0))
     assert status.done and status.mode == "realtime"
     arrivals = [t for t, m in zip(mon.arrival[topics.MEASUREMENT], mon.messages[topics.MEASUREMENT])
                 if m.cycle >= 1]
     periods = [b - a for a, b in zip(arrivals, arrivals[1:])]
     assert statistics.mean(periods) == pytest.approx(0.040, rel=0.05)
-    assert status.misses <= 3, f"{status.misses} deadline misses for a controller that answers at once"
+    assert status.misses <= 3, (f"{status.misses} deadline misses for a controller that answers "
+                                f"at once; plant: {[l for l in out['engine_sim_node'] if 'WARN' in l][:12]}")
+
+
+def test_realtime_start_survives_a_lost_first_answer(domain_id):
+    # the clock starts with the first command: if that answer is lost (or measurement 0 reached
+    # a listener whose match lagged), the plant re-sends measurement 0 as lockstep does
+    mon, status, _, _ = run_graph(domain_id, cycles=20, timeout=30.0, fixed=dict(drop_cycles=["1"]),
+                                  plant=dict(mode="realtime", real_time_factor=2.0))
+    assert status.done and status.cycles == 21 and status.misses == 0, status
+    assert len([m for m in mon.messages[topics.MEASUREMENT] if m.cycle == 0]) >= 2
 
 
 def test_startup_aborts_naming_the_missing_node(domain_id, tmp_path):

@@ -1,7 +1,6 @@
 """End to end: `engine-mpc run` on shortened paper profiles for the available controllers, then the
 table of `engine-mpc compare` against metrics recomputed here from the bags with `rosbags`."""
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -63,10 +62,10 @@ def independent_row(bag: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def main_job(tmp_path_factory):
+def main_job(tmp_path_factory, new_domain):
     out = tmp_path_factory.mktemp("main_job")
     controllers = [c for c in CONTROLLERS if not unavailable(c)]
-    domain = 150 + os.getpid() % 40
+    domain = new_domain()
     res = engine_mpc(domain, "run", "--profiles", ",".join(PROFILES), "--cycles", str(CYCLES),
                      "--out", str(out))
     return out, controllers, res, domain

@@ -187,10 +187,12 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
     graph = closed_loop_graph(s.controller, PROFILE, start_point(PROFILE, cycles), cycles=cycles,
                               bag=str(bag), options=options,
                               node_params=s.node_params(fault_at) if s.node_params else None,
-                              plant=plant, supervised=s.supervised)
+                              plant=plant, supervised=s.supervised,
+                              # the plant waits for the injector: on a fast machine a short run
+                              # could otherwise end before the injector hears cycle `fault_at`
+                              monitors=["fault_injector"])
     mon = Collector(domain, "fault_injector", listen={topics.MEASUREMENT: EngineMeasurement,
-                                                      topics.REFERENCE: TorqueReference},
-                    needs=[])
+                                                      topics.REFERENCE: TorqueReference})
     final: list[RunStatus] = []
     mon.node.create_subscription(RunStatus, topics.RUN_STATUS,
                                  lambda m: final.append(m) if m.done else None, qos.LATCHED)

@@ -169,10 +169,11 @@ class EngineSimNode(GraphNode):
             self.abort(f"plant model failed at the initial point: {type(exc).__name__}: {exc}")
             return
         self.publish_cycle(first)
-        if self.lockstep:
-            self.watchdog.arm(time.monotonic())
-            self.create_timer(0.05, self.on_watchdog)
-        else:
+        # both modes: the first measurement may reach a listener whose match lags the graph's
+        # view of it; without a re-send a real-time run would wait for its first command forever
+        self.watchdog.arm(time.monotonic())
+        self.watchdog_timer = self.create_timer(0.05, self.on_watchdog)
+        if not self.lockstep:
             # the clock starts with the first command: the engine holds its initial steady
             # state until the controllers have answered once (their first answer costs more
             # than any later one: nothing is warm yet)
@@ -322,8 +323,13 @@ class EngineSimNode(GraphNode):
     def on_watchdog(self) -> None:
         if self.done or not self.watchdog.armed:
             return
+        if not self.lockstep and self.clock_started:
+            # real time: the schedule counts late commands from here on
+            self.watchdog.disarm()
+            self.watchdog_timer.cancel()
+            return
         ev = self.watchdog.poll(time.monotonic())
-        if ev.timeout:
+        if ev.timeout and self.lockstep:   # real time waits for its first command (re-sent)
             awaited = self._awaited()
             self.core.count_miss(f"lockstep timeout after {ev.waited_s:.2f} s waiting for {awaited}")
             self.reproducible = False
@@ -367,6 +373,12 @@ class EngineSimNode(GraphNode):
             self.get_logger().warn(f"plant {1e3 * (now - self.next_deadline):.0f} ms behind "
                                    f"its schedule at cycle {self.core.expected_cycle}: "
                                    "schedule restarted")
+            if not self.core.has_command:
+                # the command may be queued behind this process's own stall: the cycle due
+                # gets a full period from now, as at the first command, before it is a miss
+                self.next_deadline = now + period
+                self.alarm.at(self.next_deadline)
+                return
         else:
             self.next_deadline += period
         k1 = self.core.expected_cycle
