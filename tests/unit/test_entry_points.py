@@ -13,7 +13,7 @@ BIN = Path(sys.executable).parent
 
 
 @pytest.mark.parametrize("script", ["engine_sim_node", "reference_node", "fixed_command_node",
-                                    "command_supervisor"])
+                                    "command_supervisor", "live_bridge"])
 def test_node_help(script):
     out = subprocess.run([str(BIN / script), "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr

@@ -41,6 +41,16 @@ def test_builder_equals_the_launch_file(controller, key):
                      respawn="true") == rt
 
 
+def test_live_adds_the_bridge_and_nothing_waits_for_it(key):
+    built = closed_loop_graph("nmpc", "paper_1200", START, cycles=12, bag="bags/x", key=key,
+                              live=dict(host="127.0.0.1", port=9001)).nodes
+    assert from_yaml(launch_file(), "nmpc", live="true", live_port="9001") == built
+    plain = closed_loop_graph("nmpc", "paper_1200", START, cycles=12, bag="bags/x", key=key).nodes
+    assert [n.name for n in built] == [n.name for n in plain] + ["live_bridge"]
+    # the plant waits for the same roles with the bridge as without it
+    assert built[0].params["expected_roles"] == plain[0].params["expected_roles"]
+
+
 def test_the_ecu_is_the_live_fallback_and_only_plant_and_supervisor_hold_the_key(key):
     g = closed_loop_graph("imitation", "paper_1500", START, bag="b", key=key)
     names = [n.name for n in g.nodes]

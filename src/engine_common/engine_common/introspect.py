@@ -13,12 +13,7 @@ import sys
 import time
 from contextlib import contextmanager
 
-HIDDEN_PREFIX = "_"
-
-
-def _hidden(name: str) -> bool:
-    return any(p.startswith(HIDDEN_PREFIX) for p in name.split("/") if p)
-
+from . import topics
 
 @contextmanager
 def graph_node():
@@ -80,7 +75,7 @@ def wait_topic(node, topic: str, timeout: float) -> list[str] | None:
 
 def _topics(node, include_hidden: bool):
     return sorted((n, tuple(t)) for n, t in node.get_topic_names_and_types()
-                  if include_hidden or not _hidden(n))
+                  if include_hidden or not topics.hidden(n))
 
 
 def _qos_for(node, topic: str, depth: int = 100):
@@ -266,7 +261,7 @@ def _nodes(node, include_hidden: bool) -> list[str]:
     out = set()
     for name, ns in node.get_node_names_and_namespaces():
         full = (ns.rstrip("/") + "/" + name) if ns else "/" + name
-        if include_hidden or not _hidden(full):
+        if include_hidden or not topics.hidden(full):
             out.add(full)
     return sorted(out)
 

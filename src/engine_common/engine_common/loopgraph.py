@@ -23,6 +23,7 @@ REFERENCE = "reference_node"
 RECORDER = "bag_recorder"
 SUPERVISOR = "command_supervisor"
 REPLAYER = "bag_replayer"
+LIVE = "live_bridge"            # the live view (package live_bridge_node): a passive listener
 SUPERVISOR_PACKAGE = "supervisor_node"
 FALLBACK = "ecu"
 # what every closed-loop bag holds besides the controllers' own commands and statuses
@@ -132,7 +133,7 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
                       preview: int | None = None, reference: dict | None = None,
                       plant: dict | None = None, node_params: dict | None = None,
                       supervised: bool = True, key: str | None = None,
-                      respawn: bool = False) -> LoopGraph:
+                      respawn: bool = False, live: dict | None = None) -> LoopGraph:
     """The graph of one closed-loop run.
 
     start: (speed_rpm, fq_mg, soi_cad_atdc, vgt_pct), the plant's initial steady state.
@@ -146,6 +147,8 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
     as live fallback, signed with `key` (default: a new one), which only the plant and the
     supervisor get (engine_common.auth); False: the controller talks to the plant directly (the
     plant demo, the plant's own tests). respawn: restart the controller's nodes when they die.
+    live: add the live view's bridge with these parameters (host, port, ...; {} for its
+    defaults); nothing waits for it.
     """
     spec = controller(ctrl) if isinstance(ctrl, str) else ctrl
     fallback = controller(FALLBACK) if supervised and spec.name != FALLBACK else None
@@ -184,7 +187,23 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
                                                                          supervised)
         nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(bag), topics=want),
                               package="engine_common"))
+    if live is not None:
+        nodes.append(NodeSpec(LIVE, LIVE, dict(live), package="live_bridge_node"))
     return _graph(spec, nodes, extra)
+
+
+def live_port_problem(host: str, port: int) -> str:
+    """Why the live view cannot serve on host:port ('' if it can): checked before any run
+    starts, so a busy port is one line, not a failed run."""
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            return (f"cannot serve on {host}:{port}: {exc.strerror} (another program, or another "
+                    "live view, holds it: give another with --live-port N)")
+    return ""
 
 
 def _checked_options(spec: ControllerSpec, options: dict | None, known: list[str]) -> dict:

@@ -35,10 +35,6 @@ PARAMS = (
 )
 
 
-def hidden(name: str) -> bool:
-    return any(part.startswith("_") for part in name.split("/"))
-
-
 def request_qos(infos, depth: int) -> QoSProfile:
     """rosbag2's adapt_request_to_offers: reliable / transient local only if every publisher
     offers it, so that the recorder connects to all of them."""
@@ -91,7 +87,7 @@ class BagRecorder(GraphNode):
         for name, types in self.get_topic_names_and_types():
             if name in self.subs or not types:
                 continue
-            if not (name in self.wanted or (self.p["all"] and not hidden(name))):
+            if not (name in self.wanted or (self.p["all"] and not T.hidden(name))):
                 continue
             infos = self.get_publishers_info_by_topic(name)
             if not infos:

@@ -26,3 +26,8 @@ def controller_command(controller: str) -> str:
     """Each controller publishes its command on its own topic; the supervisor alone publishes
     /engine/command (docs/design.md, "Command supervisor")."""
     return f"/controller/{controller}/command"
+
+
+def hidden(name: str) -> bool:
+    """A hidden topic or node name (a part starting with '_'), as ros2cli and rosbag2 treat it."""
+    return any(part.startswith("_") for part in name.split("/") if part)

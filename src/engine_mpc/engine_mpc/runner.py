@@ -125,9 +125,10 @@ class _Progress:
 
 def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domain_id: int = 0,
             options: dict | None = None, launch_path: Path | None = None,
-            timeout_s: float = 1800.0, out=sys.stderr) -> Path:
+            timeout_s: float = 1800.0, out=sys.stderr, live: dict | None = None) -> Path:
     """One closed-loop run, recorded into out_dir/<profile>_<controller>; returns the bag.
-    The graph is engine_common.loopgraph's; `launch_path`: a launch file's instead."""
+    The graph is engine_common.loopgraph's; `launch_path`: a launch file's instead. live: the
+    live view's host and port (the graph gains its bridge)."""
     from engine_sim_node.reference import load
     options = dict(options or {})
     name = run_name(profile, controller)
@@ -143,13 +144,16 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
             spec = loopgraph.controller(controller)
             graph = closed_loop_graph(spec, profile, (speed, fq, soi, vgt), cycles=cycles,
                                       bag=str(bag), options={k: v for k, v in options.items()
-                                                             if k in graph_options(spec)})
+                                                             if k in graph_options(spec)},
+                                      live=live)
             desc = launch.from_specs(graph.nodes, f"loopgraph:{controller}")
         else:
             given = dict(controller=controller, profile=profile, cycles=str(cycles),
                          bag=str(bag), speed_rpm=repr(speed), fq_mg=repr(fq),
                          soi_cad_atdc=repr(soi), vgt_pct=repr(vgt),
                          **{k: str(v) for k, v in options.items() if v})
+            if live is not None:
+                given.update(live="true", live_host=str(live["host"]), live_port=str(live["port"]))
             os.environ[auth.KEY_ENV] = auth.new_key()   # the file's $(env ...) reads it
             desc = launch.load(launch_path, given)
     except (launch.LaunchError, ValueError, KeyError) as exc:
@@ -226,6 +230,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="ROS domain of the runs (default: ROS_DOMAIN_ID, else one from the pid)")
     ap.add_argument("--compare-out", default=None, help="tables/figures folder (default: OUT/comparison)")
     ap.add_argument("--no-compare", action="store_true")
+    ap.add_argument("--live", action="store_true",
+                    help="serve each run to Foxglove while it runs (docs/live.md)")
+    ap.add_argument("--live-host", default="127.0.0.1",
+                    help="live view address (default %(default)s; 0.0.0.0 exposes the graph's "
+                         "data to the network)")
+    ap.add_argument("--live-port", type=int, default=8765, help="live view port (default %(default)s)")
     ap.add_argument("--allow-degraded", action="store_true",
                     help="compare runs that finished degraded too (marked in every table); "
                          "without it they are left out and the job exits 1")
@@ -260,6 +270,15 @@ def main(argv: list[str] | None = None) -> int:
         except ProfileError as exc:
             print(f"engine-mpc run: error: profile '{p}': {exc}", file=sys.stderr)
             return 2
+    live = None
+    if args.live:
+        why = loopgraph.live_port_problem(args.live_host, args.live_port)
+        if why:
+            print(f"engine-mpc run: error: live view: {why}", file=sys.stderr)
+            return 2
+        live = dict(host=args.live_host, port=args.live_port)
+        print(f"[run] live view: ws://{args.live_host}:{args.live_port} (Foxglove: open "
+              "connection; each run reconnects)", file=sys.stderr)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     bags, failed = [], []
@@ -269,7 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     for i, (p, c) in enumerate(((p, c) for p in profiles for c in chosen), start=1):
         print(f"[run] run {i}/{total}: {c} on {p}", file=sys.stderr, flush=True)
         try:
-            bags.append(run_one(p, c, out, args.cycles, domain, options, launch_path))
+            bags.append(run_one(p, c, out, args.cycles, domain, options, launch_path,
+                                live=live))
         except KeyboardInterrupt:
             print(f"engine-mpc run: interrupted during {run_name(p, c)} (its bag says "
                   "aborted); the remaining runs are not started", file=sys.stderr)

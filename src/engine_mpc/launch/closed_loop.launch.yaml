@@ -29,6 +29,9 @@ launch:
 - arg: {name: mode, default: lockstep, description: "lockstep | realtime (the plant's clock)"}
 - arg: {name: real_time_factor, default: "1.0", description: "realtime: sim seconds per wall second"}
 - arg: {name: respawn, default: "false", description: "restart the primary controller's nodes when they die"}
+- arg: {name: live, default: "false", description: "serve the graph to Foxglove (live_bridge on ws://live_host:live_port)"}
+- arg: {name: live_host, default: "127.0.0.1", description: "live view: address to serve on (0.0.0.0 exposes the graph to the network)"}
+- arg: {name: live_port, default: "8765", description: "live view: WebSocket port"}
 
 - let: {name: is_ecu, value: "$(eval \"'$(var controller)' == 'ecu'\")"}
 - let: {name: is_lpv, value: "$(eval \"'$(var controller)' == 'lpv'\")"}
@@ -148,3 +151,13 @@ launch:
     - {name: output, value: $(var bag)}
     - name: topics
       value: "$(eval \"['/engine/measurement', '/reference', '/engine/command', '/engine/run_status', '/clock', '/lockstep/ready', '/$(var controller)/status', '/supervisor/status', '/controller/$(var controller)/command'] + ([] if '$(var controller)' == 'ecu' else ['/ecu/status', '/controller/ecu/command'])\")"
+
+# the live view (live:=true): a passive listener, no lockstep role, nothing waits for it
+- node:
+    pkg: live_bridge_node
+    exec: live_bridge
+    name: live_bridge
+    if: $(var live)
+    param:
+    - {name: host, value: "$(var live_host)"}
+    - {name: port, value: $(var live_port)}

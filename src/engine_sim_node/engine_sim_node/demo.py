@@ -7,7 +7,7 @@ import os
 import sys
 
 from engine_common import topics
-from engine_common.loopgraph import closed_loop_graph
+from engine_common.loopgraph import closed_loop_graph, live_port_problem
 from engine_common.monitor import Collector
 from engine_common.procgraph import NodeSpec, ProcessGraph
 
@@ -16,13 +16,13 @@ from .spec import FIXED
 
 def demo_graph(profile: str, cycles: int, command: tuple[float, float, float], speed_rpm: float,
                extra_plant: dict | None = None, extra_fixed: dict | None = None,
-               monitor: str = "demo_monitor") -> list[NodeSpec]:
+               monitor: str = "demo_monitor", live: dict | None = None) -> list[NodeSpec]:
     """The closed loop of engine_common.loopgraph with the fixed-command controller, started
     settled at `command`, heard by one monitor: the plant alone, so unsupervised (the fixed
     node talks to the plant directly)."""
     fq, soi, vgt = command
     return closed_loop_graph(FIXED, profile, (speed_rpm, fq, soi, vgt), cycles=cycles,
-                             monitors=[monitor], plant=extra_plant, supervised=False,
+                             monitors=[monitor], plant=extra_plant, supervised=False, live=live,
                              node_params={
                                  "fixed_command_node": dict(fq_mg=fq, soi_cad_atdc=soi,
                                                             vgt_pct=vgt, **(extra_fixed or {}))}
@@ -41,6 +41,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="ROS domain of the graph (default: derived from the process id)")
     ap.add_argument("--every", type=int, default=25, help="print every N-th cycle")
     ap.add_argument("--timeout", type=float, default=300.0, help="give up after this many seconds")
+    ap.add_argument("--live", action="store_true",
+                    help="serve the plant to Foxglove on ws://127.0.0.1:LIVE_PORT (docs/live.md)")
+    ap.add_argument("--live-port", type=int, default=8765)
+    ap.add_argument("--realtime", action="store_true",
+                    help="run the plant on the wall clock (the pace to watch it live at)")
     args = ap.parse_args(argv)
     from .reference import ProfileError, load
     try:
@@ -51,8 +56,18 @@ def main(argv: list[str] | None = None) -> int:
     domain = args.domain_id if args.domain_id is not None else 100 + os.getpid() % 100
     cmd = (args.fq_mg, args.soi_cad_atdc, args.vgt_pct)
     print(f"plant demo: fixed command FQ {cmd[0]:g} mg, SOI {cmd[1]:g} CAD aTDC, VGT {cmd[2]:g} %"
-          f" against '{prof.name}' for {prof.cycles} cycles (ROS domain {domain}, lockstep)")
-    specs = demo_graph(args.profile, prof.cycles, cmd, float(prof.speed_rpm[0]))
+          f" against '{prof.name}' for {prof.cycles} cycles (ROS domain {domain}, "
+          f"{'real time' if args.realtime else 'lockstep'})")
+    live = None
+    if args.live:
+        why = live_port_problem("127.0.0.1", args.live_port)
+        if why:
+            print(f"error: live view: {why}", file=sys.stderr)
+            return 2
+        live = dict(host="127.0.0.1", port=args.live_port)
+        print(f"live view: ws://127.0.0.1:{args.live_port} (Foxglove: open connection)")
+    specs = demo_graph(args.profile, prof.cycles, cmd, float(prof.speed_rpm[0]), live=live,
+                       extra_plant=dict(mode="realtime") if args.realtime else None)
     graph = ProcessGraph(specs, domain, echo=None)
     with Collector(domain, "demo_monitor") as mon, graph:
         printed = set()

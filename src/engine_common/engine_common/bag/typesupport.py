@@ -90,6 +90,16 @@ def message_definition(type_name: str) -> str:
     return expand(type_name, 50)
 
 
+SCHEMA_ENCODING = "ros2msg"
+
+
+def schema(type_name: str) -> tuple[str, str, str]:
+    """(name, encoding, text) of the schema a bag records for `type_name`; the live view
+    advertises its channels with the same one."""
+    name = full_type(type_name)
+    return name, SCHEMA_ENCODING, message_definition(name)
+
+
 @functools.lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
     """RIHS01_... of the type, from the type description the generator installs beside the .msg."""

@@ -8,7 +8,7 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from .errors import BagError
-from .typesupport import full_type, message_definition, type_hash
+from .typesupport import SCHEMA_ENCODING, full_type, schema, type_hash
 from .yamlfmt import ROS_DISTRO, bag_metadata, dump, dump_metadata_file, dump_qos_profiles
 
 LIBRARY = "engine-mpc bag writer (rosbag2 Jazzy compatible)"
@@ -52,9 +52,10 @@ class BagWriter:
             return
         type_name = full_type(type_name)
         if type_name not in self._schemas:
-            text = message_definition(type_name) if definition is None else definition
+            schema_name, encoding, text = schema(type_name) if definition is None else \
+                (type_name, SCHEMA_ENCODING, definition)
             self._schemas[type_name] = self._mcap.register_schema(
-                name=type_name, encoding="ros2msg", data=text.encode())
+                name=schema_name, encoding=encoding, data=text.encode())
         profiles = list(offered_qos_profiles or [])
         digest = type_description_hash or type_hash(type_name)
         self._channels[name] = self._mcap.register_channel(

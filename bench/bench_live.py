@@ -1,0 +1,137 @@
+"""The live view's cost: the same lockstep closed loop with and without the Foxglove bridge (a
+client subscribed to every channel, as the Foxglove app is), run alternately, side by side.
+
+Per run: the wall time from the start of the run to the plant's final status, and the bridge's
+CPU time in that span; per pair, whether the recorded measurements are equal (lockstep: they must be).
+
+    python bench/bench_live.py [--controllers ecu,nmpc] [--cycles 600] [--repeats 3]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import socket
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float:
+    """utime + stime of a live process, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool) -> dict:
+    from engine_common import topics
+    from engine_common.loopgraph import LIVE, closed_loop_graph
+    from engine_common.monitor import Collector
+    from engine_common.procgraph import ProcessGraph
+    from engine_interfaces.msg import EngineMeasurement
+    from engine_mpc.runner import start_point
+    from live_bridge_node.client import Client
+
+    port = free_port()
+    nodes = closed_loop_graph(controller, "paper_1500", start_point("paper_1500", cycles),
+                              cycles=cycles, bag=str(bag), monitors=["bench_gate"],
+                              live=dict(port=port) if live else None).nodes
+    client = None
+    with ProcessGraph(nodes, domain) as g:
+        if live:
+            deadline = time.monotonic() + 60
+            while not any("live view on ws://" in line for line in g.output[LIVE]):
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the bridge did not start: " + "\n".join(g.output[LIVE]))
+                time.sleep(0.05)
+            client = Client(port, until=(topics.MEASUREMENT, topics.COMMAND)).start()
+            while not client.subscribed >= {topics.MEASUREMENT, topics.COMMAND}:
+                if client.error or time.monotonic() > deadline:
+                    raise RuntimeError(f"the client did not subscribe: {client.error}")
+                time.sleep(0.05)
+        # the gate opens the run; it is timed from its first measurement to its final status
+        with Collector(domain, "bench_gate", listen={topics.MEASUREMENT: EngineMeasurement}) as gate:
+            gate.spin_until(lambda: bool(gate.messages[topics.MEASUREMENT]), 120)
+            t0 = time.monotonic()
+            cpu0 = cpu_s(g.procs[LIVE].pid) if live else 0.0
+            status = gate.wait_done(1800, linger_s=0.0)
+            wall = time.monotonic() - t0
+            # the bridge's CPU time during the run (its start-up, imports included, is not)
+            bridge_cpu = cpu_s(g.procs[LIVE].pid) - cpu0 if live and g.procs[LIVE].poll() is None \
+                else None
+        g.wait(20)
+    frames = 0
+    if client is not None:
+        client.stop()
+        frames = sum(1 for t, _, _ in client.frames if t == topics.MEASUREMENT)
+    if status is None or not status.done:
+        raise RuntimeError(f"{controller} run did not finish: {status}")
+    return dict(live=live, wall_s=wall, bridge_cpu_s=bridge_cpu, measurements_seen=frames,
+                outcome=status.outcome)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--controllers", default="ecu,nmpc")
+    ap.add_argument("--cycles", type=int, default=600)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--domain-id", type=int, default=210)
+    ap.add_argument("--json", default=None, help="write the results here too")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from engine_common import topics
+    from engine_common.bag import BagReader
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for c in args.controllers.split(","):
+            rows = []
+            for i in range(args.repeats):
+                for live in (False, True) if i % 2 == 0 else (True, False):
+                    bag = Path(tmp) / f"{c}_{i}_{'live' if live else 'plain'}"
+                    r = one_run(c, args.cycles, args.domain_id, bag, live)
+                    r["bag"] = bag
+                    rows.append(r)
+                    print(f"{c} repeat {i} {'live ' if live else 'plain'}: {r['wall_s']:.2f} s"
+                          + (f", bridge CPU {r['bridge_cpu_s']:.2f} s, measurements seen "
+                             f"{r['measurements_seen']}" if live else ""), flush=True)
+            plain = [r for r in rows if not r["live"]]
+            live = [r for r in rows if r["live"]]
+            ref = BagReader(plain[0]["bag"]).by_cycle(topics.MEASUREMENT)
+            equal = all(BagReader(r["bag"]).by_cycle(topics.MEASUREMENT) == ref for r in rows)
+            mp, ml = (statistics.median(r["wall_s"] for r in x) for x in (plain, live))
+            results.append(dict(
+                controller=c, cycles=args.cycles, repeats=args.repeats,
+                plain_wall_s=[round(r["wall_s"], 2) for r in plain],
+                live_wall_s=[round(r["wall_s"], 2) for r in live],
+                ratio_median=round(ml / mp, 3),
+                bridge_cpu_s=[round(r["bridge_cpu_s"], 2) for r in live if r["bridge_cpu_s"]],
+                every_measurement_seen=all(r["measurements_seen"] == args.cycles + 1 for r in live),
+                results_equal=equal))
+    machine = f"{platform.node()} ({os.cpu_count()} CPUs, Python {platform.python_version()})"
+    print(f"\nmachine: {machine}; date {time.strftime('%Y-%m-%d')}")
+    print("| controller | cycles | without bridge [s] | with bridge + client [s] | median ratio "
+          "| bridge CPU [s] | results equal | client saw every measurement |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in results:
+        print(f"| {r['controller']} | {r['cycles']} | {', '.join(map(str, r['plain_wall_s']))} | "
+              f"{', '.join(map(str, r['live_wall_s']))} | {r['ratio_median']:.3f} | "
+              f"{', '.join(map(str, r['bridge_cpu_s']))} | {r['results_equal']} | "
+              f"{r['every_measurement_seen']} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(dict(machine=machine, results=results), indent=2))
+    return 0 if all(r["results_equal"] for r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The live view: a Foxglove WebSocket bridge of the running graph."""

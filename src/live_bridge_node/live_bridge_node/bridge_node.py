@@ -1,0 +1,135 @@
+"""`live_bridge`: the running graph in Foxglove. Subscribes to every topic as it appears (raw CDR)
+and serves it on a Foxglove WebSocket server (foxglove-sdk) with the schema a bag records for its
+type, stamped with the message's sim time. Open it in the Foxglove app: open connection,
+Foxglove WebSocket, ws://localhost:8765 (docs/live.md).
+
+A passive listener: it is no lockstep participant and the plant never waits for it. Clients can
+only watch: nothing is published, called or set through the bridge. It binds to 127.0.0.1 unless
+told otherwise; host:=0.0.0.0 serves every topic of the graph, unauthenticated and unencrypted,
+to anyone who can reach the port.
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.qos import DurabilityPolicy
+
+from engine_common.bag.errors import BagError
+from engine_common.bag.typesupport import message_class
+from engine_common.graph import GraphNode, Param, RunDoneWatcher, declare_params, run_node
+from engine_common.recorder import request_qos
+
+from .relay import Relay
+
+PARAMS = (
+    Param("host", "127.0.0.1", "address to serve on (0.0.0.0: every interface, which exposes "
+          "the graph's data to the network)", read_only=True),
+    Param("port", 8765, "WebSocket port (0: any free port, logged)", (0, 65535), read_only=True),
+    Param("topics", [], "topics to serve (fnmatch patterns, e.g. /engine/*); empty: every "
+          "non-hidden topic", read_only=True),
+    Param("depth", 100, "subscription queue depth (keep last)", (1, 100000), read_only=True),
+    Param("exit_on_run_done", True, "leave the graph once the plant reports the end of the run "
+          "(after linger_s)"),
+    Param("linger_s", 1.0, "after the run is done, keep serving this long", (0.0, 3600.0)),
+)
+SERVER_NAME = "engine-mpc live view"
+
+
+class FoxgloveServer:
+    """The relay's server, on the Foxglove SDK: its own context, so its channels go to this
+    server only (never to the SDK's global log sinks)."""
+
+    def __init__(self, host: str, port: int, on_subscribe=None):
+        import foxglove
+        from foxglove.websocket import ServerListener
+        self._fg = foxglove
+        self.context = foxglove.Context()
+
+        class Listener(ServerListener):
+            def on_subscribe(self, client, channel) -> None:
+                if on_subscribe is not None:
+                    on_subscribe(channel.topic)
+        # Time: the app's clock follows the run's sim time; no ClientPublish, Services or
+        # Parameters capability, so a client cannot write anything into the graph
+        self.server = foxglove.start_server(name=SERVER_NAME, host=host, port=port,
+                                            context=self.context, server_listener=Listener(),
+                                            capabilities=[foxglove.Capability.Time])
+        self.port = self.server.port
+
+    def channel(self, topic: str, schema_name: str, encoding: str, text: str):
+        return self._fg.Channel(topic, message_encoding="cdr", context=self.context,
+                                schema=self._fg.Schema(name=schema_name, encoding=encoding,
+                                                       data=text.encode()))
+
+    def broadcast_time(self, ns: int) -> None:
+        self.server.broadcast_time(ns)
+
+    def stop(self) -> None:
+        self.server.stop()
+
+
+class LiveBridge(GraphNode):
+    def __init__(self):
+        super().__init__("live_bridge")
+        p = self.p = declare_params(self, PARAMS)
+        self.server = self.relay = None
+        try:
+            # the relay exists once the server does; a subscription before that has nothing
+            # latched to re-send
+            self.server = FoxgloveServer(p["host"], int(p["port"]),
+                                         on_subscribe=lambda t: self.relay and self.relay.subscribed(t))
+        except RuntimeError as exc:   # the SDK's bind error ("Address already in use", ...)
+            self.get_logger().error(
+                f"cannot serve the live view on {p['host']}:{p['port']}: {exc}. Another program "
+                "(or another live view) holds the port: give another with port:=N "
+                "(engine-mpc run --live-port N)")
+            self.finish(2)
+            return
+        self.relay = Relay(self.server, allow=list(p["topics"]))
+        self.subs: dict[str, object] = {}
+        self.get_logger().info(f"live view on ws://{p['host']}:{self.server.port} (Foxglove: open "
+                               "connection, Foxglove WebSocket)")
+        self.create_timer(0.25, self.discover)
+        if p["exit_on_run_done"]:
+            RunDoneWatcher(self, self.on_run_done)
+        self.discover()
+
+    def discover(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if not types or not self.relay.wants(name):
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue
+            try:
+                cls = message_class(types[0])
+            except BagError as exc:
+                why = self.relay.refuse(name, str(exc))
+            else:
+                qos = request_qos(infos, self.p["depth"])
+                why = self.relay.add(name, types[0],
+                                     latched=qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+            if why:
+                self.get_logger().warn(f"not serving {name}: {why}")
+                continue
+            self.subs[name] = self.create_subscription(
+                cls, name, lambda data, n=name: self.relay.forward(n, data), qos, raw=True)
+
+    def on_run_done(self, _status) -> None:
+        self.create_timer(max(self.p["linger_s"], 0.01), lambda: self.finish(0))
+
+    def destroy_node(self):
+        if self.server is not None:
+            text = f"live view closed: {self.relay.summary()}"
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:   # after Ctrl-C the context is gone, and with it /rosout
+                print(f"[live_bridge] {text}", file=sys.stderr, flush=True)
+            self.server.stop()
+            self.server = None
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(LiveBridge, args, prog="live_bridge", description=__doc__.strip(),
+                    params=PARAMS)

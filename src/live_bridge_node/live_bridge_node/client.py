@@ -1,0 +1,77 @@
+"""A minimal Foxglove WebSocket client (protocol `foxglove.sdk.v1`), for scripts, benchmarks and
+tests that watch the live view the way the Foxglove app does."""
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import threading
+import time
+
+import websockets
+
+SUBPROTOCOL = "foxglove.sdk.v1"
+
+
+class Client:
+    """A Foxglove WebSocket client on its own thread, as the Foxglove app connects: it
+    subscribes to every channel advertised and keeps each message frame as (topic, log_time,
+    payload). With `stall_s`, once subscribed to the `until` topics it reads nothing more and
+    disconnects after `stall_s` (a stalled viewer)."""
+
+    def __init__(self, port: int, host: str = "127.0.0.1", until: tuple = (),
+                 stall_s: float | None = None, timeout_s: float = 600.0):
+        self.host, self.port, self.until, self.stall_s = host, port, until, stall_s
+        self.timeout_s = timeout_s
+        self.channels: dict[int, dict] = {}
+        self.frames: list[tuple[str, int, bytes]] = []
+        self.subscribed: set[str] = set()
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._main, daemon=True)
+
+    def start(self) -> "Client":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(10)
+
+    def _main(self) -> None:
+        try:
+            asyncio.run(self._run())
+        except BaseException as exc:   # noqa: BLE001 (the test reads it)
+            self.error = exc
+
+    async def _run(self) -> None:
+        async with websockets.connect(f"ws://{self.host}:{self.port}", subprotocols=[SUBPROTOCOL],
+                                      max_size=None) as ws:
+            t0 = time.monotonic()
+            subs: dict[int, str] = {}
+            while not self._stop.is_set():
+                if self.stall_s is not None and self.subscribed >= set(self.until):
+                    # a stalled client: it reads nothing more, then leaves mid-run
+                    await asyncio.sleep(self.stall_s)
+                    return
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), 0.2)
+                except websockets.ConnectionClosedOK:
+                    return            # the bridge left the graph at the end of the run
+                except asyncio.TimeoutError:
+                    if time.monotonic() - t0 > self.timeout_s:
+                        raise
+                    continue
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg["op"] == "advertise":
+                        new = [c for c in msg["channels"] if c["id"] not in self.channels]
+                        for c in new:
+                            self.channels[c["id"]] = c
+                            subs[c["id"]] = c["topic"]
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": c["id"], "channelId": c["id"]} for c in new]}))
+                        self.subscribed |= {c["topic"] for c in new}
+                elif frame[0] == 1:   # message data: opcode, subscription id, log time, payload
+                    sub, log_time = struct.unpack_from("<IQ", frame, 1)
+                    self.frames.append((subs[sub], log_time, bytes(frame[13:])))

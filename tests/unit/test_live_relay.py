@@ -1,0 +1,115 @@
+"""The live view's relay core (live_bridge_node.relay), against a recording fake server."""
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from engine_common import msgs, topics
+from engine_interfaces.msg import RunStatus
+from engine_common.bag.typesupport import message_definition, schema
+from live_bridge_node.relay import Relay, stamp_ns, starts_with_stamp
+
+
+class FakeChannel:
+    def __init__(self, server, topic):
+        self.server, self.topic, self.logged = server, topic, []
+
+    def log(self, data, log_time):
+        self.logged.append((data, log_time))
+
+    def has_sinks(self):
+        return self.topic in self.server.subscribed
+
+
+class FakeServer:
+    def __init__(self, subscribed=()):
+        self.subscribed = set(subscribed)
+        self.advertised, self.times = {}, []
+
+    def channel(self, topic, name, encoding, text):
+        self.advertised[topic] = (name, encoding, text)
+        return FakeChannel(self, topic)
+
+    def broadcast_time(self, ns):
+        self.times.append(ns)
+
+
+def cmd(k, t):
+    return serialize_message(msgs.command(k, 46.0, 2.0, 85.0, "ecu", t))
+
+
+def clock(t):
+    c = Clock()
+    c.clock = msgs.stamp(t)
+    return serialize_message(c)
+
+
+def test_channels_carry_the_bags_schema_and_messages_their_sim_time():
+    srv = FakeServer(subscribed={topics.COMMAND, topics.CLOCK})
+    relay = Relay(srv)
+    assert relay.add(topics.COMMAND, "engine_interfaces/msg/ActuatorCommand") is None
+    assert srv.advertised[topics.COMMAND] == schema("engine_interfaces/msg/ActuatorCommand")
+    relay.forward(topics.COMMAND, cmd(3, 0.24))
+    data, t = relay.topics[topics.COMMAND].channel.logged[0]
+    assert data == cmd(3, 0.24) and t == 240_000_000     # the bytes as received, the header stamp
+    relay.add(topics.CLOCK, "rosgraph_msgs/msg/Clock")
+    relay.forward(topics.CLOCK, clock(0.32))
+    assert srv.times == [320_000_000] and relay.clock_ns == 320_000_000
+
+
+def test_a_message_without_a_stamp_goes_out_at_the_latest_clock():
+    srv = FakeServer(subscribed={"/note"})
+    relay = Relay(srv)
+    relay.add("/note", "std_msgs/msg/String")
+    assert not relay.topics["/note"].stamped
+    note = serialize_message(String(data="a note long enough to look like a stamp"))
+    relay.forward("/note", note)
+    assert relay.topics["/note"].channel.logged[0][1] == 0     # before any /clock: 0
+    relay.add(topics.CLOCK, "rosgraph_msgs/msg/Clock")
+    relay.forward(topics.CLOCK, clock(1.5))
+    relay.forward("/note", note)
+    assert relay.topics["/note"].channel.logged[1][1] == 1_500_000_000
+
+
+def test_nothing_is_sent_where_no_client_listens():
+    srv = FakeServer()
+    relay = Relay(srv)
+    relay.add(topics.COMMAND, "engine_interfaces/msg/ActuatorCommand")
+    relay.forward(topics.COMMAND, cmd(1, 0.08))
+    t = relay.topics[topics.COMMAND]
+    assert (t.sent, t.idle, t.channel.logged) == (0, 1, [])
+    relay.forward("/not/added", b"")        # a topic never advertised is ignored
+
+
+def test_allow_list_hidden_topics_and_refused_types():
+    relay = Relay(FakeServer(), allow=["/engine/*"])
+    assert relay.wants(topics.MEASUREMENT) and not relay.wants(topics.REFERENCE)
+    every = Relay(FakeServer())
+    assert every.wants(topics.REFERENCE) and not every.wants("/_internal/x")
+    why = every.add("/odd", "no_such_pkg/msg/Thing")
+    assert why and "no_such_pkg" in why and not every.wants("/odd")   # not asked again
+    assert "not served: /odd" in every.summary()
+
+
+def test_stamp_reading():
+    assert starts_with_stamp(message_definition("engine_interfaces/msg/EngineMeasurement"))
+    assert starts_with_stamp(message_definition("rosgraph_msgs/msg/Clock"))
+    assert not starts_with_stamp(message_definition("std_msgs/msg/String"))
+    assert stamp_ns(clock(2.75)) == 2_750_000_000
+    assert stamp_ns(b"\x00\x01\x00\x00") is None                     # too short: no stamp
+    big = b"\x00\x00\x00\x00" + (3).to_bytes(4, "big") + (5).to_bytes(4, "big")
+    assert stamp_ns(big) == 3_000_000_005                           # big-endian CDR
+
+
+def test_a_late_subscriber_gets_the_last_latched_message():
+    srv = FakeServer()
+    relay = Relay(srv)
+    relay.add(topics.RUN_STATUS, "engine_interfaces/msg/RunStatus", latched=True)
+    relay.add(topics.COMMAND, "engine_interfaces/msg/ActuatorCommand")
+    status = serialize_message(RunStatus(reason="running"))
+    relay.forward(topics.RUN_STATUS, status)       # before any client: kept, not sent
+    relay.forward(topics.COMMAND, cmd(1, 0.08))
+    srv.subscribed |= {topics.RUN_STATUS, topics.COMMAND}
+    relay.subscribed(topics.RUN_STATUS)
+    relay.subscribed(topics.COMMAND)               # not latched: nothing again
+    assert relay.topics[topics.RUN_STATUS].channel.logged == [(status, 0)]
+    assert relay.topics[topics.COMMAND].channel.logged == []
