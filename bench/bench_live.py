@@ -34,14 +34,28 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool) -> dict:
+def layout_topics() -> set[str]:
+    """What the committed Foxglove layout shows (docs/foxglove/): the realistic client."""
+    layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove" /
+                         "engine-mpc.foxglove.json").read_text())
+    out = set()
+    for cfg in layout["configById"].values():
+        for v in [p["value"] for p in cfg.get("paths", [])] + [cfg.get("topicPath", ""),
+                                                              cfg.get("topicToRender", "")]:
+            if v.startswith("/") and not v.startswith("/studio_script/"):
+                out.add(v.partition(".")[0])
+    return out
+
+
+def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
+            only: set | None = None) -> dict:
     from engine_common import topics
     from engine_common.loopgraph import LIVE, closed_loop_graph
     from engine_common.monitor import Collector
     from engine_common.procgraph import ProcessGraph
     from engine_interfaces.msg import EngineMeasurement
     from engine_mpc.runner import start_point
-    from live_bridge_node.client import Client
+    from live_bridge_node.client import Client, bridge_takes
 
     port = free_port()
     nodes = closed_loop_graph(controller, "paper_1500", start_point("paper_1500", cycles),
@@ -51,15 +65,19 @@ def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool) ->
     with ProcessGraph(nodes, domain) as g:
         if live:
             deadline = time.monotonic() + 60
+            watch = only is None or only
             while not any("live view on ws://" in line for line in g.output[LIVE]):
                 if time.monotonic() > deadline:
                     raise RuntimeError("the bridge did not start: " + "\n".join(g.output[LIVE]))
                 time.sleep(0.05)
-            client = Client(port, until=(topics.MEASUREMENT, topics.COMMAND)).start()
-            while not client.subscribed >= {topics.MEASUREMENT, topics.COMMAND}:
+            want = (topics.MEASUREMENT, topics.REFERENCE)
+        if live and watch:
+            client = Client(port, until=want, only=only).start()
+            while not client.subscribed >= set(want):
                 if client.error or time.monotonic() > deadline:
                     raise RuntimeError(f"the client did not subscribe: {client.error}")
                 time.sleep(0.05)
+            bridge_takes(domain, want)
         # the gate opens the run; it is timed from its first measurement to its final status
         with Collector(domain, "bench_gate", listen={topics.MEASUREMENT: EngineMeasurement}) as gate:
             gate.spin_until(lambda: bool(gate.messages[topics.MEASUREMENT]), 120)
@@ -78,7 +96,7 @@ def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool) ->
     if status is None or not status.done:
         raise RuntimeError(f"{controller} run did not finish: {status}")
     return dict(live=live, wall_s=wall, bridge_cpu_s=bridge_cpu, measurements_seen=frames,
-                outcome=status.outcome)
+                outcome=f"{status.outcome} ({status.misses} misses, {status.reason})")
 
 
 def main(argv=None) -> int:
@@ -88,21 +106,28 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--domain-id", type=int, default=210)
     ap.add_argument("--json", default=None, help="write the results here too")
+    ap.add_argument("--keep", default=None, help="keep the bags in this folder")
+    ap.add_argument("--client", choices=("all", "layout", "none"), default="all",
+                    help="the client subscribes to every channel, or to what the committed "
+                         "layout shows (default %(default)s)")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from engine_common import topics
     from engine_common.bag import BagReader
     results = []
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = args.keep or scratch
         for c in args.controllers.split(","):
             rows = []
             for i in range(args.repeats):
                 for live in (False, True) if i % 2 == 0 else (True, False):
                     bag = Path(tmp) / f"{c}_{i}_{'live' if live else 'plain'}"
-                    r = one_run(c, args.cycles, args.domain_id, bag, live)
+                    r = one_run(c, args.cycles, args.domain_id, bag, live,
+                                {"all": None, "layout": layout_topics(), "none": set()}[args.client])
                     r["bag"] = bag
                     rows.append(r)
-                    print(f"{c} repeat {i} {'live ' if live else 'plain'}: {r['wall_s']:.2f} s"
+                    print(f"{c} repeat {i} {'live ' if live else 'plain'}: {r['wall_s']:.2f} s, "
+                          f"{r['outcome']}"
                           + (f", bridge CPU {r['bridge_cpu_s']:.2f} s, measurements seen "
                              f"{r['measurements_seen']}" if live else ""), flush=True)
             plain = [r for r in rows if not r["live"]]
@@ -110,22 +135,28 @@ def main(argv=None) -> int:
             ref = BagReader(plain[0]["bag"]).by_cycle(topics.MEASUREMENT)
             equal = all(BagReader(r["bag"]).by_cycle(topics.MEASUREMENT) == ref for r in rows)
             mp, ml = (statistics.median(r["wall_s"] for r in x) for x in (plain, live))
+            # best of N: this VM's run-to-run spread (+-20 %) is the neighbours', not the bridge's
+            bp, bl = (min(r["wall_s"] for r in x) for x in (plain, live))
             results.append(dict(
-                controller=c, cycles=args.cycles, repeats=args.repeats,
+                controller=c, cycles=args.cycles, repeats=args.repeats, client=args.client,
                 plain_wall_s=[round(r["wall_s"], 2) for r in plain],
                 live_wall_s=[round(r["wall_s"], 2) for r in live],
-                ratio_median=round(ml / mp, 3),
+                ratio_median=round(ml / mp, 3), ratio_best=round(bl / bp, 3),
                 bridge_cpu_s=[round(r["bridge_cpu_s"], 2) for r in live if r["bridge_cpu_s"]],
-                every_measurement_seen=all(r["measurements_seen"] == args.cycles + 1 for r in live),
+                every_measurement_seen=all(r["measurements_seen"] == args.cycles + 1 for r in live)
+                if args.client != "none" else None,
                 results_equal=equal))
     machine = f"{platform.node()} ({os.cpu_count()} CPUs, Python {platform.python_version()})"
     print(f"\nmachine: {machine}; date {time.strftime('%Y-%m-%d')}")
-    print("| controller | cycles | without bridge [s] | with bridge + client [s] | median ratio "
-          "| bridge CPU [s] | results equal | client saw every measurement |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| controller | client watches | cycles | without bridge [s] | with bridge + client [s] "
+          "| median ratio | best-of ratio | bridge CPU [s] | results equal "
+          "| client saw every measurement |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['controller']} | {r['cycles']} | {', '.join(map(str, r['plain_wall_s']))} | "
+        print(f"| {r['controller']} | {r['client']} | {r['cycles']} | "
+              f"{', '.join(map(str, r['plain_wall_s']))} | "
               f"{', '.join(map(str, r['live_wall_s']))} | {r['ratio_median']:.3f} | "
+              f"{r['ratio_best']:.3f} | "
               f"{', '.join(map(str, r['bridge_cpu_s']))} | {r['results_equal']} | "
               f"{r['every_measurement_seen']} |")
     if args.json:

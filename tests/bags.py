@@ -8,6 +8,16 @@ REF = Path(__file__).resolve().parents[1] / "bags" / "reference"
 NMPC, ECU = REF / "paper_1500_nmpc", REF / "paper_1500_ecu"
 
 
+def reference_numerics() -> bool:
+    """True on a CPU whose floating-point kernels are those the reference bags were recorded
+    with. They were recorded on AVX-512 x86-64 machines, where every fresh run reproduced them to
+    the last bit; on an AVX2-only machine (an AMD EPYC, measured) numpy's and OpenBLAS's kernels
+    round differently in the last bit, and the NMPC's SQP, fed the same measurements, answers
+    50 of 1476 cycles differently (at most 0.13 mg FQ, 0.26 CAD SOI, 0.02 % VGT)."""
+    from numpy._core._multiarray_umath import __cpu_features__
+    return bool(__cpu_features__.get("AVX512F"))
+
+
 def cut(src: Path, dst: Path, *, drop_topics=(), rename=None, drop=None, cycles=None) -> Path:
     """A copy of a bag: without some topics, with a topic renamed, without the messages for
     which drop(topic, msg) is true, or only the first `cycles` cycles."""

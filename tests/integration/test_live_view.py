@@ -15,7 +15,7 @@ from engine_common.monitor import Collector
 from engine_common.procgraph import NodeSpec, ProcessGraph
 from engine_interfaces.msg import EngineMeasurement
 from engine_mpc.runner import start_point
-from live_bridge_node.client import Client
+from live_bridge_node.client import Client, bridge_takes
 
 CYCLES = 200
 PROFILE = "paper_1500"
@@ -54,6 +54,7 @@ def run(domain, bag, live=None, clients=()):
             started = [c.start() for c in clients]
             wait_for(lambda: all(c.subscribed >= set(WANTED) or c.error for c in started), 60,
                      "the clients' subscriptions")
+            bridge_takes(domain, WANTED)
         with Collector(domain, "live_gate", listen={topics.MEASUREMENT: EngineMeasurement}) as gate:
             status = gate.wait_done(180)
         codes = g.wait(20)

@@ -174,12 +174,17 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from engine_common.graph import ReadyAnnouncer
     bag = tmp_path / "rogue"
-    proc = launch(domain_id, "controller:=ecu", "cycles:=60", f"bag:={bag}")
+    # the plant waits for the rogue too, so that it hears the whole run (nothing else would
+    # wait for an attacker: on a fast machine it joined when the run was nearly over)
+    proc = launch(domain_id, "controller:=ecu", "cycles:=120", f"bag:={bag}",
+                  "--set", "engine_sim_node.expected_nodes=[rogue]")
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain_id)
     node = rclpy.create_node("rogue", context=ctx)
     pub = node.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
+    announcer = ReadyAnnouncer(node, "monitor", [topics.MEASUREMENT])
     sent = []
 
     def on_meas(m):
@@ -203,10 +208,11 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
         rclpy.try_shutdown(context=ctx)
     assert proc.returncode == 0, err
     meas = BagReader(bag).by_cycle(topics.MEASUREMENT)
-    assert sorted(meas) == list(range(61))
-    assert all(meas[c].fq_mg != 70.0 and meas[c].command_source == "ecu" for c in range(1, 61))
+    assert sorted(meas) == list(range(121))
+    assert all(meas[c].fq_mg != 70.0 and meas[c].command_source == "ecu" for c in range(1, 121))
     status = run_status(BagReader(bag))
-    assert len(sent) >= 40 and status.rejected >= len([c for c in sent if c <= 60]) - 2
+    assert announcer.ready and len(sent) >= 200
+    assert status.rejected >= len([c for c in sent if c <= 120]) - 2
     assert "unauthenticated command for cycle" in out
     assert "foreign publisher on /engine/command: node /rogue" in out
 

@@ -53,7 +53,9 @@ def test_channels_carry_the_bags_schema_and_messages_their_sim_time():
     assert data == cmd(3, 0.24) and t == 240_000_000     # the bytes as received, the header stamp
     relay.add(topics.CLOCK, "rosgraph_msgs/msg/Clock")
     relay.forward(topics.CLOCK, clock(0.32))
-    assert srv.times == [320_000_000] and relay.clock_ns == 320_000_000
+    relay.forward(topics.COMMAND, cmd(2, 0.16))        # an older stamp moves no clock back
+    # the app's clock follows the newest stamp sent, from whichever topic
+    assert srv.times == [240_000_000, 320_000_000] and relay.clock_ns == 320_000_000
 
 
 def test_a_message_without_a_stamp_goes_out_at_the_latest_clock():
@@ -113,3 +115,19 @@ def test_a_late_subscriber_gets_the_last_latched_message():
     relay.subscribed(topics.COMMAND)               # not latched: nothing again
     assert relay.topics[topics.RUN_STATUS].channel.logged == [(status, 0)]
     assert relay.topics[topics.COMMAND].channel.logged == []
+
+
+def test_the_graph_is_only_taken_for_what_clients_watch():
+    relay = Relay(FakeServer())
+    relay.add(topics.COMMAND, "engine_interfaces/msg/ActuatorCommand")
+    relay.add(topics.MEASUREMENT, "engine_interfaces/msg/EngineMeasurement")
+    assert relay.wanted() == set()
+    relay.subscribed(topics.COMMAND)
+    relay.subscribed(topics.COMMAND)                 # a second client
+    relay.subscribed("/never/advertised")
+    assert relay.wanted() == {topics.COMMAND}
+    relay.unsubscribed(topics.COMMAND)
+    assert relay.wanted() == {topics.COMMAND}        # one client still watches
+    relay.unsubscribed(topics.COMMAND)
+    relay.unsubscribed(topics.COMMAND)               # more leaves than joins: stays at none
+    assert relay.wanted() == set()

@@ -71,7 +71,9 @@ def test_artifact_round_trip_and_refusals(tmp_path):
 
 
 def test_steady_state_is_a_fixed_point():
-    art, _ = random_artifact(7, gain=1.0)   # a contracting network, as a trained one is
+    # a contracting network, as a trained one is (at gain 1 this seed's is not: the iteration
+    # wanders and whether the root solve lands depends on the machine's last-bit rounding)
+    art, _ = random_artifact(7, gain=0.8)
     m = NumpyLstm(art)
     u = [46.0, 2.0, 85.0]
     x, y = m.steady_state(u)

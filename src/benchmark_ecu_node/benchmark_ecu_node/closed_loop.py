@@ -64,7 +64,9 @@ def run(domain_id: int, profile: str, cycles: int = 0, ecu_params: dict | None =
         timeout: float = 600.0, monitor: str = "ecu_monitor") -> RunResult:
     specs = ecu_graph(profile, cycles, monitor, ecu_params)
     with Collector(domain_id, monitor, listen=LISTEN,
-                   needs=[topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND]) as mon, \
+                   # every topic it keeps: a fast run can end before a late match hears any
+                   needs=[topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND,
+                          topics.ECU_STATUS]) as mon, \
             ProcessGraph(specs, domain_id) as graph:
         status = mon.wait_done(timeout, poll=lambda: _raise_if_dead(graph))
         # the last status may still be on its way when the run ends

@@ -196,8 +196,11 @@ def _raise_interrupt(*_):
 
 
 def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
-             prog: str = "", description: str = "", params: Sequence[Param] = ()) -> int:
-    """`main` of every node: --help, init, spin until the node finishes or Ctrl-C, clean shutdown."""
+             prog: str = "", description: str = "", params: Sequence[Param] = (),
+             executor_class: Callable[[], object] = SingleThreadedExecutor) -> int:
+    """`main` of every node: --help, init, spin until the node finishes or Ctrl-C, clean shutdown.
+    executor_class: makes the node's executor (rclpy's events executor serves many messages for a
+    fraction of the default's CPU)."""
     argv = list(sys.argv if args is None else args)
     user = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     if "-h" in user or "--help" in user:
@@ -213,7 +216,7 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
     node = executor = None
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = executor_class()
         executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
             executor.spin_once(timeout_sec=0.1)

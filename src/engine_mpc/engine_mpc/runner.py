@@ -15,7 +15,7 @@ import threading
 import time
 from pathlib import Path
 
-from engine_common import auth, launch, outcome
+from engine_common import auth, launch, outcome, topics
 from engine_common.ament import package_share
 from engine_common import loopgraph
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
@@ -106,8 +106,13 @@ class _Progress:
     def start(self) -> "_Progress":
         self._thread.start()
         self.t0 = time.monotonic()
-        threading.Thread(target=self._report, daemon=True).start()
+        self._reporter = threading.Thread(target=self._report, daemon=True)
+        self._reporter.start()
         return self
+
+    def _line(self, pct: int) -> None:
+        print(f"[run] {self.label}: cycle {max(self.last_k, 0)}/{self.total} ({pct} %, "
+              f"{time.monotonic() - self.t0:.0f} s)", file=self.out, flush=True)
 
     def _report(self) -> None:
         shown, t_shown = 0, time.monotonic()
@@ -115,11 +120,19 @@ class _Progress:
             pct = int(100 * max(self.last_k, 0) / max(self.total, 1))
             if pct >= shown + 10 or (time.monotonic() - t_shown > 15 and self.last_k > 0):
                 shown, t_shown = pct - pct % 10, time.monotonic()
-                print(f"[run] {self.label}: cycle {max(self.last_k, 0)}/{self.total} ({pct} %, "
-                      f"{time.monotonic() - self.t0:.0f} s)", file=self.out, flush=True)
+                self._line(pct)
+        # a run shorter than one report period still ends with where it got to
+        pct = int(100 * max(self.last_k, 0) / max(self.total, 1))
+        if pct > shown or shown == 0:
+            self._line(pct)
 
-    def stop(self) -> None:
+    def stop(self, final: int | None = None) -> None:
+        """`final`: the run's last cycle as its bag says (a listener that joined late, or a run
+        shorter than discovery, may not have heard it)."""
+        if final is not None:
+            self.last_k = max(self.last_k, final)
         self._stop.set()
+        self._reporter.join(5.0)
         self._thread.join(5.0)
 
 
@@ -175,7 +188,7 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
             rc = launch.run(desc, domain_id, grace_s=10.0, out=log)
         finally:
             watchdog.cancel()
-            progress.stop()
+            progress.stop(final_cycle(bag))
     if rc == 130 and not timed_out.is_set():
         raise KeyboardInterrupt    # Ctrl-C stops the whole job, not only this run
     if timed_out.is_set():
@@ -192,6 +205,18 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
         raise DegradedRun(bag, text)
     print(f"[run] {name}: done in {time.monotonic() - t0:.0f} s -> {bag}", file=out, flush=True)
     return bag
+
+
+def final_cycle(bag: Path) -> int | None:
+    """The last cycle of the run recorded in `bag` (its final run status), if it has one."""
+    from engine_common.bag import BagError, BagReader
+    try:
+        r = BagReader(bag)
+        done = [m.msg for m in r.messages([topics.RUN_STATUS]) if m.msg.done] \
+            if topics.RUN_STATUS in r.topics else []
+    except (BagError, OSError):
+        return None
+    return int(done[-1].cycle) if done else None
 
 
 def bag_outcome(bag: Path) -> tuple[str, str]:

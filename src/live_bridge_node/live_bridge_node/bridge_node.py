@@ -1,6 +1,6 @@
-"""`live_bridge`: the running graph in Foxglove. Subscribes to every topic as it appears (raw CDR)
-and serves it on a Foxglove WebSocket server (foxglove-sdk) with the schema a bag records for its
-type, stamped with the message's sim time. Open it in the Foxglove app: open connection,
+"""`live_bridge`: the running graph in Foxglove. Advertises every topic as it appears on a
+Foxglove WebSocket server (foxglove-sdk), with the schema a bag records for its type, and while a
+client watches a topic forwards its messages as received (raw CDR), stamped with their sim time. Open it in the Foxglove app: open connection,
 Foxglove WebSocket, ws://localhost:8765 (docs/live.md).
 
 A passive listener: it is no lockstep participant and the plant never waits for it. Clients can
@@ -39,7 +39,7 @@ class FoxgloveServer:
     """The relay's server, on the Foxglove SDK: its own context, so its channels go to this
     server only (never to the SDK's global log sinks)."""
 
-    def __init__(self, host: str, port: int, on_subscribe=None):
+    def __init__(self, host: str, port: int, relay=lambda: None):
         import foxglove
         from foxglove.websocket import ServerListener
         self._fg = foxglove
@@ -47,8 +47,12 @@ class FoxgloveServer:
 
         class Listener(ServerListener):
             def on_subscribe(self, client, channel) -> None:
-                if on_subscribe is not None:
-                    on_subscribe(channel.topic)
+                if relay() is not None:
+                    relay().subscribed(channel.topic)
+
+            def on_unsubscribe(self, client, channel) -> None:
+                if relay() is not None:
+                    relay().unsubscribed(channel.topic)
         # Time: the app's clock follows the run's sim time; no ClientPublish, Services or
         # Parameters capability, so a client cannot write anything into the graph
         self.server = foxglove.start_server(name=SERVER_NAME, host=host, port=port,
@@ -74,10 +78,8 @@ class LiveBridge(GraphNode):
         p = self.p = declare_params(self, PARAMS)
         self.server = self.relay = None
         try:
-            # the relay exists once the server does; a subscription before that has nothing
-            # latched to re-send
-            self.server = FoxgloveServer(p["host"], int(p["port"]),
-                                         on_subscribe=lambda t: self.relay and self.relay.subscribed(t))
+            # the relay exists once the server does (no channel, no subscription, before it)
+            self.server = FoxgloveServer(p["host"], int(p["port"]), relay=lambda: self.relay)
         except RuntimeError as exc:   # the SDK's bind error ("Address already in use", ...)
             self.get_logger().error(
                 f"cannot serve the live view on {p['host']}:{p['port']}: {exc}. Another program "
@@ -87,9 +89,11 @@ class LiveBridge(GraphNode):
             return
         self.relay = Relay(self.server, allow=list(p["topics"]))
         self.subs: dict[str, object] = {}
+        self.how: dict[str, tuple] = {}    # advertised topic: (message class, QoS) to take it
         self.get_logger().info(f"live view on ws://{p['host']}:{self.server.port} (Foxglove: open "
                                "connection, Foxglove WebSocket)")
         self.create_timer(0.25, self.discover)
+        self.create_timer(0.05, self.follow_clients)
         if p["exit_on_run_done"]:
             RunDoneWatcher(self, self.on_run_done)
         self.discover()
@@ -112,8 +116,17 @@ class LiveBridge(GraphNode):
             if why:
                 self.get_logger().warn(f"not serving {name}: {why}")
                 continue
+            self.how[name] = (cls, qos)
+
+    def follow_clients(self) -> None:
+        """Take from the graph what clients watch, and no more."""
+        wanted = self.relay.wanted()
+        for name in wanted - set(self.subs):
+            cls, qos = self.how[name]
             self.subs[name] = self.create_subscription(
                 cls, name, lambda data, n=name: self.relay.forward(n, data), qos, raw=True)
+        for name in set(self.subs) - wanted:
+            self.destroy_subscription(self.subs.pop(name))
 
     def on_run_done(self, _status) -> None:
         self.create_timer(max(self.p["linger_s"], 0.01), lambda: self.finish(0))
@@ -131,5 +144,8 @@ class LiveBridge(GraphNode):
 
 
 def main(args=None) -> int:
+    from rclpy.experimental.events_executor import EventsExecutor
+    # every message of the graph passes through here: the events executor (C++) costs a
+    # quarter of the default executor's CPU per message (measured: BENCHMARKS.md, "Live view")
     return run_node(LiveBridge, args, prog="live_bridge", description=__doc__.strip(),
-                    params=PARAMS)
+                    params=PARAMS, executor_class=EventsExecutor)

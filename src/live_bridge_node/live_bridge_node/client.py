@@ -20,8 +20,10 @@ class Client:
     disconnects after `stall_s` (a stalled viewer)."""
 
     def __init__(self, port: int, host: str = "127.0.0.1", until: tuple = (),
-                 stall_s: float | None = None, timeout_s: float = 600.0):
+                 stall_s: float | None = None, timeout_s: float = 600.0,
+                 only: set | None = None):
         self.host, self.port, self.until, self.stall_s = host, port, until, stall_s
+        self.only = only   # subscribe to these topics alone (None: every channel)
         self.timeout_s = timeout_s
         self.channels: dict[int, dict] = {}
         self.frames: list[tuple[str, int, bytes]] = []
@@ -65,7 +67,8 @@ class Client:
                 if isinstance(frame, str):
                     msg = json.loads(frame)
                     if msg["op"] == "advertise":
-                        new = [c for c in msg["channels"] if c["id"] not in self.channels]
+                        new = [c for c in msg["channels"] if c["id"] not in self.channels
+                               and (self.only is None or c["topic"] in self.only)]
                         for c in new:
                             self.channels[c["id"]] = c
                             subs[c["id"]] = c["topic"]
@@ -75,3 +78,23 @@ class Client:
                 elif frame[0] == 1:   # message data: opcode, subscription id, log time, payload
                     sub, log_time = struct.unpack_from("<IQ", frame, 1)
                     self.frames.append((subs[sub], log_time, bytes(frame[13:])))
+
+
+def bridge_takes(domain: int, wanted, timeout: float = 30.0, node_name: str = "live_bridge") -> None:
+    """Wait until the bridge subscribes in ROS to every topic of `wanted` (it does once a client
+    watches them); TimeoutError after `timeout`."""
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("live_probe", context=ctx)
+    try:
+        deadline = time.monotonic() + timeout
+        while not all(any(i.node_name == node_name for i in node.get_subscriptions_info_by_topic(t))
+                      for t in wanted):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the bridge did not subscribe to {', '.join(wanted)}")
+            time.sleep(0.05)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -4,7 +4,11 @@ It decides which topics go out, advertises each once with the schema a bag recor
 (`engine_common.bag.typesupport.schema`), and forwards each message's CDR bytes as received: no
 decode on the hot path. The time a message is sent with is its own sim-time stamp, read from the
 bytes where the type starts with a header or a time (every engine_interfaces message, /clock and
-/diagnostics), else the latest /clock. Before the first /clock, sim time is 0, the run's start.
+/diagnostics), else the newest stamp seen. Before any, sim time is 0, the run's start.
+
+Only topics a client subscribed to are taken from the graph (as foxglove_bridge does): the
+bridge node subscribes in ROS to `wanted()` and leaves the rest alone, so a bridge nobody
+watches costs the graph nothing but discovery. The app's clock follows the newest stamp sent.
 
 The server is anything with `channel(topic, schema_name, schema_encoding, schema_text)` returning
 an object with `log(data, log_time)` and `has_sinks()`, and `broadcast_time(ns)`; the bridge node
@@ -14,6 +18,8 @@ from __future__ import annotations
 
 import fnmatch
 import struct
+import threading
+from collections import Counter
 from dataclasses import dataclass, field
 
 from engine_common import topics
@@ -61,6 +67,18 @@ class Relay:
     clock_ns: int = 0
     topics: dict[str, Topic] = field(default_factory=dict)
     refused: dict[str, str] = field(default_factory=dict)   # topic: why it is not served
+    # client subscriptions per topic: changed from the server's thread, read by the node's
+    clients: Counter = field(default_factory=Counter)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def wanted(self) -> set[str]:
+        """The advertised topics at least one client subscribed to."""
+        with self._lock:
+            return {t for t, n in self.clients.items() if n > 0 and t in self.topics}
+
+    def unsubscribed(self, topic: str) -> None:
+        with self._lock:
+            self.clients[topic] = max(self.clients[topic] - 1, 0)
 
     def wants(self, topic: str) -> bool:
         if topic in self.topics or topic in self.refused:
@@ -91,7 +109,7 @@ class Relay:
         if t is None:
             return
         stamp = stamp_ns(data) if t.stamped else None
-        if topic == topics.CLOCK and stamp is not None and stamp > self.clock_ns:
+        if stamp is not None and stamp > self.clock_ns:
             self.clock_ns = stamp
             self.server.broadcast_time(stamp)
         log_time = self.clock_ns if stamp is None else stamp
@@ -106,6 +124,8 @@ class Relay:
     def subscribed(self, topic: str) -> None:
         """A client subscribed to `topic`: a latched topic's last message goes out again (the
         others already subscribed get it twice, as a late joiner's re-delivery does in ROS)."""
+        with self._lock:
+            self.clients[topic] += 1
         t = self.topics.get(topic)
         if t is not None and t.last is not None:
             t.channel.log(t.last[0], log_time=t.last[1])
