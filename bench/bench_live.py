@@ -83,8 +83,10 @@ def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
             gate.spin_until(lambda: bool(gate.messages[topics.MEASUREMENT]), 120)
             t0 = time.monotonic()
             cpu0 = cpu_s(g.procs[LIVE].pid) if live else 0.0
+            own0 = time.process_time()   # this process: the gate, and the client's thread
             status = gate.wait_done(1800, linger_s=0.0)
             wall = time.monotonic() - t0
+            own = time.process_time() - own0
             # the bridge's CPU time during the run (its start-up, imports included, is not)
             bridge_cpu = cpu_s(g.procs[LIVE].pid) - cpu0 if live and g.procs[LIVE].poll() is None \
                 else None
@@ -95,7 +97,8 @@ def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
         frames = sum(1 for t, _, _ in client.frames if t == topics.MEASUREMENT)
     if status is None or not status.done:
         raise RuntimeError(f"{controller} run did not finish: {status}")
-    return dict(live=live, wall_s=wall, bridge_cpu_s=bridge_cpu, measurements_seen=frames,
+    return dict(live=live, wall_s=wall, bridge_cpu_s=bridge_cpu, bench_cpu_s=own,
+                measurements_seen=frames,
                 outcome=f"{status.outcome} ({status.misses} misses, {status.reason})")
 
 
@@ -127,7 +130,8 @@ def main(argv=None) -> int:
                     r["bag"] = bag
                     rows.append(r)
                     print(f"{c} repeat {i} {'live ' if live else 'plain'}: {r['wall_s']:.2f} s, "
-                          f"{r['outcome']}"
+                          f"{r['outcome']}, this process (gate + client) CPU "
+                          f"{r['bench_cpu_s']:.2f} s"
                           + (f", bridge CPU {r['bridge_cpu_s']:.2f} s, measurements seen "
                              f"{r['measurements_seen']}" if live else ""), flush=True)
             plain = [r for r in rows if not r["live"]]
@@ -135,28 +139,33 @@ def main(argv=None) -> int:
             ref = BagReader(plain[0]["bag"]).by_cycle(topics.MEASUREMENT)
             equal = all(BagReader(r["bag"]).by_cycle(topics.MEASUREMENT) == ref for r in rows)
             mp, ml = (statistics.median(r["wall_s"] for r in x) for x in (plain, live))
-            # best of N: this VM's run-to-run spread (+-20 %) is the neighbours', not the bridge's
+            # best of N, and the median of each repeat's pair (run back to back, the order
+            # alternating): this VM's run-to-run spread is its neighbours', not the bridge's
             bp, bl = (min(r["wall_s"] for r in x) for x in (plain, live))
+            paired = statistics.median(b["wall_s"] / a["wall_s"] for a, b in zip(plain, live))
             results.append(dict(
                 controller=c, cycles=args.cycles, repeats=args.repeats, client=args.client,
                 plain_wall_s=[round(r["wall_s"], 2) for r in plain],
                 live_wall_s=[round(r["wall_s"], 2) for r in live],
                 ratio_median=round(ml / mp, 3), ratio_best=round(bl / bp, 3),
+                ratio_paired=round(paired, 3),
                 bridge_cpu_s=[round(r["bridge_cpu_s"], 2) for r in live if r["bridge_cpu_s"]],
+                client_cpu_s=round(statistics.median(r["bench_cpu_s"] for r in live)
+                                   - statistics.median(r["bench_cpu_s"] for r in plain), 2),
                 every_measurement_seen=all(r["measurements_seen"] == args.cycles + 1 for r in live)
                 if args.client != "none" else None,
                 results_equal=equal))
     machine = f"{platform.node()} ({os.cpu_count()} CPUs, Python {platform.python_version()})"
     print(f"\nmachine: {machine}; date {time.strftime('%Y-%m-%d')}")
     print("| controller | client watches | cycles | without bridge [s] | with bridge + client [s] "
-          "| median ratio | best-of ratio | bridge CPU [s] | results equal "
-          "| client saw every measurement |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| ratio of medians | best-of ratio | median paired ratio | bridge CPU [s] "
+          "| results equal | client saw every measurement |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['controller']} | {r['client']} | {r['cycles']} | "
               f"{', '.join(map(str, r['plain_wall_s']))} | "
               f"{', '.join(map(str, r['live_wall_s']))} | {r['ratio_median']:.3f} | "
-              f"{r['ratio_best']:.3f} | "
+              f"{r['ratio_best']:.3f} | {r['ratio_paired']:.3f} | "
               f"{', '.join(map(str, r['bridge_cpu_s']))} | {r['results_equal']} | "
               f"{r['every_measurement_seen']} |")
     if args.json:
