@@ -86,15 +86,15 @@ def test_recorded_run_reads_in_rosbags(recorded):
     assert n == BagReader(bag).message_count
 
 
-def test_play_into_a_second_recorder_gives_the_same_bag(recorded, tmp_path):
-    bag, domain = recorded
+def test_play_into_a_second_recorder_gives_the_same_bag(recorded, tmp_path, domain_id):
+    bag, _ = recorded
     copy = tmp_path / "copy"
     played = RELIABLE + [topics.CLOCK]
     rec = subprocess.Popen([str(BIN / "engine-mpc"), "bag", "record", "-o", str(copy), *played],
-                           env=isolated_env(domain + 50), stdout=subprocess.PIPE,
+                           env=isolated_env(domain_id), stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     try:
-        play(domain + 50, bag, "--topics", *played, "--wait-for-subscribers", "1")
+        play(domain_id, bag, "--topics", *played, "--wait-for-subscribers", "1")
         out, _ = rec.communicate(timeout=30)   # it stops by itself: run done, final measurement held
     finally:
         if rec.poll() is None:
@@ -110,11 +110,11 @@ def test_play_into_a_second_recorder_gives_the_same_bag(recorded, tmp_path):
     assert b.topics[topics.MEASUREMENT].offered_qos_profiles[0]["reliability"] == "reliable"
 
 
-def test_play_waits_for_a_late_subscriber(recorded, tmp_path):
+def test_play_waits_for_a_late_subscriber(recorded, tmp_path, domain_id):
     """--wait-for-subscribers: nothing is published before the reader is there, so a recorder
     started seconds after the player still gets every message; without it, all would be lost."""
-    bag, domain = recorded
-    d = domain + 70
+    bag, _ = recorded
+    d = domain_id
     copy = tmp_path / "late"
     played = [topics.MEASUREMENT, topics.RUN_STATUS]
     player = subprocess.Popen([str(BIN / "engine-mpc"), "bag", "play", str(bag), "--topics",
@@ -135,22 +135,22 @@ def test_play_waits_for_a_late_subscriber(recorded, tmp_path):
     assert got == list(range(CYCLES + 1))
 
 
-def test_play_gives_up_waiting_with_a_clear_line(recorded):
-    bag, domain = recorded
+def test_play_gives_up_waiting_with_a_clear_line(recorded, domain_id):
+    bag, _ = recorded
     out = subprocess.run([str(BIN / "engine-mpc"), "bag", "play", str(bag), "--topics",
                           topics.MEASUREMENT, "--wait-for-subscribers", "2", "--wait-timeout", "1"],
-                         env=isolated_env(domain + 71), capture_output=True, text=True, timeout=60)
+                         env=isolated_env(domain_id), capture_output=True, text=True, timeout=60)
     assert out.returncode == 1
     assert out.stderr.strip().splitlines() == [
         f"error: waited 1 s for subscribers, nothing played: {topics.MEASUREMENT} has 0 of 2"]
 
 
-def test_replay_into_live_nodes_answers_as_recorded(recorded, tmp_path):
+def test_replay_into_live_nodes_answers_as_recorded(recorded, tmp_path, domain_id):
     """The reference node answers the replayed measurements with references, the fixed-command
     controller answers measurements + recorded references with commands (remapped so that they
     do not mix with the recorded ones); both answers equal what the live run sent."""
-    bag, domain = recorded
-    d = domain + 60
+    bag, _ = recorded
+    d = domain_id
     answers = tmp_path / "answers"
     specs = [
         NodeSpec("reference_node", "reference_node",
