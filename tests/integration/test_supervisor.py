@@ -105,7 +105,11 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
     nmpc = r.by_cycle(topics.NMPC_STATUS)
     first_answer = min(c for c in nmpc if c > first_ecu)
     back = min(c for c in src if c > first_answer and src[c] == "nmpc")
-    assert back - first_answer <= 50, (first_answer, back)
+    # the hand-back waits for 20 good cycles and for the DDS liveliness of the new process, the
+    # latter in wall time: so within 50 cycles, or 2 s on a machine that runs more in that time
+    when = {m.msg.cycle: m.log_time_ns for m in r.messages([topics.MEASUREMENT])}
+    assert back - first_answer <= 50 or when[back] - when[first_answer] <= 2e9, \
+        (first_answer, back, (when[back] - when[first_answer]) / 1e9)
     assert {src[c] for c in range(back, 401)} == {"nmpc"}
     status = run_status(r)
     assert status.done and status.misses == 0 and status.reason == "final reference reached"
@@ -221,15 +225,17 @@ def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_
         domain_id, tmp_path):
     from engine_common.limits import SAFE_COMMAND
     # the fallback ECU dies while the primary (imitation) is healthy: the run goes on
+    # (its death is seen within the 1 s liveliness lease: the run must outlast that on the
+    # fastest machine, where the imitation loop runs a few hundred cycles a second)
     bag = tmp_path / "noecu"
     rc, out, err = kill_at(domain_id, 30, "benchmark_ecu_node", "controller:=imitation",
-                           "cycles:=120", f"bag:={bag}")
+                           "cycles:=900", f"bag:={bag}")
     r = BagReader(bag)
     meas = r.by_cycle(topics.MEASUREMENT)
-    assert sorted(meas) == list(range(121))
-    assert {meas[c].command_source for c in range(1, 121)} == {"imitation"}
+    assert sorted(meas) == list(range(901))
+    assert {meas[c].command_source for c in range(1, 901)} == {"imitation"}
     sup = r.by_cycle(topics.SUPERVISOR_STATUS)
-    assert sup[120].primary_alive and not sup[120].fallback_alive and sup[120].fallback_cycles == 0
+    assert sup[900].primary_alive and not sup[900].fallback_alive and sup[900].fallback_cycles == 0
     assert "ecu lost liveliness" in out and run_status(r).done
     assert rc == 1 and "benchmark_ecu_node" in err
     # the supervisor dies: one cycle in the safe state, on the record, and an error status
