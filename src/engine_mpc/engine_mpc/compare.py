@@ -69,12 +69,17 @@ class Run:
         return len(self.cycle) - 1
 
 
-def run_outcome(reader: BagReader) -> tuple[str, str]:
-    """(outcome, description) of the run in a bag: its last final run status, else its last."""
+def last_status(reader: BagReader):
+    """The run status a bag ends with: its last final one, else its last (None: it has none)."""
     statuses = [m.msg for m in reader.messages([topics.RUN_STATUS])] \
         if topics.RUN_STATUS in reader.topics else []
     done = [s for s in statuses if s.done]
-    return outcome.of_status(done[-1] if done else (statuses[-1] if statuses else None))
+    return done[-1] if done else (statuses[-1] if statuses else None)
+
+
+def run_outcome(reader: BagReader) -> tuple[str, str]:
+    """(outcome, description) of the run in a bag, from `last_status`."""
+    return outcome.of_status(last_status(reader))
 
 
 def read_run(path: str | Path, allow_degraded: bool = False) -> Run:

@@ -15,7 +15,7 @@ import threading
 import time
 from pathlib import Path
 
-from engine_common import auth, launch, outcome, topics
+from engine_common import auth, launch, outcome
 from engine_common.ament import package_share
 from engine_common import loopgraph
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
@@ -210,13 +210,13 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
 def final_cycle(bag: Path) -> int | None:
     """The last cycle of the run recorded in `bag` (its final run status), if it has one."""
     from engine_common.bag import BagError, BagReader
+
+    from .compare import last_status
     try:
-        r = BagReader(bag)
-        done = [m.msg for m in r.messages([topics.RUN_STATUS]) if m.msg.done] \
-            if topics.RUN_STATUS in r.topics else []
+        status = last_status(BagReader(bag))
     except (BagError, OSError):
         return None
-    return int(done[-1].cycle) if done else None
+    return int(status.cycle) if status is not None and status.done else None
 
 
 def bag_outcome(bag: Path) -> tuple[str, str]:
