@@ -30,6 +30,8 @@ def x0(art):
     (dict(soi_min_cad=5.0, soi_max_cad=4.0), "soi_min_cad..soi_max_cad"),
     (dict(torque_scale_nm=0.0), "torque_scale_nm must be > 0"),
     (dict(solver="magic"), "solver must be one of"),
+    (dict(hessian="exact"), "hessian exact needs solver sqp"),
+    (dict(qp_solver="osqp"), "qp_solver osqp needs solver sqp"),
     (dict(w_torque=math.nan), "must be finite"),
     (dict(w_slack_quad=0.0, w_slack_lin=0.0), "slack needs a positive penalty"),
 ])
@@ -40,7 +42,7 @@ def test_bad_settings_are_refused_with_a_reason(change, needle):
         NmpcConfig().replace(w_unknown=1.0)
 
 
-@pytest.mark.parametrize("solver", ["sqp", "rti", "ipopt"])
+@pytest.mark.parametrize("solver", ["sqp_compiled", "sqp", "rti", "ipopt"])
 def test_solution_respects_the_bounds(art, x0, solver):
     cfg = NmpcConfig(solver=solver, compile="none")
     core = NmpcCore(art, cfg)

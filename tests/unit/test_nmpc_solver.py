@@ -86,7 +86,7 @@ def test_sqp_and_ipopt_agree_along_a_closed_loop(art):
 def test_a_qp_answer_that_violates_its_rows_is_a_failure_not_a_command(art, monkeypatch):
     """qrqp once said 'success' with its NOx rows violated: answers are checked, not trusted."""
     import casadi as ca
-    core = NmpcCore(art, NmpcConfig())
+    core = NmpcCore(art, NmpcConfig(solver="sqp"))      # the QP interface of the Python SQP
     u = np.array([35.0, 5.0, 85.0])
     x0 = NumpyLstm(art).steady_state(np.r_[u, 1500.0] if art.arch.speed_input else u)[0]
     real = core.solver.qp
@@ -108,7 +108,7 @@ def test_a_qp_answer_that_violates_its_rows_is_a_failure_not_a_command(art, monk
 
 
 def test_a_qp_failure_after_progress_keeps_the_point_reached(art, monkeypatch):
-    core = NmpcCore(art, NmpcConfig())
+    core = NmpcCore(art, NmpcConfig(solver="sqp"))
     u = np.array([35.0, 5.0, 85.0])
     x0 = NumpyLstm(art).steady_state(np.r_[u, 1500.0] if art.arch.speed_input else u)[0]
     real, calls = core.solver._qp, []
@@ -130,7 +130,7 @@ def test_a_qp_failure_after_progress_keeps_the_point_reached(art, monkeypatch):
 def test_a_nan_step_reported_as_success_is_named(art, monkeypatch):
     """DAQP has answered 'success' with a NaN step: the reason says so, not 'QP failed: 1'."""
     import casadi as ca
-    core = NmpcCore(art, NmpcConfig())
+    core = NmpcCore(art, NmpcConfig(solver="sqp"))
     u = np.array([35.0, 5.0, 85.0])
     x0 = NumpyLstm(art).steady_state(u)[0]
     real = core.solver.qp
@@ -152,7 +152,7 @@ def test_an_exact_hessian_that_is_not_finite_is_no_exception(art, monkeypatch):
     """eigh of a NaN Hessian raises LinAlgError: it must not escape solve (it would end the
     node); Gauss-Newton's model stands in, and a solver error is a status."""
     import casadi as ca
-    core = NmpcCore(art, NmpcConfig(hessian="exact"))
+    core = NmpcCore(art, NmpcConfig(solver="sqp", hessian="exact"))
     u = np.array([35.0, 5.0, 85.0])
     x0 = NumpyLstm(art).steady_state(u)[0]
     real = core.prob.newton

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 from engine_common.limits import FQ_MG, NOX_LIMIT_PPM, SOI_CAD_ATDC, VGT_PCT
 
-SOLVERS = ("sqp", "rti", "ipopt")
+SOLVERS = ("sqp_compiled", "sqp", "rti", "ipopt", "acados_sqp", "acados_rti", "acados_param")
 # daqp: dual active set for small dense QPs (exact, ~0.07 ms here); qrqp returned 'success' with
 # violated rows on 14 % of random test QPs of this shape (bench/qp_check.py); osqp: ADMM
 QP_SOLVERS = ("daqp", "qrqp", "osqp")
@@ -98,7 +98,10 @@ class NmpcConfig(Settings):
     relu_smoothing: float = _setting(20.0, "sharpness of the softplus that replaces each ReLU "
                                      "in the OCP's model (0: the exact network)")
     # solver
-    solver: str = _setting("sqp", "solver: sqp | rti | ipopt")
+    # sqp_compiled: the Gauss-Newton SQP as one compiled C call (csqp.py); sqp: the same algorithm
+    # in Python over CasADi calls (any qp_solver, exact Hessian)
+    solver: str = _setting("sqp_compiled", "solver: sqp_compiled | sqp | rti | ipopt | "
+                           "acados_sqp | acados_rti | acados_param")
     qp_solver: str = _setting("daqp", "QP solver of the SQP: daqp | qrqp | osqp")
     hessian: str = _setting("gauss-newton", "gauss-newton | exact (Lagrangian, convexified)")
     max_sqp_iter: int = _setting(5, "SQP iterations per cycle (the lockstep cap: results never "
@@ -143,6 +146,14 @@ class NmpcConfig(Settings):
             problems.append(f"hessian must be exact or gauss-newton, got '{self.hessian}'")
         if self.qp_solver not in QP_SOLVERS:
             problems.append(f"qp_solver must be one of {QP_SOLVERS}, got '{self.qp_solver}'")
+        if self.solver.startswith("acados_") and self.control_horizon != 1:
+            problems.append(f"solver {self.solver} holds one move: control_horizon must be 1 "
+                            f"(this acados has no move blocking), got {self.control_horizon}")
+        if self.solver == "sqp_compiled" and self.hessian != "gauss-newton":
+            problems.append("hessian exact needs solver sqp (sqp_compiled is Gauss-Newton)")
+        if self.solver == "sqp_compiled" and self.qp_solver != "daqp":
+            problems.append(f"qp_solver {self.qp_solver} needs solver sqp (sqp_compiled solves "
+                            f"its QPs with DAQP)")
         if not 1 <= self.max_sqp_iter <= 100:
             problems.append(f"max_sqp_iter must lie in 1..100, got {self.max_sqp_iter}")
         if not 0 <= self.relu_smoothing <= 1e4 or 0 < self.relu_smoothing < 1:

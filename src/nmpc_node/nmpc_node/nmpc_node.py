@@ -67,7 +67,9 @@ class NmpcNode(LockstepController):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.start_lockstep()
         core = self.ctrl.core
-        self.get_logger().info(f"LSTM model {self.art.identity}; solver {self.cfg.solver} "
+        if core.solver_note:
+            self.get_logger().warn(core.solver_note)
+        self.get_logger().info(f"LSTM model {self.art.identity}; solver {core.solver_used} "
                                f"({core.prob.compiled_how}); horizon {self.cfg.horizon}/"
                                f"{self.cfg.control_horizon}")
 
@@ -87,6 +89,8 @@ class NmpcNode(LockstepController):
                 return SetParametersResult(successful=False, reason=str(exc))
             self.cfg, self.ctrl.core = cfg, core
             self.get_logger().info(f"NMPC settings changed: {changes}")
+            if core.solver_note:
+                self.get_logger().warn(core.solver_note)
         self.p.update(others)     # budget and safe command apply from the next cycle
         self.ctrl.budget_ms = self.p["budget_ms"]
         self.ctrl.safe = np.asarray(self._safe(), float)

@@ -33,6 +33,7 @@ class NmpcResult:
     predicted_nox_ppm: np.ndarray = field(default_factory=lambda: np.zeros(0))
     solve_time_ms: float = 0.0
     w: np.ndarray | None = None
+    cpu_ms: float = 0.0            # the solve's thread CPU time (bench: max_cpu_ms)
 
 
 class OcpProblem:
@@ -114,13 +115,15 @@ class OcpProblem:
         self.w_scale = np.array([cfg.du_scale_fq_mg, cfg.du_scale_soi_cad,
                                  cfg.du_scale_vgt_pct] * M + [1.0])
 
-    def params(self, x0, u_prev, t_ref, bias, speed_rpm) -> np.ndarray:
+    def params(self, x0, u_prev, t_ref, bias, speed_rpm, with_gap: bool = True) -> np.ndarray:
+        """The parameter vector p; with_gap=False leaves the smoothing gap out of the bias (the
+        compiled solver adds it itself)."""
         P = self.cfg.horizon
         t = np.resize(np.asarray(t_ref, dtype=float), P) if len(t_ref) else np.zeros(P)
         if len(t_ref) < P and len(t_ref):
             t[len(t_ref):] = t_ref[-1]          # hold the last known demand
         b = np.asarray(bias, dtype=float) if self.cfg.offset_free else np.zeros(3)
-        if self.smoothing_gap is not None and u_prev is not None:
+        if with_gap and self.smoothing_gap is not None and u_prev is not None:
             u_in = np.r_[np.asarray(u_prev, float), [float(speed_rpm)]] \
                 if self.art.arch.speed_input else np.asarray(u_prev, float)
             b = b + self.smoothing_gap(np.asarray(x0, float), u_in).full().ravel()
@@ -368,28 +371,61 @@ class IpoptSolver:
 class NmpcCore:
     """The controller: one solve per cycle from the estimated LSTM state."""
 
-    def __init__(self, art: Artifact, cfg: NmpcConfig | None = None):
+    def __init__(self, art: Artifact, cfg: NmpcConfig | None = None, progress=None):
         self.cfg = cfg or NmpcConfig()
-        self.prob = OcpProblem(art, self.cfg)
-        if self.cfg.solver == "ipopt":
+        # what the node should say once (WARN): a solver that fell back, and why
+        self.solver_note = ""
+        self.solver_used = self.cfg.solver
+        self.acados = None
+        solver = self.cfg.solver
+        if solver.startswith("acados_"):
+            from .acados_solver import AcadosCore
+            try:
+                self.acados = AcadosCore(art, self.cfg, solver[len("acados_"):], "mx", progress)
+            except (RuntimeError, ValueError) as exc:
+                solver = NmpcConfig().solver
+                self.cfg = self.cfg.replace(solver=solver)
+                self.solver_note = f"solver {self.solver_used} refused: {exc}; using {solver}"
+                self.solver_used = solver
+        self.prob = OcpProblem(art, self.cfg) if self.acados is None else self.acados.prob
+        if self.acados is not None:
+            self.solver = self.acados
+        elif solver == "ipopt":
             self.solver = IpoptSolver(self.prob)
+        elif solver == "sqp_compiled":
+            from .csqp import CompiledSqp, available
+            why = available(progress)
+            if why is None:
+                self.solver = CompiledSqp(self.prob, progress=progress)
+            else:
+                self.solver = SqpSolver(self.prob)
+                self.solver_used = "sqp"
+                self.solver_note = ((self.solver_note + "; ") if self.solver_note else "") + (
+                    f"solver sqp_compiled is not available here ({why}); using the Python SQP "
+                    f"(solver sqp)")
         else:
-            self.solver = SqpSolver(self.prob, rti=self.cfg.solver == "rti")
+            self.solver = SqpSolver(self.prob, rti=solver == "rti")
         self.model_id = art.identity
 
     def reset_warm_start(self) -> None:
-        self.solver.reset()
+        if self.acados is not None:
+            self.acados.reset_warm_start()
+        else:
+            self.solver.reset()
 
     def solve(self, x0, u_prev, torque_ref, bias=(0.0, 0.0, 0.0), speed_rpm: float = 1500.0,
               budget_s: float | None = None, w0: np.ndarray | None = None) -> NmpcResult:
-        t0 = time.perf_counter()
+        if self.acados is not None:      # acados keeps its own iterate (multiple shooting)
+            return self.acados.solve(x0, u_prev, torque_ref, bias, speed_rpm, budget_s, w0)
+        t0, c0 = time.perf_counter(), time.thread_time()
         x0 = np.asarray(x0, dtype=float)
         if not np.all(np.isfinite(x0)) or not np.all(np.isfinite(torque_ref)) or \
                 not np.all(np.isfinite(bias)):
             self.reset_warm_start()
             return NmpcResult(np.full(3, math.nan), False, "failed", "non-finite state or input",
                               solve_time_ms=1e3 * (time.perf_counter() - t0))
-        p = self.prob.params(x0, u_prev, torque_ref, bias, speed_rpm)
+        p = self.prob.params(x0, u_prev, torque_ref, bias, speed_rpm,
+                             with_gap=getattr(self.solver, "params_with_gap", True))
         guess = initial_guess(self.prob, self.solver.w_prev, u_prev) if w0 is None else w0
         try:
             w, iters, status, reason = self.solver.solve(p, guess, self.cfg.max_sqp_iter, budget_s)
@@ -408,4 +444,5 @@ class NmpcCore:
             ev = self.prob.evaluate(w, p)
         self.solver.w_prev = ev.w
         return NmpcResult(ev.w[:3].copy(), True, status, reason, iters, ev.J, ev.slack, ev.torque,
-                          ev.nox, 1e3 * (time.perf_counter() - t0), ev.w)
+                          ev.nox, 1e3 * (time.perf_counter() - t0), ev.w,
+                          1e3 * (time.thread_time() - c0))

@@ -1,0 +1,230 @@
+"""`solver: sqp_compiled`: the Gauss-Newton SQP of `ocp.SqpSolver` as one compiled C call.
+
+The C source (`csrc/csqp.c`) is built once per (source, compiler flags, CasADi, CPU) with the
+machine's C compiler and DAQP from the CasADi wheel, and the shared object cached beside the
+CasADi code generation's (`ENGINE_MPC_CACHE`, default ~/.cache/engine_mpc/casadi); a process that
+finds it loads it in milliseconds. Where it cannot be built (no compiler, no DAQP in the CasADi
+wheel, a compile error) `available()` says why and the NMPC falls back to the Python SQP.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .codegen import CACHE, compiler
+
+SOURCE = Path(__file__).parent / "csrc" / "csqp.c"
+# -ffp-contract=off: no fused multiply-add, so the rollout rounds as the CasADi VM's does;
+# --exclude-libs: DAQP's symbols stay private to this object (CasADi's own DAQP plugin may be
+# loaded in the same process)
+FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared")
+STATUS = ("max_iter", "converged", "stalled", "budget", "qp_failed", "failed", "rti")
+
+_lib: ctypes.CDLL | None = None
+_why_not: str | None = None
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name") or line.startswith("flags"):
+                return line
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _casadi_dir() -> Path:
+    return Path(ca.__file__).parent
+
+
+def shared_object(progress=None) -> Path:
+    """The cached shared object, built first where missing. Raises RuntimeError with the reason."""
+    cc = compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found (gcc, cc or clang; or set CC)")
+    cas = _casadi_dir()
+    daqp = cas / "libdaqpstat.a"
+    if not daqp.exists() or not (cas / "include" / "daqp" / "api.h").exists():
+        raise RuntimeError(f"the CasADi wheel at {cas} has no DAQP library and headers")
+    src = SOURCE.read_text()
+    key = hashlib.sha256("\n".join([src, " ".join(FLAGS), cc, ca.__version__, _cpu()])
+                         .encode()).hexdigest()[:20]
+    so = CACHE / f"csqp_{key}.so"
+    if so.exists():
+        return so
+    if progress:
+        progress(f"building the compiled NMPC solver into {so} (once per machine)")
+    CACHE.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
+        out = Path(tmp) / "csqp.so"
+        cmd = [cc, *FLAGS, "-o", str(out), str(SOURCE), f"-I{cas / 'include'}", str(daqp),
+               "-Wl,--exclude-libs,ALL", "-Wl,-Bsymbolic", "-lm"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"compiling {SOURCE.name} failed: {r.stderr.strip()[-300:]}")
+        so.with_suffix(".build_s").write_text(f"{time.perf_counter() - t0:.3f}\n")
+        os.replace(out, so)          # atomic: a concurrent builder never sees half a file
+    return so
+
+
+def build_seconds() -> float:
+    """How long the cached shared object took to build (0 where unknown)."""
+    try:
+        return float(shared_object().with_suffix(".build_s").read_text())
+    except (RuntimeError, OSError, ValueError):
+        return 0.0
+
+
+def library(progress=None) -> ctypes.CDLL:
+    global _lib, _why_not
+    if _lib is not None:
+        return _lib
+    if _why_not is not None:
+        raise RuntimeError(_why_not)
+    try:
+        lib = ctypes.CDLL(str(shared_object(progress)))
+    except (RuntimeError, OSError) as exc:
+        _why_not = str(exc)
+        raise RuntimeError(_why_not) from None
+    dp = ctypes.POINTER(ctypes.c_double)
+    ip = ctypes.POINTER(ctypes.c_int)
+    lib.csqp_new.restype = ctypes.c_void_p
+    lib.csqp_new.argtypes = [ip, dp, ctypes.c_int]
+    lib.csqp_free.argtypes = [ctypes.c_void_p]
+    lib.csqp_solve.restype = ctypes.c_int
+    lib.csqp_solve.argtypes = [ctypes.c_void_p, dp, dp, ip, dp, dp, dp]
+    lib.csqp_output.argtypes = [ctypes.c_void_p, dp, dp, ctypes.c_double, ctypes.c_double, dp]
+    lib.csqp_linearize.argtypes = [ctypes.c_void_p, dp, dp, dp, dp, dp, dp, dp, dp, dp]
+    _lib = lib
+    return lib
+
+
+def available(progress=None) -> str | None:
+    """None where the compiled solver can run here, else the reason it cannot."""
+    try:
+        library(progress)
+    except RuntimeError as exc:
+        return str(exc)
+    return None
+
+
+def _ptr(a: np.ndarray, kind=ctypes.c_double):
+    return a.ctypes.data_as(ctypes.POINTER(kind))
+
+
+def _pack(prob) -> tuple[np.ndarray, np.ndarray]:
+    """(dims, data) of csqp_new from the artifact and the settings."""
+    art, cfg = prob.art, prob.cfg
+    arch = art.arch
+    n_um = arch.n_u
+    dims, data = [n_um, int(arch.speed_input), int(arch.relu_output), cfg.horizon,
+                  cfg.control_horizon, int(prob.smoothing_gap is not None)], []
+    data += list(art.u_mean) + list(art.u_std) + list(art.y_mean) + list(art.y_std)
+    data.append(cfg.relu_smoothing)
+    data += [math.sqrt(cfg.w_torque), cfg.torque_scale_nm, math.sqrt(cfg.w_nox), cfg.nox_scale_ppm,
+             math.sqrt(cfg.w_fq), cfg.fq_scale_mg, math.sqrt(cfg.w_du), cfg.du_scale_fq_mg,
+             cfg.du_scale_soi_cad, cfg.du_scale_vgt_pct, cfg.nox_max_ppm,
+             math.sqrt(cfg.w_slack_quad), cfg.w_slack_quad, cfg.w_slack_lin, cfg.sqp_tol]
+    data += list(prob.lbw) + list(prob.ubw) + list(prob.w_scale)
+    for net in ("a", "b"):
+        w = art.weights[net]
+        dims += [w["fc_in_W"].shape[1], w["fc_in_W"].shape[0], w["lstm_Whh"].shape[1],
+                 w["fc_hidden_W"].shape[0], w["fc_out_W"].shape[0]]
+        for k in ("fc_in_W", "fc_in_b", "lstm_Wih", "lstm_Whh", "lstm_b", "fc_hidden_W",
+                  "fc_hidden_b", "fc_out_W", "fc_out_b"):
+            data += list(np.asarray(w[k], float).ravel())
+    return np.asarray(dims, np.intc), np.asarray(data, float)
+
+
+class CompiledSqp:
+    """Drop-in for `ocp.SqpSolver` (Gauss-Newton): the same interface, state and statuses."""
+
+    RADIUS_MAX = 1.0
+
+    def __init__(self, prob, rti: bool = False, progress=None):
+        from .ocp import Point
+        self._Point = Point
+        self.prob, self.rti = prob, rti
+        self.lib = library(progress)
+        dims, data = _pack(prob)
+        self._h = self.lib.csqp_new(_ptr(dims, ctypes.c_int), _ptr(data), len(data))
+        if not self._h:
+            raise RuntimeError("the compiled NMPC solver refused the model's dimensions")
+        P = prob.cfg.horizon
+        self._io = np.zeros(3, np.intc)
+        self._fo = np.zeros(4)
+        self._tq, self._nx = np.zeros(P), np.zeros(P)
+        self.w_prev: np.ndarray | None = None
+        self.last_eval = None
+        self.radius = self.RADIUS_MAX
+        self.params_with_gap = False      # csqp_solve adds the smoothing gap itself
+        self.inject_qp_failure_at = 0     # tests: the QP of this iteration fails (0: none)
+
+    def __del__(self):
+        h, lib = getattr(self, "_h", None), getattr(self, "lib", None)
+        if h and lib is not None:
+            lib.csqp_free(h)
+            self._h = None
+
+    def reset(self) -> None:
+        self.w_prev = None
+        self.radius = self.RADIUS_MAX
+
+    def solve(self, p: np.ndarray, w0: np.ndarray, max_iter: int, budget_s: float | None = None):
+        p = np.ascontiguousarray(p, float)
+        w = np.array(w0, float)
+        io, fo = self._io, self._fo
+        io[:] = (max_iter, int(self.rti), self.inject_qp_failure_at)
+        fo[:] = (self.radius, -1.0 if budget_s is None else budget_s, 0.0, 0.0)
+        if self.lib.csqp_solve(self._h, _ptr(p), _ptr(w), _ptr(io, ctypes.c_int), _ptr(fo),
+                               _ptr(self._tq), _ptr(self._nx)) != 0:
+            raise MemoryError("the compiled NMPC solver could not allocate its work space")
+        iters, status, why = int(io[0]), STATUS[io[1]], int(io[2])
+        self.radius = float(fo[0])
+        reason = ""
+        if why:
+            what = {1: f"QP failed: {int(fo[3])}",
+                    2: "QP failed: non-finite step (the QP solver reported success, status 1)",
+                    3: f"QP failed: its step violates the linearised NOx limit by {fo[3]:.2g}"}[why]
+            reason = what if status == "failed" else f"stopped at iteration {iters}: {what}"
+        self.last_eval = self._Point(w, float(fo[2]), self._tq.copy(), self._nx.copy())
+        return w, iters, status, reason
+
+    # for tests: the C problem against the CasADi one
+    def linearize(self, w, p):
+        prob = self.prob
+        P, n_w, n_r = prob.cfg.horizon, prob.n_w, prob.n_r
+        w = np.array(w, float)
+        r, g = np.zeros(n_r), np.zeros(P)
+        Jr, Jg = np.zeros((n_r, n_w)), np.zeros((P, n_w))
+        tq, nx, J = np.zeros(P), np.zeros(P), np.zeros(1)
+        self.lib.csqp_linearize(self._h, _ptr(np.ascontiguousarray(p, float)), _ptr(w), _ptr(r),
+                                _ptr(g), _ptr(Jr), _ptr(Jg), _ptr(tq), _ptr(nx), _ptr(J))
+        return self._Point(w, float(J[0]), tq, nx, r, Jr, g, Jg)
+
+    def output(self, x0, u, speed_rpm: float = 1500.0, beta: float = -1.0) -> np.ndarray:
+        y = np.zeros(3)
+        self.lib.csqp_output(self._h, _ptr(np.ascontiguousarray(x0, float)),
+                             _ptr(np.ascontiguousarray(u, float)), float(speed_rpm), beta, _ptr(y))
+        return y
+
+
+if __name__ == "__main__":      # `python -m nmpc_node.csqp`: build it now, say where
+    try:
+        print(shared_object(lambda s: print(s, file=sys.stderr)))
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)

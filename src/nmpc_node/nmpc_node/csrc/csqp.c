@@ -1,0 +1,506 @@
+/* The LSTM-NMPC's Gauss-Newton SQP as one compiled call (solver `sqp_compiled`).
+ *
+ * The same algorithm as nmpc_node.ocp.SqpSolver (docs/nmpc.md): single shooting through the
+ * two-level LSTM, residuals r and NOx rows g, QP with the Hessian 2 Jr'Jr solved by DAQP (the
+ * QP solver CasADi's `daqp` plugin wraps, linked from the CasADi wheel), box trust region on the
+ * scaled moves judged on the soft problem's own cost (slack lifted). What differs is where the
+ * time goes: the rollout carries the value and its 3M tangent directions together as small dense
+ * matrix-matrix products (one pass gives r, g and their Jacobians), and no Python runs between
+ * the pieces of an iteration.
+ *
+ * The value column is computed in CasADi's order of operations (products accumulated over the
+ * inner index, bias added after, no fused multiply-add: built with -ffp-contract=off), so that
+ * the rollout rounds as the CasADi VM's does.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "daqp/api.h"
+
+/* one LSTM cell's weights (row-major, as the artifact stores them) */
+typedef struct {
+  int n_in, n_fc, H, n_fc2, n_out;
+  double *W_in, *b_in, *Wih, *Whh, *b_g, *W_h, *b_h, *W_out, *b_out;
+} Cell;
+
+typedef struct {
+  /* model */
+  int n_um;                 /* model inputs: 3 commands (+ speed) */
+  int speed_input, relu_output;
+  Cell a, b;
+  int n_x;                  /* 4 H */
+  double u_mean[4], u_std[4], y_mean[3], y_std[3];
+  double beta;              /* softplus sharpness of the OCP's copy (0: exact ReLU) */
+  /* problem */
+  int P, M, n_w, n_r, nd, nc;
+  double sw_t, t_s, sw_n, n_s, sw_f, f_s, sw_du, du_s[3], n_max, sw_sq, w_sq, w_sl;
+  double *lbw, *ubw, *w_scale;
+  double sqp_tol;
+  int gap;                  /* add the exact-minus-smoothed one-step gap to the bias */
+  /* work */
+  double *buf;
+} Ctx;
+
+enum { ST_MAX_ITER = 0, ST_CONVERGED, ST_STALLED, ST_BUDGET, ST_QP_FAILED, ST_FAILED, ST_RTI };
+enum { WHY_NONE = 0, WHY_QP_EXIT, WHY_QP_NONFINITE, WHY_QP_VIOLATION };
+
+static double *take(double **p, int n) { double *r = *p; *p += n; return r; }
+
+static void cell_take(Cell *c, const int *d, double **p) {
+  c->n_in = d[0]; c->n_fc = d[1]; c->H = d[2]; c->n_fc2 = d[3]; c->n_out = d[4];
+  c->W_in = take(p, c->n_fc * c->n_in); c->b_in = take(p, c->n_fc);
+  c->Wih = take(p, 4 * c->H * c->n_fc); c->Whh = take(p, 4 * c->H * c->H); c->b_g = take(p, 4 * c->H);
+  c->W_h = take(p, c->n_fc2 * c->H); c->b_h = take(p, c->n_fc2);
+  c->W_out = take(p, c->n_out * c->n_fc2); c->b_out = take(p, c->n_out);
+}
+
+static int cell_size(const int *d) {
+  return d[1] * d[0] + d[1] + 4 * d[2] * d[1] + 4 * d[2] * d[2] + 4 * d[2] + d[3] * d[2] + d[3]
+         + d[4] * d[3] + d[4];
+}
+
+/* y (n x nc) = W (n x k) x (k x nc); column 0 += b after the sum (CasADi's order) */
+typedef double v4 __attribute__((vector_size(32)));
+
+static void lin(double *y, const double *W, const double *b, const double *x, int n, int k, int nc) {
+  if (nc == 4) {
+    /* the paper's control horizon M = 1: value and 3 tangents fill one 4-wide vector; four rows
+     * at a time keep four independent sums in flight (each lane still sums in CasADi's order) */
+    int i = 0;
+    for (; i + 4 <= n; i += 4) {
+      const double *W0 = W + i * k, *W1 = W0 + k, *W2 = W1 + k, *W3 = W2 + k;
+      v4 a0 = {0, 0, 0, 0}, a1 = a0, a2 = a0, a3 = a0;
+      for (int j = 0; j < k; j++) {
+        v4 xj;
+        memcpy(&xj, x + 4 * j, sizeof xj);
+        a0 += W0[j] * xj; a1 += W1[j] * xj; a2 += W2[j] * xj; a3 += W3[j] * xj;
+      }
+      memcpy(y + 4 * i, &a0, sizeof a0); memcpy(y + 4 * i + 4, &a1, sizeof a1);
+      memcpy(y + 4 * i + 8, &a2, sizeof a2); memcpy(y + 4 * i + 12, &a3, sizeof a3);
+    }
+    for (; i < n; i++) {
+      const double *Wi = W + i * k;
+      v4 a = {0, 0, 0, 0};
+      for (int j = 0; j < k; j++) {
+        v4 xj;
+        memcpy(&xj, x + 4 * j, sizeof xj);
+        a += Wi[j] * xj;
+      }
+      memcpy(y + 4 * i, &a, sizeof a);
+    }
+    if (b) for (i = 0; i < n; i++) y[4 * i] += b[i];
+    return;
+  }
+  for (int i = 0; i < n; i++) {
+    double *yi = y + i * nc;
+    for (int c = 0; c < nc; c++) yi[c] = 0.0;
+    const double *Wi = W + i * k;
+    for (int j = 0; j < k; j++) {
+      const double w = Wi[j];
+      const double *xj = x + j * nc;
+      for (int c = 0; c < nc; c++) yi[c] += w * xj[c];
+    }
+    if (b) yi[0] += b[i];
+  }
+}
+
+static double sigm(double z) { return 1.0 / (1.0 + exp(-z)); }
+
+/* relu or its softplus copy, in place, with tangents: max(z,0) + log1p(exp(-beta|z|))/beta */
+static void relu_t(double *x, int n, int nc, double beta) {
+  for (int i = 0; i < n; i++) {
+    double *xi = x + i * nc;
+    const double z = xi[0];
+    double v, d;
+    if (beta > 0) {
+      /* the derivative sigmoid(beta z) from the same exponential: e / (1 + e) or 1 / (1 + e) */
+      const double e = exp(-beta * fabs(z));
+      v = fmax(z, 0.0) + log1p(e) / beta;
+      d = (z >= 0 ? 1.0 : e) / (1.0 + e);
+    } else {
+      v = fmax(z, 0.0);
+      d = z > 0 ? 1.0 : 0.0;
+    }
+    xi[0] = v;
+    for (int c = 1; c < nc; c++) xi[c] *= d;
+  }
+}
+
+/* one cell with tangents: v (n_in x nc), h, c (H x nc) -> h2, c2 (H x nc), out (n_out x nc) */
+static void cell_t(const Cell *w, const double *v, const double *h, const double *cs, double *h2,
+                   double *c2, double *out, int nc, double beta, int relu_output, double *tmp) {
+  const int H = w->H;
+  double *z = tmp, *g = z + w->n_fc * nc, *g2 = g + 4 * H * nc, *z2 = g2 + 4 * H * nc;
+  lin(z, w->W_in, w->b_in, v, w->n_fc, w->n_in, nc);
+  relu_t(z, w->n_fc, nc, beta);
+  lin(g, w->Wih, NULL, z, 4 * H, w->n_fc, nc);
+  lin(g2, w->Whh, NULL, h, 4 * H, H, nc);
+  for (int i = 0; i < 4 * H; i++) {
+    double *gi = g + i * nc;
+    const double *g2i = g2 + i * nc;
+    gi[0] = gi[0] + g2i[0] + w->b_g[i];
+    for (int c = 1; c < nc; c++) gi[c] += g2i[c];
+  }
+  for (int j = 0; j < H; j++) {
+    const double *gi = g + j * nc, *gf = g + (H + j) * nc, *gg = g + (2 * H + j) * nc,
+                 *go = g + (3 * H + j) * nc, *cj = cs + j * nc;
+    const double i0 = sigm(gi[0]), f0 = sigm(gf[0]), t0 = tanh(gg[0]), o0 = sigm(go[0]);
+    const double di = i0 * (1 - i0), df = f0 * (1 - f0), dt = 1 - t0 * t0, dox = o0 * (1 - o0);
+    const double cn = f0 * cj[0] + i0 * t0;
+    const double tc = tanh(cn), dtc = 1 - tc * tc;
+    double *c2j = c2 + j * nc, *h2j = h2 + j * nc;
+    c2j[0] = cn;
+    h2j[0] = o0 * tc;
+    for (int c = 1; c < nc; c++) {
+      const double dc = df * gf[c] * cj[0] + f0 * cj[c] + di * gi[c] * t0 + i0 * dt * gg[c];
+      c2j[c] = dc;
+      h2j[c] = dox * go[c] * tc + o0 * dtc * dc;
+    }
+  }
+  lin(z2, w->W_h, w->b_h, h2, w->n_fc2, H, nc);
+  relu_t(z2, w->n_fc2, nc, beta);
+  lin(out, w->W_out, w->b_out, z2, w->n_out, w->n_fc2, nc);
+  if (relu_output) relu_t(out, w->n_out, nc, beta);
+}
+
+/* one model step: x (n_x x nc) -> xn (n_x x nc), y (3 x nc) physical; un (n_um x nc) normalised */
+static void step_t(const Ctx *m, const double *x, const double *un, double *xn, double *y, int nc,
+                   double beta, double *tmp) {
+  const int H = m->a.H;
+  const int na = m->a.n_out, nb = m->b.n_out;
+  double *vb = tmp, *ya = vb + m->b.n_in * nc, *yb = ya + na * nc, *t2 = yb + nb * nc;
+  cell_t(&m->a, un, x, x + 2 * H * nc, xn, xn + 2 * H * nc, ya, nc, beta, m->relu_output, t2);
+  memcpy(vb, un, sizeof(double) * m->n_um * nc);
+  memcpy(vb + m->n_um * nc, ya, sizeof(double) * na * nc);
+  cell_t(&m->b, vb, x + H * nc, x + 3 * H * nc, xn + H * nc, xn + 3 * H * nc, yb, nc, beta,
+         m->relu_output, t2);
+  for (int i = 0; i < 3; i++) {
+    const double *yi = i < na ? ya + i * nc : yb + (i - na) * nc;
+    y[i * nc] = yi[0] * m->y_std[i] + m->y_mean[i];
+    for (int c = 1; c < nc; c++) y[i * nc + c] = yi[c] * m->y_std[i];
+  }
+}
+
+/* problem data of one cycle */
+typedef struct {
+  const double *x0, *u_prev, *t_ref;
+  double bias[3], du_on, speed;
+} Par;
+
+/* a linearised point: r, g, their Jacobians (row-major n x n_w), J, predictions */
+typedef struct {
+  double *w, *r, *g, *Jr, *Jg, *tq, *nx;
+  double J;
+} Pt;
+
+static size_t work_size(const Ctx *m) {
+  const int nc = m->nc, nx = m->n_x;
+  const int cell_tmp = (m->a.n_fc > m->b.n_fc ? m->a.n_fc : m->b.n_fc) * nc
+                       + 8 * (m->a.H > m->b.H ? m->a.H : m->b.H) * nc
+                       + (m->a.n_fc2 > m->b.n_fc2 ? m->a.n_fc2 : m->b.n_fc2) * nc;
+  const int step_tmp = (m->b.n_in + m->a.n_out + m->b.n_out) * nc + cell_tmp;
+  return (size_t)(2 * nx * nc + 3 * nc + m->n_um * nc + step_tmp);
+}
+
+/* r, g, Jr, Jg, J and the predictions at p->w (one rollout with 3M tangents) */
+static void linearize(const Ctx *m, const Par *q, Pt *p, double *work) {
+  const int nc = m->nc, nx = m->n_x, M = m->M, n_w = m->n_w;
+  double *x = work, *xn = x + nx * nc, *y = xn + nx * nc, *un = y + 3 * nc, *tmp = un + m->n_um * nc;
+  const double *w = p->w;
+  const double s = w[n_w - 1];
+  for (int i = 0; i < nx; i++) {
+    x[i * nc] = q->x0[i];
+    for (int c = 1; c < nc; c++) x[i * nc + c] = 0.0;
+  }
+  memset(p->Jr, 0, sizeof(double) * m->n_r * n_w);
+  memset(p->Jg, 0, sizeof(double) * m->P * n_w);
+  int k = 0;                      /* residual row */
+  for (int i = 0; i < m->P; i++) {
+    const int mv = i < M - 1 ? i : M - 1;
+    const double *ui = w + 3 * mv;
+    for (int j = 0; j < m->n_um; j++) {
+      double *uj = un + j * nc;
+      const double uval = j < 3 ? ui[j] : q->speed;
+      uj[0] = (uval - m->u_mean[j]) / m->u_std[j];
+      for (int c = 1; c < nc; c++) uj[c] = 0.0;
+      if (j < 3) uj[1 + 3 * mv + j] = 1.0 / m->u_std[j];
+    }
+    step_t(m, x, un, xn, y, nc, m->beta, tmp);
+    double *t = x; x = xn; xn = t;
+    const double ti = y[0] + q->bias[0], ni = y[2 * nc] + q->bias[2];
+    p->tq[i] = ti;
+    p->nx[i] = ni;
+    /* torque, NOx, fuel residuals */
+    p->r[k] = m->sw_t * (ti - q->t_ref[i]) / m->t_s;
+    for (int c = 1; c < nc; c++) p->Jr[k * n_w + c - 1] = m->sw_t * y[c] / m->t_s;
+    k++;
+    p->r[k] = m->sw_n * ni / m->n_s;
+    for (int c = 1; c < nc; c++) p->Jr[k * n_w + c - 1] = m->sw_n * y[2 * nc + c] / m->n_s;
+    k++;
+    p->r[k] = m->sw_f * ui[0] / m->f_s;
+    p->Jr[k * n_w + 3 * mv] = m->sw_f / m->f_s;
+    k++;
+    if (i < M) {
+      for (int j = 0; j < 3; j++) {
+        const double last = i == 0 ? q->u_prev[j] : w[3 * (i - 1) + j];
+        const double a = m->sw_du * q->du_on;
+        p->r[k] = a * (ui[j] - last) / m->du_s[j];
+        p->Jr[k * n_w + 3 * i + j] = a / m->du_s[j];
+        if (i > 0) p->Jr[k * n_w + 3 * (i - 1) + j] = -a / m->du_s[j];
+        k++;
+      }
+    }
+    p->g[i] = ni / m->n_max - 1.0 - s;
+    for (int c = 1; c < nc; c++) p->Jg[i * n_w + c - 1] = y[2 * nc + c] / m->n_max;
+    p->Jg[i * n_w + n_w - 1] = -1.0;
+  }
+  p->r[k] = m->sw_sq * s;
+  p->Jr[k * n_w + n_w - 1] = m->sw_sq;
+  double J = 0.0;
+  for (int j = 0; j < m->n_r; j++) J += p->r[j] * p->r[j];
+  p->J = J + m->w_sl * s;
+  /* the slack is an auxiliary variable: set it to the NOx violation left (OcpProblem.lifted) */
+  double gmax = -INFINITY;
+  for (int i = 0; i < m->P; i++) gmax = p->g[i] > gmax ? p->g[i] : gmax;
+  double s_new = s + gmax;
+  if (!(s_new > 0.0)) s_new = 0.0;
+  if (s_new != s) {
+    p->w[n_w - 1] = s_new;
+    p->J += m->w_sq * (s_new * s_new - s * s) + m->w_sl * (s_new - s);
+    p->r[m->n_r - 1] = m->sw_sq * s_new;
+    for (int i = 0; i < m->P; i++) p->g[i] -= s_new - s;
+  }
+}
+
+/* the model's output one step from x0 with u (no tangents) */
+static void output1(const Ctx *m, const double *x0, const double *u, double speed, double beta,
+                    double *y, double *work) {
+  double *xn = work, *un = xn + m->n_x, *tmp = un + 4;
+  for (int j = 0; j < m->n_um; j++) un[j] = ((j < 3 ? u[j] : speed) - m->u_mean[j]) / m->u_std[j];
+  step_t(m, x0, un, xn, y, 1, beta, tmp);
+}
+
+static double now_s(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
+/* ---- public interface (ctypes) ---- */
+
+/* dims: [n_um, speed_input, relu_output, P, M, gap, cellA(n_in n_fc H n_fc2 n_out), cellB(...)]
+ * data: u_mean[n_um] u_std[n_um] y_mean[3] y_std[3] beta, sw_t t_s sw_n n_s sw_f f_s sw_du
+ *       du_s[3] n_max sw_sq w_sq w_sl sqp_tol, lbw[n_w] ubw[n_w] w_scale[n_w], cellA, cellB */
+void *csqp_new(const int *dims, const double *data, int n_data) {
+  Ctx *m = calloc(1, sizeof(Ctx));
+  if (!m) return NULL;
+  m->n_um = dims[0]; m->speed_input = dims[1]; m->relu_output = dims[2];
+  m->P = dims[3]; m->M = dims[4]; m->gap = dims[5];
+  m->n_w = 3 * m->M + 1;
+  m->n_r = 3 * m->P + 3 * m->M + 1;
+  m->nd = 3 * m->M;
+  m->nc = 1 + m->nd;
+  const int need = 2 * m->n_um + 7 + 15 + 3 * m->n_w + cell_size(dims + 6) + cell_size(dims + 11);
+  if (n_data != need || m->n_um > 4 || dims[6 + 4] + dims[11 + 4] != 3) { free(m); return NULL; }
+  m->buf = malloc(sizeof(double) * need);
+  if (!m->buf) { free(m); return NULL; }
+  memcpy(m->buf, data, sizeof(double) * need);
+  double *p = m->buf;
+  for (int j = 0; j < m->n_um; j++) m->u_mean[j] = *p++;
+  for (int j = 0; j < m->n_um; j++) m->u_std[j] = *p++;
+  for (int j = 0; j < 3; j++) m->y_mean[j] = *p++;
+  for (int j = 0; j < 3; j++) m->y_std[j] = *p++;
+  m->beta = *p++;
+  m->sw_t = *p++; m->t_s = *p++; m->sw_n = *p++; m->n_s = *p++; m->sw_f = *p++; m->f_s = *p++;
+  m->sw_du = *p++;
+  for (int j = 0; j < 3; j++) m->du_s[j] = *p++;
+  m->n_max = *p++; m->sw_sq = *p++; m->w_sq = *p++; m->w_sl = *p++; m->sqp_tol = *p++;
+  m->lbw = take(&p, m->n_w); m->ubw = take(&p, m->n_w); m->w_scale = take(&p, m->n_w);
+  cell_take(&m->a, dims + 6, &p);
+  cell_take(&m->b, dims + 11, &p);
+  m->n_x = 4 * m->a.H;
+  return m;
+}
+
+void csqp_free(void *h) {
+  Ctx *m = h;
+  if (m) { free(m->buf); free(m); }
+}
+
+/* the model's output y (3) one step from x0 with u: beta < 0 takes the OCP's own sharpness */
+void csqp_output(void *h, const double *x0, const double *u, double speed, double beta, double *y) {
+  Ctx *m = h;
+  double *work = malloc(sizeof(double) * work_size(m));
+  output1(m, x0, u, speed, beta < 0 ? m->beta : beta, y, work);
+  free(work);
+}
+
+/* r, g, Jr, Jg and J at w (for tests against the CasADi problem) */
+void csqp_linearize(void *h, const double *par, double *w, double *r, double *g, double *Jr,
+                    double *Jg, double *tq, double *nx, double *J) {
+  Ctx *m = h;
+  Par q = {par, par + m->n_x, par + m->n_x + 3,
+           {par[m->n_x + 3 + m->P], par[m->n_x + 4 + m->P], par[m->n_x + 5 + m->P]},
+           par[m->n_x + 6 + m->P], par[m->n_x + 7 + m->P]};
+  Pt p = {w, r, g, Jr, Jg, tq, nx, 0.0};
+  double *work = malloc(sizeof(double) * work_size(m));
+  linearize(m, &q, &p, work);
+  free(work);
+  *J = p.J;
+}
+
+/* One cycle's solve.
+ * par: [x0 (n_x), u_prev (3), t_ref (P), bias (3), du_on, speed] (OcpProblem.params without the
+ *      smoothing gap, which is added here when the context was built with gap = 1)
+ * w (in: warm start, out: the point reached), io[0] (in: max_iter, out: iterations),
+ * io[1] (in: rti, out: status), io[2] (in: a QP failure to inject at this iteration for tests,
+ * 0 none; out: reason), fo[0] (in: radius carried, out: radius),
+ * fo[1] (in: budget_s, < 0 none), fo[2] (out: J), fo[3] (out: reason value), tq, nx (P, out) */
+int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, double *tq_out,
+               double *nx_out) {
+  const double t_start = now_s();
+  Ctx *m = h;
+  const int n_w = m->n_w, P = m->P, n_r = m->n_r, max_iter = io[0], rti = io[1], inject = io[2];
+  const double budget = fo[1];
+  Par q = {par, par + m->n_x, par + m->n_x + 3,
+           {par[m->n_x + 3 + P], par[m->n_x + 4 + P], par[m->n_x + 5 + P]},
+           par[m->n_x + 6 + P], par[m->n_x + 7 + P]};
+  const size_t pt_size = (size_t)(n_w + n_r + P + n_r * n_w + P * n_w + 2 * P);
+  const size_t n_work = work_size(m);
+  const int n_con = n_w + P;
+  double *mem = malloc(sizeof(double) * (2 * pt_size + n_work + n_w * n_w + 2 * n_w + P * n_w
+                                         + 3 * n_con + n_w));
+  int *sense = calloc(n_con, sizeof(int));
+  if (!mem || !sense) { free(mem); free(sense); io[1] = ST_FAILED; return -1; }
+  double *cur = mem;
+  Pt A, B;
+  Pt *pt = &A, *trial = &B;
+  for (int s = 0; s < 2; s++) {
+    Pt *x = s ? &B : &A;
+    x->w = take(&cur, n_w); x->r = take(&cur, n_r); x->g = take(&cur, P);
+    x->Jr = take(&cur, n_r * n_w); x->Jg = take(&cur, P * n_w);
+    x->tq = take(&cur, P); x->nx = take(&cur, P);
+  }
+  double *work = take(&cur, n_work), *H = take(&cur, n_w * n_w), *grad = take(&cur, n_w),
+         *dw = take(&cur, n_w), *Aqp = take(&cur, P * n_w), *bup = take(&cur, n_con),
+         *blo = take(&cur, n_con), *lam = take(&cur, n_con), *tr = take(&cur, n_w);
+  if (m->gap && q.du_on != 0.0) {
+    /* the exact network's one-step output minus the smoothed one's joins the bias */
+    double ye[3], ys[3];
+    output1(m, q.x0, q.u_prev, q.speed, 0.0, ye, work);
+    output1(m, q.x0, q.u_prev, q.speed, m->beta, ys, work);
+    for (int j = 0; j < 3; j++) q.bias[j] = q.bias[j] + (ye[j] - ys[j]);
+  }
+  for (int j = 0; j < n_w; j++) pt->w[j] = fmin(fmax(w[j], m->lbw[j]), m->ubw[j]);
+  linearize(m, &q, pt, work);
+  int status = ST_MAX_ITER, why = WHY_NONE, iters = 0;
+  double why_val = 0.0;
+  double radius = fmin(1.0, fmax(0.1, 4.0 * fo[0]));
+  int have_model = 0;
+  DAQPSettings settings;
+  daqp_default_settings(&settings);
+  for (int it = 0; it < (rti ? 1 : max_iter); it++) {
+    iters = it + 1;
+    if (!have_model) {
+      /* Gauss-Newton: H = 2 Jr'Jr + 1e-8 I, grad = 2 Jr'r + c */
+      for (int a = 0; a < n_w; a++) {
+        for (int b = 0; b < n_w; b++) {
+          double s = 0.0;
+          for (int k = 0; k < n_r; k++) s += pt->Jr[k * n_w + a] * pt->Jr[k * n_w + b];
+          H[a * n_w + b] = 2.0 * s + (a == b ? 1e-8 : 0.0);
+        }
+        double s = 0.0;
+        for (int k = 0; k < n_r; k++) s += pt->Jr[k * n_w + a] * pt->r[k];
+        grad[a] = 2.0 * s;
+      }
+      grad[n_w - 1] += m->w_sl;
+      have_model = 1;
+    }
+    /* the QP in DAQP's form: simple bounds first (box and trust region), then the NOx rows */
+    for (int j = 0; j < n_w; j++) {
+      tr[j] = j < n_w - 1 ? radius * m->w_scale[j] : INFINITY;
+      blo[j] = fmax(m->lbw[j] - pt->w[j], -tr[j]);
+      bup[j] = fmin(m->ubw[j] - pt->w[j], tr[j]);
+      sense[j] = blo[j] == bup[j] ? 5 : 0;
+    }
+    for (int i = 0; i < P; i++) {
+      blo[n_w + i] = -INFINITY;
+      bup[n_w + i] = -pt->g[i];
+      sense[n_w + i] = 0;
+    }
+    memcpy(Aqp, pt->Jg, sizeof(double) * P * n_w);
+    double Hq[n_w * n_w], fq[n_w];
+    memcpy(Hq, H, sizeof(Hq));          /* DAQP factorises H in place */
+    memcpy(fq, grad, sizeof(fq));
+    DAQPProblem qp = {n_w, n_con, n_w, Hq, fq, Aqp, bup, blo, sense};
+    DAQPResult res;
+    res.x = dw;
+    res.lam = lam;
+    daqp_quadprog(&res, &qp, &settings);
+    int fail = 0;
+    if (it + 1 == inject) res.exitflag = -100;
+    if (res.exitflag != EXIT_OPTIMAL) {
+      fail = WHY_QP_EXIT; why_val = res.exitflag;
+    } else {
+      for (int j = 0; j < n_w; j++) if (!isfinite(dw[j])) fail = WHY_QP_NONFINITE;
+      if (!fail) {
+        double viol = -INFINITY;
+        for (int i = 0; i < P; i++) {
+          double s = pt->g[i];
+          for (int j = 0; j < n_w; j++) s += pt->Jg[i * n_w + j] * dw[j];
+          viol = s > viol ? s : viol;
+        }
+        if (viol > 1e-6) { fail = WHY_QP_VIOLATION; why_val = viol; }
+      }
+    }
+    if (fail) {
+      why = fail;
+      status = it == 0 ? ST_FAILED : ST_QP_FAILED;
+      break;
+    }
+    double size = 0.0;
+    for (int j = 0; j < n_w - 1; j++) size = fmax(size, fabs(dw[j]) / m->w_scale[j]);
+    const int free_step = size < 0.5 * radius;
+    if (size < m->sqp_tol && free_step) { status = ST_CONVERGED; break; }
+    for (int j = 0; j < n_w; j++) trial->w[j] = fmin(fmax(pt->w[j] + dw[j], m->lbw[j]), m->ubw[j]);
+    linearize(m, &q, trial, work);
+    double gd = 0.0, dHd = 0.0;
+    for (int a = 0; a < n_w; a++) {
+      gd += grad[a] * dw[a];
+      for (int b = 0; b < n_w; b++) dHd += dw[a] * H[a * n_w + b] * dw[b];
+    }
+    const double predicted = -(gd + 0.5 * dHd);
+    double actual = pt->J - trial->J, rho;
+    if (!isfinite(actual)) {
+      actual = -INFINITY; rho = -1.0;
+    } else {
+      rho = predicted > 0 ? actual / predicted : (actual > 0 ? 1.0 : -1.0);
+    }
+    if (rho < 0.25) radius = fmax(1e-6, 0.25 * size);
+    else if (rho > 0.75 && size > 0.9 * radius) radius = fmin(1.0, 2.0 * radius);
+    if (rti || actual > 0) {
+      Pt *t = pt; pt = trial; trial = t;
+      have_model = 0;
+    } else if (radius <= 1e-6) {
+      status = ST_STALLED;
+      break;
+    }
+    if (budget >= 0 && now_s() - t_start > budget) { status = ST_BUDGET; break; }
+  }
+  if (rti && status != ST_FAILED) status = ST_RTI;
+  memcpy(w, pt->w, sizeof(double) * n_w);
+  memcpy(tq_out, pt->tq, sizeof(double) * P);
+  memcpy(nx_out, pt->nx, sizeof(double) * P);
+  /* a QP failure leaves the radius as it was (SqpSolver returns before storing it) */
+  if (status != ST_FAILED && status != ST_QP_FAILED) fo[0] = radius;
+  fo[2] = pt->J;
+  fo[3] = why_val;
+  io[0] = iters;
+  io[1] = status;
+  io[2] = why;
+  free(mem);
+  free(sense);
+  return 0;
+}
