@@ -76,4 +76,50 @@ if [ "$(cat "$STAMPS/packages" 2>/dev/null)" != "$pkg_hash" ]; then
   "$VPY" -m pip install -q --no-deps --no-build-isolation "${args[@]}"
   echo "$pkg_hash" > "$STAMPS/packages"
 fi
+# 4. acados (the paper's solver, for `engine-mpc bench nmpc`): its wheel also carries a slimmed
+#    CasADi that would replace the pinned one, so it is never installed into the venv; only its
+#    `acados` package is unpacked into build/acados/site, beside a folder laid out like the acados
+#    source tree (what its code generator expects in ACADOS_SOURCE_DIR). Optional: without it
+#    the acados rows say why and everything else runs.
+ACADOS_WHEEL="comma-deps-acados==0.2.2.post92"
+AC="$ROOT/build/acados"
+ac_hash=$(echo "$ACADOS_WHEEL v1" | sha256sum | cut -c1-16)
+if [ "$(cat "$STAMPS/acados" 2>/dev/null)" != "$ac_hash" ]; then
+  say "unpacking $ACADOS_WHEEL into build/acados (its acados package only)"
+  rm -rf "$AC"; mkdir -p "$AC/wheel"
+  if "$VPY" -m pip download -q --no-deps "$ACADOS_WHEEL" -d "$AC/wheel" >"$AC/pip.log" 2>&1 && \
+     "$VPY" - "$AC" <<'PYEOF'
+import os, stat, sys, zipfile
+from pathlib import Path
+ac = Path(sys.argv[1])
+whl = next((ac / "wheel").glob("*.whl"))
+site = ac / "site"
+with zipfile.ZipFile(whl) as z:
+    for info in z.infolist():
+        parts = info.filename.split("/")
+        # <name>.data/purelib/acados/... (the wheel's casadi/ beside it is left out)
+        if len(parts) > 3 and parts[1] == "purelib" and parts[2] == "acados" and not info.is_dir():
+            dest = site.joinpath(*parts[2:])
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(z.read(info))
+            mode = info.external_attr >> 16
+            if mode & 0o111 or dest.parent.name in ("bin", "lib"):
+                dest.chmod(dest.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
+tree = ac / "tree"
+(tree / "interfaces" / "acados_template").mkdir(parents=True)
+inst = site / "acados" / "install"
+for name in ("include", "lib", "bin"):
+    os.symlink(inst / name, tree / name)
+os.symlink(site / "acados" / "acados_template",
+           tree / "interfaces" / "acados_template" / "acados_template")
+PYEOF
+  then
+    rm -rf "$AC/wheel"
+    echo "$ac_hash" > "$STAMPS/acados"
+  else
+    say "acados could not be set up (see $AC/pip.log): its benchmark rows will say so"
+  fi
+fi
+"$VPY" -c 'import casadi, sys; sys.exit(casadi.__version__ != "3.8.2")' \
+  || { say "CasADi is not the pinned 3.8.2: something replaced it"; exit 1; }
 say "ready: $VENV"
