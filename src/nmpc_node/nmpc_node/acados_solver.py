@@ -272,6 +272,10 @@ class AcadosCore:
         so.tf = float(ocp.dims.N)
         so.hessian_approx = "GAUSS_NEWTON"
         so.qp_solver = "PARTIAL_CONDENSING_HPIPM"
+        # condensed to one stage: with 107 states per stage and 3 free moves, the uncondensed
+        # QP cost HPIPM about 5 ms an iteration (measured); this is acados' advice for short
+        # horizons with many states
+        so.qp_solver_cond_N = 1
         so.nlp_solver_type = "SQP_RTI" if self.variant == "rti" else "SQP"
         # RTI takes its one step whole (a line search has no second iterate to judge)
         so.globalization = "FIXED_STEP" if self.variant == "rti" else "MERIT_BACKTRACKING"
@@ -282,7 +286,8 @@ class AcadosCore:
         # the build's identity: everything above that reaches the generated code
         opts = {k: getattr(so, k) for k in ("nlp_solver_type", "globalization", "hessian_approx",
                                              "qp_solver", "nlp_solver_max_iter",
-                                             "qp_solver_warm_start", "integrator_type")}
+                                             "qp_solver_warm_start", "integrator_type",
+                                             "qp_solver_cond_N")}
         key_src = json.dumps({"model": art.identity, "cfg": cfg.to_dict(), "variant": self.variant,
                               "sym": self.sym, "flags": FLAGS, "acados": ACADOS_WHEEL,
                               "casadi": ca.__version__, "cpu": _cpu(), "opts": opts, "v": 2},

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import re
 import sys
 import time
 
@@ -113,8 +114,9 @@ def run(profile: str, cycles: int, warmup: int, solvers: list[str], artifact: st
             rec[name]["cpu"].append(r.cpu_ms)
             rec[name]["iters"].append(r.iterations)
             rec[name]["J"].append(r.cost if r.ok else np.nan)
-            if not r.ok:
-                rec[name]["why"][r.reason] = rec[name]["why"].get(r.reason, 0) + 1
+            if not r.ok:     # counted by kind: the numbers in a reason vary cycle to cycle
+                why = re.sub(r"\d[\d.e+-]*", "N", r.reason)
+                rec[name]["why"][why] = rec[name]["why"].get(why, 0) + 1
             if name in others and hasattr(others[name], "interface_ms"):
                 rec[name]["iface"].append(others[name].interface_ms)
         if progress and k1 % 50 == 0:
