@@ -9,13 +9,14 @@ NMPC, ECU = REF / "paper_1500_nmpc", REF / "paper_1500_ecu"
 
 
 def reference_numerics() -> bool:
-    """True on a CPU whose floating-point kernels are those the reference bags were recorded
-    with. They were recorded on AVX-512 x86-64 machines, where every fresh run reproduced them to
-    the last bit; on an AVX2-only machine (an AMD EPYC, measured) numpy's and OpenBLAS's kernels
-    round differently in the last bit, and the NMPC's SQP, fed the same measurements, answers
-    50 of 1476 cycles differently (at most 0.13 mg FQ, 0.26 CAD SOI, 0.02 % VGT)."""
+    """True on a CPU whose floating-point kernels are those the NMPC's reference bags were
+    recorded with: an AVX2-only x86-64 machine (an AMD EPYC without AVX-512, when the compiled
+    SQP became the default). Across kinds (AVX-512 / AVX2-only) numpy's and OpenBLAS's kernels
+    round differently in the last bit: the earlier bags, recorded on AVX-512 with the Python SQP,
+    had 50 of 1476 cycles answered differently on the AMD machine (at most 0.13 mg FQ, 0.26 CAD
+    SOI, 0.02 % VGT). The ECU and imitation bags replay exactly on both kinds (measured)."""
     from numpy._core._multiarray_umath import __cpu_features__
-    return bool(__cpu_features__.get("AVX512F"))
+    return not __cpu_features__.get("AVX512F")
 
 
 def cut(src: Path, dst: Path, *, drop_topics=(), rename=None, drop=None, cycles=None) -> Path:

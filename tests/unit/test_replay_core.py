@@ -25,7 +25,9 @@ def test_a_recorded_run_gives_every_cycle_in_order(nmpc_inputs):
     assert inp.cycles == list(range(1, 1477))             # command c answers measurement c-1
     assert sorted(inp.measurements) == list(range(0, 1476))
     assert inp.references[1].cycle == 1 and len(inp.references[1].torque_ref_preview_nm) == 4
-    assert inp.source == topics.COMMAND and len(inp.recorded) == 1476 and not inp.notes
+    # recorded under the supervisor: the NMPC's own command topic is what it answered
+    assert inp.source == topics.controller_command("nmpc") and len(inp.recorded) == 1476
+    assert not inp.notes
     assert load_inputs(NMPC, "nmpc", preview=4, cycles=10).cycles == list(range(1, 11))
 
 
