@@ -30,6 +30,7 @@ def main() -> int:
     ap.add_argument("--speed-rpm", type=float, default=1800.0)
     ap.add_argument("--budget-ms", type=float, default=30.0)
     ap.add_argument("--domain-id", type=int, default=90)
+    ap.add_argument("--solver", default="", help="the NMPC's solver (default: its own default)")
     a = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     with tempfile.TemporaryDirectory() as d:
@@ -41,7 +42,9 @@ def main() -> int:
         specs = closed_loop_graph("nmpc", str(prof), (a.speed_rpm, 40.0, 4.0, 85.0),
                                   monitors=["bench"], plant=dict(mode="realtime",
                                                                  real_time_factor=a.rtf),
-                                  node_params={"nmpc_node": dict(budget_ms=a.budget_ms)}).nodes
+                                  node_params={"nmpc_node": dict(
+                                      budget_ms=a.budget_ms,
+                                      **({"solver": a.solver} if a.solver else {}))}).nodes
         listen = {topics.MEASUREMENT: EngineMeasurement, topics.NMPC_STATUS: ControllerStatus}
         with Collector(a.domain_id, "bench", listen) as mon, ProcessGraph(specs, a.domain_id):
             status = mon.wait_done(60.0 + 3.0 * a.cycles * 120.0 / a.speed_rpm / a.rtf)
@@ -50,9 +53,11 @@ def main() -> int:
         return 1
     st = mon.by_cycle(topics.NMPC_STATUS)
     ex = exec_time_ms([s.solve_time_ms for s in st.values()])
-    out = {"speed_rpm": a.speed_rpm, "real_time_factor": a.rtf, "period_ms":
+    out = {"solver": a.solver or "default", "speed_rpm": a.speed_rpm, "real_time_factor": a.rtf, "period_ms":
            1e3 * 120.0 / a.speed_rpm / a.rtf, "budget_ms": a.budget_ms, "cycles": a.cycles,
            "misses": int(status.misses), "held": sum(1 for s in st.values() if s.held),
+           "missed_cycles": [m.cycle for m in mon.messages[topics.MEASUREMENT]
+                             if "deadline" in m.reason],
            "solve_ms_mean": ex["mean"], "solve_ms_p99": ex["p99"], "solve_ms_max": ex["max"]}
     print(json.dumps(out, indent=1))
     return 0
