@@ -80,3 +80,17 @@ def test_bench_nmpc_lists_every_row_with_its_columns(capsys):
     assert out["solvers"]["acados_param"]["build_s"] > 0
     assert out["solvers"]["acados_param"]["interface_mean_ms"] > 0
     assert bench.main(["--solvers", "sqp,magic"]) == 2
+
+
+def test_a_damaged_cached_solver_is_rebuilt(tiny, tmp_path, monkeypatch):
+    """A truncated library in the cache (a killed build, a full disk) is rebuilt, not fatal."""
+    monkeypatch.setattr(acados_solver, "CACHE", tmp_path)
+    ac = acados_solver.AcadosCore(tiny, NmpcConfig(), "param")
+    lib = next(tmp_path.rglob("libacados_ocp_solver_*.so"))
+    del ac
+    lib.write_bytes(b"not an ELF file")
+    said = []
+    again = acados_solver.AcadosCore(tiny, NmpcConfig(), "param", progress=said.append)
+    assert any("does not load" in m for m in said) and any("building" in m for m in said)
+    x0 = NumpyLstm(tiny).steady_state(U0)[0]
+    assert again.solve(x0, U0, [250.0] * 5).ok

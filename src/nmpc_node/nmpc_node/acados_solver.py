@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import fcntl
 import hashlib
 import importlib
 import io
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -154,39 +156,52 @@ class AcadosCore:
         self.build_s = 0.0
         out = CACHE / key
         json_file = out / "ocp.json"
-        lib = out / f"libacados_ocp_solver_{ocp.model.name}.so"
-        from acados.acados_template import AcadosOcpSolver
         ocp.code_export_directory = str(out / "c_generated_code")
-        lib = Path(ocp.code_export_directory) / lib.name
+        lib = Path(ocp.code_export_directory) / f"libacados_ocp_solver_{ocp.model.name}.so"
         quiet = contextlib.redirect_stdout(io.StringIO())
-        if lib.exists() and json_file.exists():
-            with quiet:
-                self.solver = AcadosOcpSolver(ocp, json_file=str(json_file), build=False,
-                                              generate=False, verbose=False)
-        else:
-            if progress:
-                progress(f"building the acados solver ({variant}, {sym.upper()} code) for model "
-                         f"{art.identity} into {out} (once)")
-            out.mkdir(parents=True, exist_ok=True)
-            t0 = time.perf_counter()
-            log = io.StringIO()
-            try:
-                with contextlib.redirect_stdout(log):
-                    AcadosOcpSolver.generate(ocp, json_file=str(json_file))
-                _build(Path(ocp.code_export_directory))
-                with quiet:
-                    self.solver = AcadosOcpSolver(ocp, json_file=str(json_file), build=False,
-                                                  generate=False, verbose=False)
-            except Exception as exc:        # a failed build is a refusal with the reason
-                raise RuntimeError(f"acados build failed: {exc}; {log.getvalue()[-300:]}") from None
-            self.build_s = time.perf_counter() - t0
-            (out / "build.json").write_text(json.dumps({"build_s": self.build_s}))
+        CACHE.mkdir(parents=True, exist_ok=True)
+        with open(CACHE / f"{key}.lock", "w") as lock:
+            # two processes asking for the same solver: one builds, the other waits and loads
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            self._load_or_build(ocp, out, json_file, lib, quiet, progress)
         with contextlib.suppress(OSError, ValueError):
             self.build_s = self.build_s or json.loads((out / "build.json").read_text())["build_s"]
         self.model_id = art.identity
         self.interface_ms = 0.0
         self.solver_note, self.solver_used = "", f"acados_{variant}"
         self.reset_warm_start()
+
+    def _load_or_build(self, ocp, out, json_file, lib, quiet, progress):
+        from acados.acados_template import AcadosOcpSolver
+        art, variant, sym = self.art, self.variant, self.sym
+        if lib.exists() and json_file.exists():
+            try:
+                with quiet:
+                    self.solver = AcadosOcpSolver(ocp, json_file=str(json_file), build=False,
+                                                  generate=False, verbose=False)
+                return
+            except (OSError, ValueError, KeyError, AssertionError) as exc:
+                # a damaged cache (a truncated library, a broken json) is rebuilt, not fatal
+                if progress:
+                    progress(f"the cached acados solver in {out} does not load ({exc}): rebuilding")
+                shutil.rmtree(out, ignore_errors=True)
+        if progress:
+            progress(f"building the acados solver ({variant}, {sym.upper()} code) for model "
+                     f"{art.identity} into {out} (once)")
+        out.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        log = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(log):
+                AcadosOcpSolver.generate(ocp, json_file=str(json_file))
+            _build(Path(ocp.code_export_directory))
+            with quiet:
+                self.solver = AcadosOcpSolver(ocp, json_file=str(json_file), build=False,
+                                              generate=False, verbose=False)
+        except Exception as exc:        # a failed build is a refusal with the reason
+            raise RuntimeError(f"acados build failed: {exc}; {log.getvalue()[-300:]}") from None
+        self.build_s = time.perf_counter() - t0
+        (out / "build.json").write_text(json.dumps({"build_s": self.build_s}))
 
     # -- the OCP -------------------------------------------------------------------------------
     def _ocp(self):
