@@ -94,3 +94,18 @@ def test_a_damaged_cached_solver_is_rebuilt(tiny, tmp_path, monkeypatch):
     assert any("does not load" in m for m in said) and any("building" in m for m in said)
     x0 = NumpyLstm(tiny).steady_state(U0)[0]
     assert again.solve(x0, U0, [250.0] * 5).ok
+
+
+def test_a_speed_aware_model_runs_in_acados():
+    """A 4-input model (speed as an input): the speed is a stage parameter of the acados OCP."""
+    art = random_artifact(5, Architecture(n_fc=4, n_lstm=4, speed_input=True), gain=1.0)[0]
+    ac = acados_solver.AcadosCore(art, NmpcConfig(), "param")
+    ipopt = NmpcCore(art, NmpcConfig(solver="ipopt"))
+    x0 = NumpyLstm(art).steady_state(np.r_[U0, 1700.0])[0]
+    r = ac.solve(x0, U0, [250.0] * 5, (0.0, 0.0, 0.0), 1700.0)
+    ref = ipopt.solve(x0, U0, [250.0] * 5, (0.0, 0.0, 0.0), 1700.0)
+    assert r.ok and ref.ok and r.cost <= ref.cost * 1.01 + 1e-9
+    # the speed reaches the model: another speed, another answer
+    other = acados_solver.AcadosCore(art, NmpcConfig(), "param").solve(
+        x0, U0, [250.0] * 5, (0.0, 0.0, 0.0), 1200.0)
+    assert not np.allclose(other.u, r.u)
