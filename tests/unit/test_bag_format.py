@@ -105,7 +105,8 @@ def test_layout_and_metadata_v9(tmp_path):
     assert tm["type"] == MEAS_T and tm["serialization_format"] == "cdr"
     assert tm["type_description_hash"] == type_hash(MEAS_T) and tm["type_description_hash"].startswith("RIHS01_")
     (p,) = tm["offered_qos_profiles"]
-    assert p["history"] == "keep_last" and p["depth"] == 100 and p["reliability"] == "reliable"
+    assert p["history"] == "keep_last" and p["depth"] == qos.LOCKSTEP.depth
+    assert p["reliability"] == "reliable"
     assert p["durability"] == "volatile" and set(p["deadline"]) == {"sec", "nsec"}
     assert set(p) == {"history", "depth", "reliability", "durability", "deadline", "lifespan",
                       "liveliness", "liveliness_lease_duration", "avoid_ros_namespace_conventions"}

@@ -120,3 +120,20 @@ def test_a_missing_cache_is_rebuilt_once_and_then_found(tmp_path, monkeypatch):
     so = csqp.shared_object(said.append)
     assert so.exists() and so.parent == tmp_path and len(said) == 1
     assert csqp.shared_object(said.append) == so and len(said) == 1
+
+
+def test_a_warm_start_of_another_shape_or_not_finite_is_a_failure_not_an_overrun(paper):
+    core = NmpcCore(paper, NmpcConfig())
+    x0 = _state(paper, U0)
+    for w0 in (np.r_[U0, U0, 0.0], np.r_[np.nan, U0[1:], 0.0]):   # another M; a NaN
+        res = core.solve(x0, U0, [250.0], np.zeros(3), 1500.0, w0=w0)
+        assert not res.ok and res.status == "failed" and "compiled SQP" in res.reason
+    assert core.solve(x0, U0, [250.0], np.zeros(3), 1500.0).ok
+
+
+def test_a_negative_budget_is_a_deadline_as_in_the_python_sqp(paper):
+    x0 = _state(paper, U0)
+    for solver in ("sqp", "sqp_compiled"):
+        res = NmpcCore(paper, NmpcConfig(solver=solver, max_sqp_iter=50, sqp_tol=1e-12)).solve(
+            x0, U0, [320.0], np.zeros(3), 1500.0, budget_s=-1.0)
+        assert res.status == "budget" and res.iterations == 1, solver

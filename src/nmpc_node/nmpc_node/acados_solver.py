@@ -123,6 +123,8 @@ def _build(code: Path) -> None:
 
 @contextlib.contextmanager
 def _quiet_fd1():
+    # process-wide for the solve's duration: another thread's stdout in that span is lost too
+    # (rclpy logs to stderr, which stays)
     sys.stdout.flush()
     saved = os.dup(1)
     null = os.open(os.devnull, os.O_WRONLY)
@@ -315,6 +317,9 @@ class AcadosCore:
     # -- one cycle -----------------------------------------------------------------------------
     def reset_warm_start(self) -> None:
         self._warm = None
+        solver = getattr(self, "solver", None)
+        if solver is not None:     # multipliers and QP memory of a failed solve go too
+            solver.reset()
 
     def solve(self, x0, u_prev, torque_ref, bias=(0.0, 0.0, 0.0), speed_rpm: float = 1500.0,
               budget_s: float | None = None, w0: np.ndarray | None = None) -> NmpcResult:

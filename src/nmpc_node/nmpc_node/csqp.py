@@ -36,13 +36,17 @@ _why_not: str | None = None
 
 
 def _cpu() -> str:
+    """The CPU's model and feature flags: a -march=native build belongs to both (two hosts
+    with one model name may expose different features)."""
+    seen: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name") or line.startswith("flags"):
-                return line
+            key = line.split(":", 1)[0].strip()
+            if key in ("model name", "flags") and key not in seen:
+                seen[key] = line
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    return "\n".join(seen.values()) or platform.processor() or platform.machine()
 
 
 def _casadi_dir() -> Path:
@@ -185,13 +189,21 @@ class CompiledSqp:
 
     def solve(self, p: np.ndarray, w0: np.ndarray, max_iter: int, budget_s: float | None = None):
         p = np.ascontiguousarray(p, float)
-        w = np.array(w0, float)
+        w = np.array(w0, float).ravel()
+        # the C side reads exactly these lengths: anything else is refused here, not overrun
+        if p.shape != (self.prob.n_p,) or w.shape != (self.prob.n_w,):
+            raise ValueError(f"compiled SQP: parameters of length {p.size} (needs "
+                             f"{self.prob.n_p}) or a warm start of length {w.size} (needs "
+                             f"{self.prob.n_w})")
+        if not np.all(np.isfinite(w)):
+            raise ValueError("compiled SQP: non-finite warm start")
         io, fo = self._io, self._fo
         io[:] = (max_iter, int(self.rti), self.inject_qp_failure_at)
-        fo[:] = (self.radius, -1.0 if budget_s is None else budget_s, 0.0, 0.0)
+        # NaN: no budget (any number, negative included, is a deadline, as in SqpSolver)
+        fo[:] = (self.radius, math.nan if budget_s is None else budget_s, 0.0, 0.0)
         if self.lib.csqp_solve(self._h, _ptr(p), _ptr(w), _ptr(io, ctypes.c_int), _ptr(fo),
                                _ptr(self._tq), _ptr(self._nx)) != 0:
-            raise MemoryError("the compiled NMPC solver could not allocate its work space")
+            raise RuntimeError("the compiled NMPC solver could not allocate its work space")
         iters, status, why = int(io[0]), STATUS[io[1]], int(io[2])
         self.radius = float(fo[0])
         reason = ""

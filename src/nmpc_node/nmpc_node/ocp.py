@@ -416,7 +416,12 @@ class NmpcCore:
     def solve(self, x0, u_prev, torque_ref, bias=(0.0, 0.0, 0.0), speed_rpm: float = 1500.0,
               budget_s: float | None = None, w0: np.ndarray | None = None) -> NmpcResult:
         if self.acados is not None:      # acados keeps its own iterate (multiple shooting)
-            return self.acados.solve(x0, u_prev, torque_ref, bias, speed_rpm, budget_s, w0)
+            try:
+                return self.acados.solve(x0, u_prev, torque_ref, bias, speed_rpm, budget_s, w0)
+            except Exception as exc:    # acados raises plain Exceptions: a status, not an end
+                self.acados.reset_warm_start()
+                return NmpcResult(np.full(3, math.nan), False, "failed",
+                                  f"acados error: {type(exc).__name__}: {exc}")
         t0, c0 = time.perf_counter(), time.thread_time()
         x0 = np.asarray(x0, dtype=float)
         if not np.all(np.isfinite(x0)) or not np.all(np.isfinite(torque_ref)) or \

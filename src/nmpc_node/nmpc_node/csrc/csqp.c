@@ -303,7 +303,13 @@ void *csqp_new(const int *dims, const double *data, int n_data) {
   m->nd = 3 * m->M;
   m->nc = 1 + m->nd;
   const int need = 2 * m->n_um + 7 + 15 + 3 * m->n_w + cell_size(dims + 6) + cell_size(dims + 11);
-  if (n_data != need || m->n_um > 4 || dims[6 + 4] + dims[11 + 4] != 3) { free(m); return NULL; }
+  /* the shapes the kernels assume (the artifact and NmpcConfig guarantee them today) */
+  if (n_data != need || m->n_um < 3 || m->n_um > 4 || dims[6 + 4] + dims[11 + 4] != 3 ||
+      dims[6] != m->n_um || dims[11] != m->n_um + dims[6 + 4] || dims[6 + 2] != dims[11 + 2] ||
+      m->M < 1 || m->M > m->P) {
+    free(m);
+    return NULL;
+  }
   m->buf = malloc(sizeof(double) * need);
   if (!m->buf) { free(m); return NULL; }
   memcpy(m->buf, data, sizeof(double) * need);
@@ -333,6 +339,7 @@ void csqp_free(void *h) {
 void csqp_output(void *h, const double *x0, const double *u, double speed, double beta, double *y) {
   Ctx *m = h;
   double *work = malloc(sizeof(double) * work_size(m));
+  if (!work) { y[0] = y[1] = y[2] = NAN; return; }
   output1(m, x0, u, speed, beta < 0 ? m->beta : beta, y, work);
   free(work);
 }
@@ -346,6 +353,7 @@ void csqp_linearize(void *h, const double *par, double *w, double *r, double *g,
            par[m->n_x + 6 + m->P], par[m->n_x + 7 + m->P]};
   Pt p = {w, r, g, Jr, Jg, tq, nx, 0.0};
   double *work = malloc(sizeof(double) * work_size(m));
+  if (!work) { *J = NAN; return; }
   linearize(m, &q, &p, work);
   free(work);
   *J = p.J;
@@ -357,7 +365,7 @@ void csqp_linearize(void *h, const double *par, double *w, double *r, double *g,
  * w (in: warm start, out: the point reached), io[0] (in: max_iter, out: iterations),
  * io[1] (in: rti, out: status), io[2] (in: a QP failure to inject at this iteration for tests,
  * 0 none; out: reason), fo[0] (in: radius carried, out: radius),
- * fo[1] (in: budget_s, < 0 none), fo[2] (out: J), fo[3] (out: reason value), tq, nx (P, out) */
+ * fo[1] (in: budget_s, NaN none), fo[2] (out: J), fo[3] (out: reason value), tq, nx (P, out) */
 int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, double *tq_out,
                double *nx_out) {
   const double t_start = now_s();
@@ -432,7 +440,7 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
     }
     memcpy(Aqp, pt->Jg, sizeof(double) * P * n_w);
     double Hq[n_w * n_w], fq[n_w];
-    memcpy(Hq, H, sizeof(Hq));          /* DAQP factorises H in place */
+    memcpy(Hq, H, sizeof(Hq));          /* DAQP's inputs, kept apart from ours */
     memcpy(fq, grad, sizeof(fq));
     DAQPProblem qp = {n_w, n_con, n_w, Hq, fq, Aqp, bup, blo, sense};
     DAQPResult res;
@@ -487,7 +495,7 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
       status = ST_STALLED;
       break;
     }
-    if (budget >= 0 && now_s() - t_start > budget) { status = ST_BUDGET; break; }
+    if (!isnan(budget) && now_s() - t_start > budget) { status = ST_BUDGET; break; }
   }
   if (rti && status != ST_FAILED) status = ST_RTI;
   memcpy(w, pt->w, sizeof(double) * n_w);
