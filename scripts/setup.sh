@@ -120,6 +120,12 @@ PYEOF
     say "acados could not be set up (see $AC/pip.log): its benchmark rows will say so"
   fi
 fi
+# 5. the compiled NMPC solver (docs/nmpc.md, sqp_compiled): built once per machine into the
+#    cache, so that no node compiles it at start-up (where it cannot be built, the NMPC says why
+#    and runs the Python SQP)
+mkdir -p "$ROOT/build"
+"$VPY" -m nmpc_node.csqp >/dev/null 2>"$ROOT/build/csqp.log" \
+  || say "the compiled NMPC solver could not be built ($(tail -1 "$ROOT/build/csqp.log")): the NMPC will use solver sqp"
 "$VPY" -c 'import casadi, sys; sys.exit(casadi.__version__ != "3.8.2")' \
   || { say "CasADi is not the pinned 3.8.2: something replaced it"; exit 1; }
 say "ready: $VENV"

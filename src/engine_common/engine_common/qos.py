@@ -1,12 +1,9 @@
 """QoS profiles of the graph (docs/design.md, "Lockstep protocol", item 5)."""
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-# Lockstep topics: nothing may be dropped while a slow node catches up. The depth bounds how far
-# a reader that paces nothing (the recorder) may fall behind before a reliable keep-last writer
-# drops samples it has not acknowledged: a replay runs at over 400 cycles per second, and at
-# depth 100 a recorder stall of a quarter second lost 84 cycles of a bag (measured)
+# Lockstep topics: nothing may be dropped while a slow node catches up.
 LOCKSTEP = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000,
+    history=HistoryPolicy.KEEP_LAST, depth=100,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 # /clock as ROS tools expect it.
