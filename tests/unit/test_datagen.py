@@ -105,3 +105,41 @@ def test_help_prog(capsys):
         datagen.main(["--help"])
     out = capsys.readouterr().out
     assert "engine-mpc datagen" in out and "--segment-cycles" in out and "--noise" in out
+
+
+def test_speed_schedule_holds_and_ramps_at_a_dyno_rate():
+    rng = np.random.default_rng(4)
+    n = datagen.speed_schedule(6000, rng, 1000.0, 2000.0, hold_min=50, hold_max=400,
+                               rate_min=50.0, rate_max=400.0)
+    assert n.min() >= 1000.0 and n.max() <= 2000.0
+    step = np.abs(np.diff(n))
+    # never a step: a ramp moves at most 400 rpm/s over one cycle (120/n s)
+    assert np.all(step <= 400.0 * 120.0 / np.minimum(n[:-1], n[1:]) + 1e-9)
+    held = _holds(n)
+    assert held.max() >= 50 and (held >= 50).sum() >= 5     # held levels between the ramps
+    assert np.ptp(n) > 600                                   # the range is covered
+    with pytest.raises(ValueError, match="inside"):
+        datagen.speed_schedule(10, rng, 500.0, 2000.0)
+    with pytest.raises(ValueError, match="rates"):
+        datagen.speed_schedule(10, rng, 1000.0, 2000.0, rate_min=0.0)
+
+
+def test_a_speed_schedule_leaves_the_actuator_sequences_of_a_seed_alone(tmp_path):
+    fixed = datagen.generate(cycles=600, seed=3, segment_cycles=300)
+    varied = datagen.generate(cycles=600, seed=3, segment_cycles=300, speed_range=(1000, 2000))
+    assert np.array_equal(fixed["u"], varied["u"])
+    n = varied["speed_rpm"]
+    assert n.shape == (600,) and n.min() >= 1000 and n.max() <= 2000 and np.ptp(n) > 100
+    assert np.all(fixed["speed_rpm"] == 1500.0)
+    s = json.loads(str(varied["settings_json"]))
+    assert s["speed_schedule"]["range_rpm"] == [1000.0, 2000.0] and s["speed_rpm"] is None
+    assert "speed_schedule" not in json.loads(str(fixed["settings_json"]))
+    # the plant ran at the scheduled speed: torque differs where only the speed does
+    assert not np.allclose(fixed["y"], varied["y"])
+
+
+def test_a_bad_speed_range_is_one_line_and_exit_2(tmp_path, capsys):
+    rc = datagen.main(["--cycles", "10", "--speed-range", "2000", "1000", "--out",
+                       str(tmp_path / "x.npz"), "--no-progress"])
+    assert rc == 2 and "speed range" in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()
