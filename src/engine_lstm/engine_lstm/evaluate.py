@@ -47,30 +47,62 @@ def validation_nrmse(art, ds: Dataset, warmup: int = 0, with_rmse: bool = False)
     return (nr, rm) if with_rmse else nr
 
 
-def cosimulate(art, seed: int, cycles: int, speed_rpm: float = 1500.0):
-    """LSTM and ESM side by side, open loop, on a new APRBS sequence made from `seed`."""
+def speed_trace(seed: int, cycles: int, speed_rpm: float = 1500.0,
+                speed_range: tuple[float, float] | None = None) -> np.ndarray:
+    """The co-simulation's dyno speed: fixed, or datagen's schedule over speed_range (its own
+    generator, as in datagen, so the APRBS inputs of a seed are the same either way)."""
+    if speed_range is None:
+        return np.full(cycles, float(speed_rpm))
+    from engine_sim_node.datagen import speed_schedule
+    return speed_schedule(cycles, np.random.default_rng([seed, 1]), *speed_range)
+
+
+def cosimulate(art, seed: int, cycles: int, speed_rpm: float = 1500.0,
+               speed_range: tuple[float, float] | None = None):
+    """LSTM and ESM side by side, open loop, on a new APRBS sequence made from `seed`, at a fixed
+    speed or one that follows datagen's speed schedule over speed_range. Returns U (with the
+    speed as a 4th column), Y_esm, Y_lstm."""
     from engine_sim_node.datagen import aprbs_inputs
     from engine_sim_node.esm import EngineModel
 
     U = aprbs_inputs(cycles, np.random.default_rng(seed))
+    n = speed_trace(seed, cycles, speed_rpm, speed_range)
     esm = EngineModel()
-    esm.reset(*U[0], speed_rpm)
+    esm.reset(*U[0], n[0])
     Y_esm = np.empty((cycles, 3))
     for k, u in enumerate(U):
-        o = esm.step(*u, speed_rpm)
+        o = esm.step(*u, n[k])
         Y_esm[k] = (o.torque_nm, o.p_man_pa, o.nox_ppm)
     model = NumpyLstm(art)
-    Uin = np.column_stack([U, np.full(cycles, speed_rpm)]) if art.arch.speed_input else U
+    Uin = np.column_stack([U, n]) if art.arch.speed_input else U
     x0, _ = model.steady_state(Uin[0])
     _, Y_lstm = model.simulate(x0, Uin)
-    return U, Y_esm, Y_lstm
+    return np.column_stack([U, n]), Y_esm, Y_lstm
+
+
+def speed_bins(speed: np.ndarray, Y_true: np.ndarray, Y_pred: np.ndarray,
+               width: float = 250.0) -> list[dict]:
+    """NRMSE per speed bin of `width` rpm, each normalised by the range of the WHOLE run (the
+    acceptance measure: a bin's error against the signal's full swing, not its own)."""
+    span = Y_true.max(axis=0) - Y_true.min(axis=0)
+    out = []
+    lo = float(np.floor(speed.min() / width) * width)
+    while lo < speed.max():
+        m = (speed >= lo) & (speed < lo + width)
+        if m.any():
+            r = rmse(Y_true[m], Y_pred[m])
+            out.append(dict(speed_rpm=[lo, lo + width], cycles=int(m.sum()),
+                            nrmse={k: float(100.0 * r[i] / span[i]) for i, k in enumerate(KEYS)}))
+        lo += width
+    return out
 
 
 def plot_cosim(U, Y_esm, Y_lstm, path: Path, title: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(6, 1, figsize=(10, 12), sharex=True)
+    rows = 7 if U.shape[1] > 3 and np.ptp(U[:, 3]) > 0 else 6
+    fig, ax = plt.subplots(rows, 1, figsize=(10, 2 * rows), sharex=True)
     labels = ("NOx [ppm]", "P_man [kPa]", "T_out [N m]")
     cols, scale = (2, 1, 0), (1.0, 1e-3, 1.0)
     for i, (c, s) in enumerate(zip(cols, scale)):
@@ -81,6 +113,9 @@ def plot_cosim(U, Y_esm, Y_lstm, path: Path, title: str) -> None:
     for i, name in enumerate(("FQ [mg]", "SOI [CAD aTDC]", "VGT [%]")):
         ax[3 + i].plot(U[:, i], color="k", lw=1)
         ax[3 + i].set_ylabel(name)
+    if rows == 7:
+        ax[6].plot(U[:, 3], color="k", lw=1)
+        ax[6].set_ylabel("speed [rpm]")
     ax[-1].set_xlabel("engine cycle")
     fig.suptitle(title)
     fig.tight_layout()
@@ -96,6 +131,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="data set for the validation split (made with datagen if absent)")
     ap.add_argument("--seed", type=int, default=COSIM_SEEDS[0], help="seed of the co-simulation inputs")
     ap.add_argument("--cycles", type=int, default=5000, help="co-simulation length")
+    ap.add_argument("--speed-range", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                    help="co-simulate with the dyno speed varying over [LO, HI] rpm (datagen's "
+                         "schedule); default: the range the artifact was trained over, else "
+                         "fixed --speed-rpm")
+    ap.add_argument("--speed-rpm", type=float, default=None,
+                    help="fixed co-simulation speed (default: the training data's, else 1500)")
     ap.add_argument("--plot", default="", help="PNG of the co-simulation (default: beside --data)")
     ap.add_argument("--no-validation", action="store_true", help="skip the validation split")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -120,13 +161,32 @@ def main(argv: list[str] | None = None) -> int:
             print(f"warning: {data} is not the data set the model was trained on", file=sys.stderr)
         nr, rm = validation_nrmse(art, ds, with_rmse=True)
         result["validation"], result["validation_rmse"] = nr, rm
-    U, Ye, Yl = cosimulate(art, a.seed, a.cycles)
+    trained = art.training.get("datagen", {})
+    speed_range = a.speed_range
+    if speed_range is None and a.speed_rpm is None:
+        speed_range = (trained.get("speed_schedule") or {}).get("range_rpm")
+    if speed_range is not None and not art.arch.speed_input:
+        print("warning: the model has no speed input: it sees one speed for all", file=sys.stderr)
+    speed_rpm = a.speed_rpm if a.speed_rpm is not None else float(trained.get("speed_rpm") or 1500.0)
+    try:
+        U, Ye, Yl = cosimulate(art, a.seed, a.cycles, speed_rpm,
+                               tuple(speed_range) if speed_range else None)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     nr, rm = _summary(Ye, Yl)
     result["cosim"], result["cosim_rmse"] = nr, rm
     result["cosim_seed"], result["cosim_cycles"] = a.seed, a.cycles
+    if speed_range:
+        result["cosim_speed_range_rpm"] = [float(v) for v in speed_range]
+        result["cosim_speed_bins"] = speed_bins(U[:, 3], Ye, Yl)
+    else:
+        result["cosim_speed_rpm"] = speed_rpm
     plot = Path(a.plot) if a.plot else Path(a.data).with_name(f"lstm_cosim_seed{a.seed}.png")
     plot.parent.mkdir(parents=True, exist_ok=True)
-    plot_cosim(U, Ye, Yl, plot, f"LSTM vs ESM, open loop, APRBS seed {a.seed}")
+    plot_cosim(U, Ye, Yl, plot, f"LSTM vs ESM, open loop, APRBS seed {a.seed}"
+               + (f", {speed_range[0]:g}-{speed_range[1]:g} rpm" if speed_range
+                  else f", {speed_rpm:g} rpm"))
     result["plot"] = str(plot)
     if a.json:
         print(json.dumps(result, indent=2))
@@ -137,5 +197,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{part:>10}: NRMSE NOx {n['nox']:.2f} %, P_man {n['p_man']:.2f} %, "
                       f"T_out {n['torque']:.2f} % | RMSE {r['nox_ppm']:.1f} ppm, "
                       f"{r['p_man_kpa']:.2f} kPa, {r['torque_nm']:.2f} N m")
+        for b in result.get("cosim_speed_bins", []):
+            n = b["nrmse"]
+            print(f"{b['speed_rpm'][0]:5.0f}-{b['speed_rpm'][1]:4.0f} rpm: NRMSE NOx "
+                  f"{n['nox']:.2f} %, P_man {n['p_man']:.2f} %, T_out {n['torque']:.2f} % "
+                  f"({b['cycles']} cycles)")
         print(f"plot: {plot}")
     return 0
