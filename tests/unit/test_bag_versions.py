@@ -1,6 +1,6 @@
 """Messages and bags, one rule: bags recorded with an older message definition stay readable.
 The committed reference bags hold ActuatorCommand and RunStatus version 1 (before the command
-tag and the supervisor's counts): `messages`, `bag info` and what `bag play` sends decode them by
+tag and the supervisor's counts) and TorqueReference version 1 (before the speed preview): `messages`, `bag info` and what `bag play` sends decode them by
 the bag's own schema into today's types."""
 from pathlib import Path
 
@@ -17,7 +17,9 @@ REF = Path(__file__).resolve().parents[2] / "bags" / "reference" / "paper_1500_e
 
 def test_reference_bags_hold_the_older_definitions():
     r = BagReader(REF)
-    assert sorted(r.older_definitions()) == [topics.COMMAND, topics.RUN_STATUS]
+    assert sorted(r.older_definitions()) == sorted([topics.COMMAND, topics.RUN_STATUS,
+                                                    topics.REFERENCE])
+    assert "speed_preview_rpm" not in r.topics[topics.REFERENCE].definition
     assert "auth_tag" not in r.topics[topics.COMMAND].definition
     assert "auth_tag" in message_definition("engine_interfaces/msg/ActuatorCommand")
 
@@ -31,6 +33,8 @@ def test_older_messages_decode_into_todays_types_field_by_field():
     assert 10.0 <= c.fq_mg <= 80.0 and c.header.stamp.sec >= 0
     meas = r.by_cycle(topics.MEASUREMENT)
     assert meas[10].fq_mg == c.fq_mg             # the command applied at cycle 10
+    ref = r.by_cycle(topics.REFERENCE)[10]
+    assert ref.speed_rpm == 1500.0 and len(ref.speed_preview_rpm) == 0   # new field: its default
     status = [m.msg for m in r.messages([topics.RUN_STATUS])][-1]
     assert isinstance(status, RunStatus) and status.done and status.fallback_cycles == 0
 

@@ -49,7 +49,9 @@ def test_the_c_problem_is_the_casadi_problem(paper, which, horizon, control, bet
     x0 = _state(art, U0)
     for _ in range(4):
         u_prev = U0 + rng.normal(size=3)
-        p = prob.params(x0, u_prev, 250 + 50 * rng.random(horizon), [5.0, 0.0, 20.0], 1700.0,
+        # a speed preview that moves over the horizon (a dyno ramp): one speed per stage
+        speeds = 1700.0 + np.cumsum(rng.uniform(-40, 40, horizon))
+        p = prob.params(x0, u_prev, 250 + 50 * rng.random(horizon), [5.0, 0.0, 20.0], speeds,
                         with_gap=False)
         w = np.r_[np.tile(u_prev, control) + rng.normal(size=3 * control), 0.1 * rng.random()]
         a, b = prob.linearize(w, p), c.linearize(w, p)
@@ -57,12 +59,26 @@ def test_the_c_problem_is_the_casadi_problem(paper, which, horizon, control, bet
             np.testing.assert_allclose(getattr(b, k), getattr(a, k), rtol=1e-9, atol=1e-9,
                                        err_msg=k)
         assert b.J == pytest.approx(a.J, rel=1e-12)
+        # each stage runs at its own speed: a ramp from stage 1 on leaves stage 0 alone
+        ramp = speeds.copy()
+        ramp[1:] += 150.0
+        q = prob.params(x0, u_prev, 250 + 0 * speeds, [5.0, 0.0, 20.0], ramp, with_gap=False)
+        q0 = prob.params(x0, u_prev, 250 + 0 * speeds, [5.0, 0.0, 20.0], speeds, with_gap=False)
+        t_ramp, t_flat = c.linearize(w, q).torque, c.linearize(w, q0).torque
+        assert t_ramp[0] == t_flat[0]
+        assert (np.abs(t_ramp[1:] - t_flat[1:]).max() > 1e-6) == art.arch.speed_input
     # the smoothing gap of the bias: exact minus smoothed network, one step with the last command
     if prob.smoothing_gap is not None:
         u_in = np.r_[U0, 1700.0] if art.arch.speed_input else U0
         gap = prob.smoothing_gap(x0, u_in).full().ravel()
         np.testing.assert_allclose(c.output(x0, U0, 1700.0, 0.0) - c.output(x0, U0, 1700.0), gap,
                                    rtol=1e-9, atol=1e-9)
+        # the gap is taken at the first stage's speed: the preview's head
+        with_gap = prob.params(x0, U0, [250.0], [0.0, 0.0, 0.0], [1700.0, 1900.0])
+        without = prob.params(x0, U0, [250.0], [0.0, 0.0, 0.0], [1700.0, 1900.0], with_gap=False)
+        n_x = art.arch.n_x
+        np.testing.assert_allclose(with_gap[n_x + 3 + horizon:n_x + 6 + horizon] -
+                                   without[n_x + 3 + horizon:n_x + 6 + horizon], gap, atol=1e-12)
 
 
 def test_the_compiled_sqp_takes_the_python_sqps_steps_along_a_closed_loop(paper):

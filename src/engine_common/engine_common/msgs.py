@@ -59,10 +59,12 @@ def measurement(cycle: int, t_s: float, speed_rpm: float, outputs: Mapping[str, 
 
 
 def reference(cycle: int, torque_ref_nm: float, speed_rpm: float, final: bool, profile: str,
-              preview: list[float] | None = None, t_s: float = 0.0) -> TorqueReference:
+              preview: list[float] | None = None, t_s: float = 0.0,
+              speed_preview: list[float] | None = None) -> TorqueReference:
     msg = TorqueReference(cycle=int(cycle), torque_ref_nm=float(torque_ref_nm),
                           speed_rpm=float(speed_rpm), final=bool(final), profile=profile,
-                          torque_ref_preview_nm=[float(v) for v in (preview or [])])
+                          torque_ref_preview_nm=[float(v) for v in (preview or [])],
+                          speed_preview_rpm=[float(v) for v in (speed_preview or [])])
     msg.header.stamp = stamp(t_s)
     return msg
 

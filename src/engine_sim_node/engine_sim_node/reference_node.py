@@ -50,7 +50,8 @@ class ReferenceNode(GraphNode):
                 return   # the final reference has been sent; the plant is ending the run
             torque, speed, final, preview = self.player.at(k1)
             out = msgs.reference(k1, torque, speed, final, self.player.profile.name, preview,
-                                 msgs.seconds(m.header.stamp))
+                                 msgs.seconds(m.header.stamp),
+                                 speed_preview=self.player.speed_preview(k1))
             self.join.answered(k1, out)
             self.pub.publish(out)
 

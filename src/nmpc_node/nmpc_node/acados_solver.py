@@ -244,13 +244,14 @@ class AcadosCore:
             ocp.parameter_values = np.zeros(5)
         else:
             uh, u = S.sym("uh", 3), S.sym("u", 3)
-            p = S.sym("p", n_x + P + 4)           # x0, t_ref (P), bias T, bias NOx, du_on, speed
+            # x0, t_ref (P), bias T, bias NOx, du_on, speed (P)
+            p = S.sym("p", n_x + 2 * P + 3)
             x = p[:n_x]
             t_ref, b_t, b_n, du_on, speed = p[n_x:n_x + P], p[n_x + P], p[n_x + P + 1], \
-                p[n_x + P + 2], p[n_x + P + 3]
-            u_in = ca.vertcat(u, speed) if art.arch.speed_input else u
+                p[n_x + P + 2], p[n_x + P + 3:n_x + 2 * P + 3]
             res, h = [], []
             for i in range(P):
+                u_in = ca.vertcat(u, speed[i]) if art.arch.speed_input else u
                 x, y = f(x, u_in)
                 t, n = y[0] + b_t, y[2] + b_n
                 res += [sw["w_torque"] * (t - t_ref[i]) / cfg.torque_scale_nm,
@@ -267,7 +268,7 @@ class AcadosCore:
             ocp.constraints.lbu = np.array(cfg.u_lo, float)
             ocp.constraints.ubu = np.array(cfg.u_hi, float)
             ocp.constraints.x0 = np.zeros(nx)
-            ocp.parameter_values = np.zeros(n_x + P + 4)
+            ocp.parameter_values = np.zeros(n_x + 2 * P + 3)
         ocp.model = model
         model.name = "emc"        # renamed with the build's key below
         ocp.cost.cost_type = "NONLINEAR_LS"
@@ -334,6 +335,7 @@ class AcadosCore:
         n_x = self.art.arch.n_x
         up = p[n_x:n_x + 3]
         t_ref, b, du_on = p[n_x + 3:n_x + 3 + P], p[n_x + 3 + P:n_x + 6 + P], p[n_x + 6 + P]
+        speeds = p[n_x + 7 + P:]
         if u_prev is None:       # no command yet: start from the box's middle, no move penalty
             up = np.array([(a + c) / 2 for a, c in zip(self.cfg.u_lo, self.cfg.u_hi)])
         if self.variant in ("sqp", "rti"):
@@ -341,7 +343,7 @@ class AcadosCore:
             s.set(0, "lbx", xs0)
             s.set(0, "ubx", xs0)
             for k in range(P):
-                s.set(k, "p", np.array([t_ref[k], b[0], b[2], du_on, speed_rpm]))
+                s.set(k, "p", np.array([t_ref[k], b[0], b[2], du_on, speeds[k]]))
                 if k >= 1:
                     s.constraints_set(k, "lbu", np.zeros(3))
                     s.constraints_set(k, "ubu", np.zeros(3))
@@ -353,7 +355,7 @@ class AcadosCore:
                 self._np = m
                 x = x0
                 for k in range(P):
-                    u_in = np.r_[up, speed_rpm] if self.art.arch.speed_input else up
+                    u_in = np.r_[up, speeds[k]] if self.art.arch.speed_input else up
                     x, _ = m.step(x, u_in)
                     xs.append(np.r_[x, up])
                 for k in range(P + 1):
@@ -372,7 +374,7 @@ class AcadosCore:
         else:
             s.set(0, "lbx", up)
             s.set(0, "ubx", up)
-            s.set(0, "p", np.r_[x0, t_ref, b[0], b[2], du_on, speed_rpm])
+            s.set(0, "p", np.r_[x0, t_ref, b[0], b[2], du_on, speeds])
             guess = up if self._warm is None else self._warm
             s.set(0, "u", np.clip(guess, self.cfg.u_lo, self.cfg.u_hi))
             s.set(0, "x", up)

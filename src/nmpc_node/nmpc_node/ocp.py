@@ -64,7 +64,9 @@ class OcpProblem:
         t_ref = ca.MX.sym("t_ref", P)
         bias = ca.MX.sym("bias", 3)
         du_on = ca.MX.sym("du_on")          # 0 on the first cycle, when no previous command exists
-        speed = ca.MX.sym("speed")
+        # the dyno speed of each predicted cycle: the reference's speed preview (held at its
+        # last value beyond it); a model without a speed input ignores it
+        speed = ca.MX.sym("speed", P)
         p = ca.vertcat(x0, u_prev, t_ref, bias, du_on, speed)
         self.n_p = p.shape[0]
         s = w[-1]
@@ -73,7 +75,7 @@ class OcpProblem:
         x, last = x0, u_prev
         for i in range(P):
             u_i = w[n_u * min(i, M - 1): n_u * min(i, M - 1) + n_u]
-            u_in = ca.vertcat(u_i, speed) if art.arch.speed_input else u_i
+            u_in = ca.vertcat(u_i, speed[i]) if art.arch.speed_input else u_i
             x, y = f(x, u_in)
             t_i = y[0] + bias[0]
             n_i = y[2] + bias[2]
@@ -115,21 +117,25 @@ class OcpProblem:
         self.w_scale = np.array([cfg.du_scale_fq_mg, cfg.du_scale_soi_cad,
                                  cfg.du_scale_vgt_pct] * M + [1.0])
 
+    def speeds(self, speed_rpm) -> np.ndarray:
+        """(P,) speed per predicted cycle from a scalar or a preview [k+1, k+2, ...] (the last
+        known speed held beyond it)."""
+        return _held(np.atleast_1d(np.asarray(speed_rpm, dtype=float)), self.cfg.horizon, 1500.0)
+
     def params(self, x0, u_prev, t_ref, bias, speed_rpm, with_gap: bool = True) -> np.ndarray:
-        """The parameter vector p; with_gap=False leaves the smoothing gap out of the bias (the
-        compiled solver adds it itself)."""
+        """The parameter vector p; speed_rpm: a scalar or a preview (speeds()); with_gap=False
+        leaves the smoothing gap out of the bias (the compiled solver adds it itself)."""
         P = self.cfg.horizon
-        t = np.resize(np.asarray(t_ref, dtype=float), P) if len(t_ref) else np.zeros(P)
-        if len(t_ref) < P and len(t_ref):
-            t[len(t_ref):] = t_ref[-1]          # hold the last known demand
+        t = _held(np.asarray(t_ref, dtype=float), P, 0.0)
+        n = self.speeds(speed_rpm)
         b = np.asarray(bias, dtype=float) if self.cfg.offset_free else np.zeros(3)
         if with_gap and self.smoothing_gap is not None and u_prev is not None:
-            u_in = np.r_[np.asarray(u_prev, float), [float(speed_rpm)]] \
+            u_in = np.r_[np.asarray(u_prev, float), [n[0]]] \
                 if self.art.arch.speed_input else np.asarray(u_prev, float)
             b = b + self.smoothing_gap(np.asarray(x0, float), u_in).full().ravel()
         du_on = 0.0 if u_prev is None else 1.0
         up = np.zeros(3) if u_prev is None else np.asarray(u_prev, dtype=float)
-        return np.concatenate([np.asarray(x0, float), up, t, b, [du_on, float(speed_rpm)]])
+        return np.concatenate([np.asarray(x0, float), up, t, b, [du_on], n])
 
     def lifted(self, w: np.ndarray, J: float, g: np.ndarray) -> tuple[np.ndarray, float]:
         """(w with its slack set to the NOx violation left at w, the cost there).
@@ -188,6 +194,15 @@ class Point:
     @property
     def slack(self) -> float:
         return float(self.w[-1])
+
+
+def _held(v: np.ndarray, n: int, empty: float) -> np.ndarray:
+    """The first n values of v, its last value held beyond its end (`empty` if v is empty)."""
+    if not len(v):
+        return np.full(n, float(empty))
+    out = np.full(n, float(v[min(len(v), n) - 1]))
+    out[:min(len(v), n)] = v[:n]
+    return out
 
 
 def convexify(H: np.ndarray, rel: float = 1e-4) -> np.ndarray:
@@ -425,7 +440,7 @@ class NmpcCore:
         t0, c0 = time.perf_counter(), time.thread_time()
         x0 = np.asarray(x0, dtype=float)
         if not np.all(np.isfinite(x0)) or not np.all(np.isfinite(torque_ref)) or \
-                not np.all(np.isfinite(bias)):
+                not np.all(np.isfinite(bias)) or not np.all(np.isfinite(speed_rpm)):
             self.reset_warm_start()
             return NmpcResult(np.full(3, math.nan), False, "failed", "non-finite state or input",
                               solve_time_ms=1e3 * (time.perf_counter() - t0))

@@ -186,7 +186,8 @@ static void step_t(const Ctx *m, const double *x, const double *un, double *xn, 
 /* problem data of one cycle */
 typedef struct {
   const double *x0, *u_prev, *t_ref;
-  double bias[3], du_on, speed;
+  const double *speed;          /* P: the dyno speed of each predicted cycle */
+  double bias[3], du_on;
 } Par;
 
 /* a linearised point: r, g, their Jacobians (row-major n x n_w), J, predictions */
@@ -222,7 +223,7 @@ static void linearize(const Ctx *m, const Par *q, Pt *p, double *work) {
     const double *ui = w + 3 * mv;
     for (int j = 0; j < m->n_um; j++) {
       double *uj = un + j * nc;
-      const double uval = j < 3 ? ui[j] : q->speed;
+      const double uval = j < 3 ? ui[j] : q->speed[i];
       uj[0] = (uval - m->u_mean[j]) / m->u_std[j];
       for (int c = 1; c < nc; c++) uj[c] = 0.0;
       if (j < 3) uj[1 + 3 * mv + j] = 1.0 / m->u_std[j];
@@ -348,9 +349,9 @@ void csqp_output(void *h, const double *x0, const double *u, double speed, doubl
 void csqp_linearize(void *h, const double *par, double *w, double *r, double *g, double *Jr,
                     double *Jg, double *tq, double *nx, double *J) {
   Ctx *m = h;
-  Par q = {par, par + m->n_x, par + m->n_x + 3,
+  Par q = {par, par + m->n_x, par + m->n_x + 3, par + m->n_x + 7 + m->P,
            {par[m->n_x + 3 + m->P], par[m->n_x + 4 + m->P], par[m->n_x + 5 + m->P]},
-           par[m->n_x + 6 + m->P], par[m->n_x + 7 + m->P]};
+           par[m->n_x + 6 + m->P]};
   Pt p = {w, r, g, Jr, Jg, tq, nx, 0.0};
   double *work = malloc(sizeof(double) * work_size(m));
   if (!work) { *J = NAN; return; }
@@ -360,7 +361,7 @@ void csqp_linearize(void *h, const double *par, double *w, double *r, double *g,
 }
 
 /* One cycle's solve.
- * par: [x0 (n_x), u_prev (3), t_ref (P), bias (3), du_on, speed] (OcpProblem.params without the
+ * par: [x0 (n_x), u_prev (3), t_ref (P), bias (3), du_on, speed (P)] (OcpProblem.params without the
  *      smoothing gap, which is added here when the context was built with gap = 1)
  * w (in: warm start, out: the point reached), io[0] (in: max_iter, out: iterations),
  * io[1] (in: rti, out: status), io[2] (in: a QP failure to inject at this iteration for tests,
@@ -372,9 +373,9 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
   Ctx *m = h;
   const int n_w = m->n_w, P = m->P, n_r = m->n_r, max_iter = io[0], rti = io[1], inject = io[2];
   const double budget = fo[1];
-  Par q = {par, par + m->n_x, par + m->n_x + 3,
+  Par q = {par, par + m->n_x, par + m->n_x + 3, par + m->n_x + 7 + P,
            {par[m->n_x + 3 + P], par[m->n_x + 4 + P], par[m->n_x + 5 + P]},
-           par[m->n_x + 6 + P], par[m->n_x + 7 + P]};
+           par[m->n_x + 6 + P]};
   const size_t pt_size = (size_t)(n_w + n_r + P + n_r * n_w + P * n_w + 2 * P);
   const size_t n_work = work_size(m);
   const int n_con = n_w + P;
@@ -397,8 +398,8 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
   if (m->gap && q.du_on != 0.0) {
     /* the exact network's one-step output minus the smoothed one's joins the bias */
     double ye[3], ys[3];
-    output1(m, q.x0, q.u_prev, q.speed, 0.0, ye, work);
-    output1(m, q.x0, q.u_prev, q.speed, m->beta, ys, work);
+    output1(m, q.x0, q.u_prev, q.speed[0], 0.0, ye, work);
+    output1(m, q.x0, q.u_prev, q.speed[0], m->beta, ys, work);
     for (int j = 0; j < 3; j++) q.bias[j] = q.bias[j] + (ye[j] - ys[j]);
   }
   for (int j = 0; j < n_w; j++) pt->w[j] = fmin(fmax(w[j], m->lbw[j]), m->ubw[j]);
