@@ -20,9 +20,11 @@ setup(
     entry_points={
         "console_scripts": [
             "imitation_node = imitation_node.imitation_node:main",
+            "imitation_speed_node = imitation_node.imitation_node:main_speed",
         ],
         "engine-mpc.controllers": [
             "imitation = imitation_node.spec:IMITATION",
+            "imitation_speed = imitation_node.spec:IMITATION_SPEED",
         ],
         "engine-mpc.bench": [
             "imitation = imitation_node.bench:main",

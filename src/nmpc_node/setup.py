@@ -20,9 +20,11 @@ setup(
         "console_scripts": [
             "state_estimator_node = nmpc_node.estimator_node:main",
             "nmpc_node = nmpc_node.nmpc_node:main",
+            "nmpc_speed_node = nmpc_node.nmpc_node:main_speed",
         ],
         "engine-mpc.controllers": [
             "nmpc = nmpc_node.spec:NMPC",
+            "nmpc_speed = nmpc_node.spec:NMPC_SPEED",
         ],
         "engine-mpc.bench": [
             "nmpc = nmpc_node.bench:main",

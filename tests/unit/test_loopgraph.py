@@ -18,9 +18,9 @@ def from_yaml(path, controller, **given):
 
 
 def test_every_builtin_controller_is_registered():
-    assert {"ecu", "lpv", "nmpc", "imitation", "fixed"} <= set(controllers())
-    assert [n for n, s in controllers().items() if s.in_main_job][:4] == ["ecu", "lpv", "nmpc",
-                                                                          "imitation"]
+    assert {"ecu", "lpv", "nmpc", "nmpc_speed", "imitation", "fixed"} <= set(controllers())
+    assert [n for n, s in controllers().items() if s.in_main_job][:5] == [
+        "ecu", "lpv", "nmpc", "nmpc_speed", "imitation"]
 
 
 @pytest.fixture
@@ -82,6 +82,14 @@ def test_options_reach_the_nodes_that_take_them(key):
         {"state_estimator_node": "/tmp/model", "nmpc_node": "/tmp/model"}
     with pytest.raises(ValueError, match="takes no option"):
         closed_loop_graph("ecu", "paper_1200", START, options={"artifact": "x"})
+    # the speed-aware NMPC: its own option, passed as `artifact`, the committed model if empty
+    for given, want in (({}, "speed_aware"), ({"speed_artifact": "/tmp/s"}, "/tmp/s")):
+        built = closed_loop_graph("nmpc_speed", "paper_1200", START, cycles=12, bag="bags/x",
+                                  key=key, options=given).nodes
+        assert from_yaml(launch_file(), "nmpc_speed", **given) == built
+        assert {n.name: (n.executable, n.params.get("artifact")) for n in built
+                if "artifact" in n.params} == {"state_estimator_node": ("state_estimator_node", want),
+                                               "nmpc_node": ("nmpc_speed_node", want)}
 
 
 def test_the_plant_waits_for_the_roles_of_its_graph():

@@ -43,6 +43,16 @@ class ControllerNode:
     # the topic a controller node publishes its command on, when not its own
     # /controller/<name>/command (the graph remaps it there, or to /engine/command unsupervised)
     command_topic: str = ""
+    # (option, parameter): an option passed under another parameter name (two controllers on
+    # one executable, each with an option of its own)
+    renames: tuple[tuple[str, str], ...] = ()
+    # (option, value): what the node gets when the option is left empty
+    defaults: tuple[tuple[str, str], ...] = ()
+
+    def params(self, options: dict) -> dict:
+        """The node's parameters from the graph's options."""
+        ren, dflt = dict(self.renames), dict(self.defaults)
+        return {ren.get(o, o): options.get(o, "") or dflt.get(o, "") for o in self.options}
 
 
 @dataclass(frozen=True)
@@ -230,7 +240,7 @@ def controller_nodes(c: ControllerSpec, options: dict, extra: dict, target: str,
     name) parameters are taken out of the dict."""
     out = []
     for n in c.nodes:
-        params = {o: options.get(o, "") for o in n.options}
+        params = n.params(options)
         own = n.command_topic or c.command_topic
         remaps = {own: target} if n.role == "controller" and own != target else {}
         out.append(NodeSpec(n.name, n.executable, dict(params, **extra.pop(n.name, {})),

@@ -12,6 +12,23 @@ import numpy as np
 ARTIFACT_VERSION = 1
 # The committed model (trained by `engine-mpc train-model`), shipped as package data.
 DEFAULT_ARTIFACT = Path(__file__).resolve().parent / "models" / "lstm"
+# The committed speed-aware model (speed as a 4th input, trained over 1000-2000 rpm).
+SPEED_ARTIFACT = Path(__file__).resolve().parent / "models" / "lstm_speed"
+# Committed models by name: wherever an artifact folder is asked for, a name will do.
+COMMITTED = {"paper": DEFAULT_ARTIFACT, "speed_aware": SPEED_ARTIFACT}
+
+
+def resolve_artifact(spec: str | Path | None) -> Path:
+    """'' / None: the paper's model; a name of COMMITTED (or `specialist_<rpm>`, the benchmark
+    models trained at one speed): that committed model; anything else: a folder path."""
+    s = str(spec or "")
+    if not s:
+        return DEFAULT_ARTIFACT
+    if s in COMMITTED:
+        return COMMITTED[s]
+    if s.startswith("specialist_") and "/" not in s:
+        return DEFAULT_ARTIFACT.parent / s
+    return Path(s)
 INPUT_NAMES = ("fq_mg", "soi_cad_atdc", "vgt_pct")
 OUTPUT_NAMES = ("torque_nm", "p_man_pa", "nox_ppm")
 # network (a): u -> [torque, p_man]; network (b): [u, torque, p_man] -> nox
@@ -136,8 +153,9 @@ def _expected_shapes(arch: Architecture) -> dict[str, tuple[int, ...]]:
 def load_artifact(folder: str | Path) -> Artifact:
     """The artifact of `folder`, verified before anything computes with it: kind and version,
     the weights file against the SHA-256 that model.json records, every array's shape, finite
-    values and positive scales. ArtifactError says, in one line, what is wrong."""
-    folder = Path(folder)
+    values and positive scales. ArtifactError says, in one line, what is wrong. `folder` may
+    be a committed model's name (resolve_artifact)."""
+    folder = resolve_artifact(folder)
     try:
         meta = json.loads((folder / "model.json").read_text())
     except FileNotFoundError as exc:

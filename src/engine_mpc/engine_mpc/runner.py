@@ -243,8 +243,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="bags/", help="folder of the bags (default: %(default)s)")
     ap.add_argument("--cycles", type=int, default=0, help="cycles per run (0: the whole profile)")
     ap.add_argument("--artifact", default=None, help="LSTM model artifact (default: the committed one)")
+    ap.add_argument("--speed-artifact", default=None,
+                    help="LSTM model of the speed-aware NMPC (default: the committed one)")
     ap.add_argument("--policy", default=None,
                     help="imitation policy artifact (default: the committed one)")
+    ap.add_argument("--speed-policy", default=None,
+                    help="policy of the speed-aware clone (default: the committed one)")
     ap.add_argument("--maps-file", default="", help="ECU map file (default: the committed maps)")
     ap.add_argument("--lpv-model", default="", help="LPV model of the LPV-MPC (default: the "
                     "committed one)")
@@ -268,8 +272,13 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = args.domain_id if args.domain_id is not None else int(
         os.environ.get("ROS_DOMAIN_ID") or 100 + os.getpid() % 100)
-    options = {"artifact": str(Path(args.artifact).resolve()) if args.artifact else "",
+    def model(v):   # a committed model's name stays a name; a folder becomes absolute
+        from engine_lstm.artifact import resolve_artifact
+        return "" if not v else v if resolve_artifact(v) != Path(v) else str(Path(v).resolve())
+    options = {"artifact": model(args.artifact), "speed_artifact": model(args.speed_artifact),
                "policy": str(Path(args.policy).resolve()) if args.policy else "",
+               "speed_policy": str(Path(args.speed_policy).resolve()) if args.speed_policy
+               else "",
                "maps_file": args.maps_file,
                "lpv_model": str(Path(args.lpv_model).resolve()) if args.lpv_model else ""}
     profiles = [p for p in args.profiles.split(",") if p]

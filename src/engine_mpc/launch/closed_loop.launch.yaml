@@ -13,7 +13,7 @@
 # ENGINE_MPC_COMMAND_KEY (engine-mpc launch makes one per launch; under ros2 launch export one,
 # e.g. `export ENGINE_MPC_COMMAND_KEY=$(openssl rand -hex 32)`).
 launch:
-- arg: {name: controller, default: ecu, description: "ecu | lpv | nmpc | imitation | fixed", choice: [{value: ecu}, {value: lpv}, {value: nmpc}, {value: imitation}, {value: fixed}]}
+- arg: {name: controller, default: ecu, description: "ecu | lpv | nmpc | nmpc_speed | imitation | imitation_speed | fixed", choice: [{value: ecu}, {value: lpv}, {value: nmpc}, {value: nmpc_speed}, {value: imitation}, {value: imitation_speed}, {value: fixed}]}
 - arg: {name: profile, default: paper_1500, description: "reference profile (built-in name or CSV file)"}
 - arg: {name: cycles, default: "0", description: "cycles to run (0: the whole profile)"}
 - arg: {name: bag, default: "bags/", description: "bag folder to create (ending in /: a new rosbag2_<time> in it)"}
@@ -22,7 +22,9 @@ launch:
 - arg: {name: soi_cad_atdc, default: "4.0", description: "initial steady state: SOI [CAD aTDC]"}
 - arg: {name: vgt_pct, default: "85.0", description: "initial steady state: VGT [%]"}
 - arg: {name: artifact, default: "", description: "LSTM model artifact of the estimator and the NMPC (empty: the committed model)"}
+- arg: {name: speed_artifact, default: "", description: "LSTM model of the speed-aware NMPC (controller nmpc_speed; empty: the committed speed-aware model)"}
 - arg: {name: policy, default: "", description: "imitation policy artifact (empty: the committed policy)"}
+- arg: {name: speed_policy, default: "", description: "policy of the speed-aware clone (controller imitation_speed; empty: the committed one)"}
 - arg: {name: maps_file, default: "", description: "benchmark ECU map file (empty: the committed maps)"}
 - arg: {name: lpv_model, default: "", description: "LPV model of the LPV-MPC (empty: the committed model)"}
 - arg: {name: preview, default: "4", description: "reference preview for the NMPC and the LPV-MPC (horizon 5 - 1)"}
@@ -36,14 +38,16 @@ launch:
 - let: {name: is_ecu, value: "$(eval \"'$(var controller)' == 'ecu'\")"}
 - let: {name: is_lpv, value: "$(eval \"'$(var controller)' == 'lpv'\")"}
 - let: {name: is_nmpc, value: "$(eval \"'$(var controller)' == 'nmpc'\")"}
+- let: {name: is_nmpc_speed, value: "$(eval \"'$(var controller)' == 'nmpc_speed'\")"}
 - let: {name: is_imitation, value: "$(eval \"'$(var controller)' == 'imitation'\")"}
+- let: {name: is_imitation_speed, value: "$(eval \"'$(var controller)' == 'imitation_speed'\")"}
 - let: {name: is_fixed, value: "$(eval \"'$(var controller)' == 'fixed'\")"}
 # the reference preview each controller uses beyond k+1 (others: none)
-- let: {name: previews, value: "{'nmpc': $(var preview), 'lpv': $(var preview)}"}
+- let: {name: previews, value: "{'nmpc': $(var preview), 'nmpc_speed': $(var preview), 'lpv': $(var preview)}"}
 # the lockstep roles of the controller's nodes: the plant waits for them (and for the ECU's)
-- let: {name: roles, value: "$(eval \"{'ecu': ['controller'], 'lpv': ['controller'], 'nmpc': ['estimator', 'controller'], 'imitation': ['controller'], 'fixed': ['controller']}['$(var controller)']\")"}
+- let: {name: roles, value: "$(eval \"{'ecu': ['controller'], 'lpv': ['controller'], 'nmpc': ['estimator', 'controller'], 'nmpc_speed': ['estimator', 'controller'], 'imitation': ['controller'], 'imitation_speed': ['controller'], 'fixed': ['controller']}['$(var controller)']\")"}
 # topics besides its command whose publishers must stay alive for the controller to count alive
-- let: {name: watch, value: "{'nmpc': ['/nmpc/state']}"}
+- let: {name: watch, value: "{'nmpc': ['/nmpc/state'], 'nmpc_speed': ['/nmpc/state']}"}
 # the benchmark ECU is the fallback of every other controller
 - let: {name: fallback, value: "$(eval \"'' if '$(var controller)' == 'ecu' else 'ecu'\")"}
 
@@ -101,6 +105,25 @@ launch:
     param:
     - {name: artifact, value: "$(var artifact)"}
 
+# the speed-aware NMPC (controller nmpc_speed): the same nodes on the speed-aware model
+- node:
+    pkg: nmpc_node
+    exec: state_estimator_node
+    name: state_estimator_node
+    if: $(var is_nmpc_speed)
+    respawn: $(var respawn)
+    param:
+    - {name: artifact, value: "$(eval \"'$(var speed_artifact)' or 'speed_aware'\")"}
+
+- node:
+    pkg: nmpc_node
+    exec: nmpc_speed_node
+    name: nmpc_node
+    if: $(var is_nmpc_speed)
+    respawn: $(var respawn)
+    param:
+    - {name: artifact, value: "$(eval \"'$(var speed_artifact)' or 'speed_aware'\")"}
+
 - node:
     pkg: imitation_node
     exec: imitation_node
@@ -109,6 +132,15 @@ launch:
     respawn: $(var respawn)
     param:
     - {name: policy, value: "$(var policy)"}
+
+- node:
+    pkg: imitation_node
+    exec: imitation_speed_node
+    name: imitation_node
+    if: $(var is_imitation_speed)
+    respawn: $(var respawn)
+    param:
+    - {name: policy, value: "$(eval \"'$(var speed_policy)' or 'speed_aware'\")"}
 
 - node:
     pkg: engine_sim_node

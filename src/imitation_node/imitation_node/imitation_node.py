@@ -13,7 +13,7 @@ from engine_common.graph import Param, declare_params, run_node
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
 from engine_interfaces.msg import ControllerStatus, EngineMeasurement, TorqueReference
 
-from .policy import DEFAULT_POLICY, PolicyError, load_policy
+from .policy import PolicyError, load_policy
 
 PARAMS = (
     Param("policy", "", "imitation policy artifact folder (empty: the committed policy)",
@@ -27,22 +27,26 @@ PARAMS = (
 
 
 class ImitationNode(LockstepController):
+    CONTROLLER = "imitation"   # status topic /<name>/status
+    POLICY = "paper"           # the committed policy run when `policy` is empty
+
     def __init__(self):
-        super().__init__("imitation_node", "imitation", {
+        super().__init__("imitation_node", self.CONTROLLER, {
             "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)},
             what="imitative LSTM-NMPC")
         from .core import ImitationCore
         p = declare_params(self, PARAMS)
         try:
-            art = load_policy(p["policy"] or DEFAULT_POLICY)
+            art = load_policy(p["policy"] or self.POLICY)
         except PolicyError as exc:
             self.get_logger().error(f"policy refused: {exc}")
             self.finish(2)
             return
         self.core = ImitationCore(art, (p["safe_fq_mg"], p["safe_soi_cad_atdc"],
                                         p["safe_vgt_pct"]))
-        self.source = p["source"]
+        # the source names the controller unless set: the speed-aware clone's is its own
+        self.source = self.CONTROLLER if p["source"] == "imitation" else p["source"]
         self.calibration = self.core.identity
         self.start_lockstep()
         self.get_logger().info(f"imitation policy {self.core.identity} "
@@ -59,6 +63,17 @@ class ImitationNode(LockstepController):
                        {"solve_time_ms": f"{exec_ms:.4f}"})
 
 
+class SpeedAwareImitationNode(ImitationNode):
+    """The controller `imitation_speed`: the clone of the speed-aware NMPC (DAgger)."""
+    CONTROLLER = "imitation_speed"
+    POLICY = "speed_aware"
+
+
 def main(args=None) -> int:
     return run_node(ImitationNode, args, prog="imitation_node", description=__doc__.strip(),
                     params=PARAMS)
+
+
+def main_speed(args=None) -> int:
+    return run_node(SpeedAwareImitationNode, args, prog="imitation_speed_node",
+                    description=__doc__.strip(), params=PARAMS)

@@ -20,6 +20,9 @@ from .features import FEATURE_NAMES, OUTPUT_NAMES
 POLICY_VERSION = 1
 KIND = "imitation_policy"
 DEFAULT_POLICY = Path(__file__).resolve().parent / "models" / "policy"
+# the clone of the speed-aware NMPC, trained with DAgger rounds (collect-imitation --dagger)
+SPEED_POLICY = Path(__file__).resolve().parent / "models" / "policy_speed"
+COMMITTED = {"paper": DEFAULT_POLICY, "speed_aware": SPEED_POLICY}
 WEIGHT_NAMES = ("fc_in_W", "fc_in_b", "lstm_Wih", "lstm_Whh", "lstm_b", "fc_hidden_W",
                 "fc_hidden_b", "fc_out_W", "fc_out_b")
 NORM_NAMES = ("x_mean", "x_std", "y_mean", "y_std")
@@ -98,8 +101,9 @@ class PolicyArtifact:
 
 
 def load_policy(folder: str | Path) -> PolicyArtifact:
-    """Read and check a policy folder (policy.json + weights.npz); PolicyError says why not."""
-    folder = Path(folder)
+    """Read and check a policy folder (policy.json + weights.npz), or a committed policy by
+    name (COMMITTED); PolicyError says why not."""
+    folder = COMMITTED.get(str(folder), Path(folder)) if str(folder) else DEFAULT_POLICY
     try:
         meta = json.loads((folder / "policy.json").read_text())
     except FileNotFoundError:

@@ -5,11 +5,11 @@ from pathlib import Path
 from engine_common.loopgraph import ControllerNode, ControllerSpec
 
 
-def _unavailable(options: dict) -> str:
+def _unavailable(options: dict, option: str = "policy", default: str = "paper") -> str:
     # verified as the node will load it: a damaged policy is refused before the graph starts
-    from .policy import DEFAULT_POLICY, PolicyError, load_policy
+    from .policy import PolicyError, load_policy
     try:
-        load_policy(Path(options.get("policy") or DEFAULT_POLICY))
+        load_policy(Path(options.get(option) or default))
     except PolicyError as exc:
         return str(exc)
     return ""
@@ -19,3 +19,13 @@ IMITATION = ControllerSpec(
     name="imitation", label="Imitative LSTM-NMPC", package="imitation_node",
     nodes=(ControllerNode("imitation_node", "imitation_node", options=("policy",)),),
     color="tab:orange", order=20, unavailable=_unavailable)
+
+# the clone of the speed-aware NMPC (DAgger), on its own executable and option
+IMITATION_SPEED = ControllerSpec(
+    name="imitation_speed", label="Imitative LSTM-NMPC (speed-aware, DAgger)",
+    package="imitation_node",
+    nodes=(ControllerNode("imitation_node", "imitation_speed_node", options=("speed_policy",),
+                          renames=(("speed_policy", "policy"),),
+                          defaults=(("speed_policy", "speed_aware"),)),),
+    color="tab:red", order=21,
+    unavailable=lambda o: _unavailable(o, "speed_policy", "speed_aware"))

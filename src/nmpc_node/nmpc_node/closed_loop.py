@@ -29,6 +29,10 @@ class LoopLog:
     solve_ms: list = field(default_factory=list)
     iterations: list = field(default_factory=list)
     status: list = field(default_factory=list)
+    label: list = field(default_factory=list)     # the NMPC's command (= u unless driven)
+    held: list = field(default_factory=list)      # the NMPC held (no usable answer)
+    meas: list = field(default_factory=list)      # (torque, NOx, P_man) of measurement k1 - 1
+    speed: list = field(default_factory=list)     # reference k1's speed
 
     def arrays(self) -> dict:
         return {k: np.asarray(v) for k, v in self.__dict__.items()}
@@ -51,12 +55,17 @@ class NmpcLoop:
         return self.ctrl.core
 
     def problem(self, k1: int, meas_state, u_prev):
-        """Inputs of the OCP for command k1: (x, u_prev, torque_ref, bias, speed)."""
+        """Inputs of the OCP for command k1: (x, u_prev, torque_ref, bias, speeds), as the node
+        reads them from the reference and its preview."""
         torque, speed, _, preview = self.player.at(k1)
         t_ref = [torque] + (preview if self.cfg.use_preview else [])
-        return meas_state.x, u_prev, t_ref, meas_state.bias, speed
+        speeds = [speed] + (self.player.speed_preview(k1) if self.cfg.use_preview else [])
+        return meas_state.x, u_prev, t_ref, meas_state.bias, speeds
 
-    def run(self, cycles: int | None = None, on_cycle=None) -> LoopLog:
+    def run(self, cycles: int | None = None, on_cycle=None, drive=None) -> LoopLog:
+        """drive(k1, measurement k1 - 1, torque_ref k1, speed k1) -> command k1: another
+        controller drives the plant and the NMPC only answers, from the estimator's state of
+        that run (its answers are the log's `label`: DAgger's teacher)."""
         log = LoopLog()
         n = self.profile.cycles if cycles is None else min(cycles, self.profile.cycles)
         speed0 = float(self.profile.speed_rpm[0])
@@ -71,9 +80,13 @@ class NmpcLoop:
                                applied=applied)
             if on_cycle is not None:
                 on_cycle(k1, (x, u_prev, t_ref, bias, speed), d.solve)
-            u = d.u
-            out = self.plant.step(*u, speed)
-            est = self.est.update(k1, u, speed, (out.torque_nm, out.p_man_pa, out.nox_ppm))
+            log.meas.append((out.torque_nm, out.nox_ppm, out.p_man_pa))
+            log.speed.append(speed[0])
+            log.label.append(np.array(d.u))
+            log.held.append(bool(d.held))
+            u = d.u if drive is None else np.asarray(drive(k1, out, t_ref[0], speed[0]), float)
+            out = self.plant.step(*u, speed[0])
+            est = self.est.update(k1, u, speed[0], (out.torque_nm, out.p_man_pa, out.nox_ppm))
             log.torque_ref.append(t_ref[0])
             log.torque.append(out.torque_nm)
             log.nox.append(out.nox_ppm)

@@ -19,7 +19,7 @@ from engine_common.controller import Control, LockstepController, Stream
 from engine_common.graph import Param, declare_params, run_node
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
 from engine_interfaces.msg import ControllerStatus, EngineMeasurement, LstmState, TorqueReference
-from engine_lstm.artifact import DEFAULT_ARTIFACT, ArtifactError, load_artifact
+from engine_lstm.artifact import ArtifactError, load_artifact
 
 from .config import ConfigError, NmpcConfig
 from .controller import NmpcController
@@ -43,9 +43,11 @@ PARAMS = (
 
 class NmpcNode(LockstepController):
     normal = "solving normally"
+    CONTROLLER = "nmpc"    # command source and status topic /<name>/status
+    MODEL = "paper"        # the committed model run when `artifact` is empty
 
     def __init__(self):
-        super().__init__("nmpc_node", "nmpc", {
+        super().__init__("nmpc_node", self.CONTROLLER, {
             "state": Stream(topics.NMPC_STATE, LstmState, 1),
             "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)}, what="LSTM-NMPC")
@@ -54,7 +56,7 @@ class NmpcNode(LockstepController):
         p = declare_params(self, PARAMS)
         self.p = p
         try:
-            self.art = load_artifact(p["artifact"] or DEFAULT_ARTIFACT)
+            self.art = load_artifact(p["artifact"] or self.MODEL)
             self.cfg = NmpcConfig(**{f.name: p[f.name] for f in fields(NmpcConfig)})
             fail_cycles = [int(c) for c in p["fail_cycles"]]
         except (ArtifactError, ConfigError, ValueError) as exc:
@@ -102,8 +104,11 @@ class NmpcNode(LockstepController):
         t_ref = [ref.torque_ref_nm]
         if self.cfg.use_preview:
             t_ref += list(ref.torque_ref_preview_nm)
+        # the speed over the horizon: the preview where the reference has one (bags recorded
+        # before TorqueReference version 2 have none: the speed is held)
+        speed = [ref.speed_rpm] + (list(ref.speed_preview_rpm) if self.cfg.use_preview else [])
         bias = (state.torque_bias_nm, state.p_man_bias_pa, state.nox_bias_ppm)
-        d = self.ctrl.step(cycle, state.x, t_ref, bias, ref.speed_rpm, state.refused,
+        d = self.ctrl.step(cycle, state.x, t_ref, bias, speed, state.refused,
                            state.reason, state.cycle, applied=applied)
         level = ControllerStatus.WARN if d.warn else ControllerStatus.OK
         return Control(tuple(d.u), level, d.reason, NmpcController.status_fields(d),
@@ -112,5 +117,16 @@ class NmpcNode(LockstepController):
                         "status": d.result.status if d.result else "held"})
 
 
+class SpeedAwareNmpcNode(NmpcNode):
+    """The controller `nmpc_speed`: the same node, on the speed-aware model by default."""
+    CONTROLLER = "nmpc_speed"
+    MODEL = "speed_aware"
+
+
 def main(args=None) -> int:
     return run_node(NmpcNode, args, prog="nmpc_node", description=__doc__.strip(), params=PARAMS)
+
+
+def main_speed(args=None) -> int:
+    return run_node(SpeedAwareNmpcNode, args, prog="nmpc_speed_node",
+                    description=__doc__.strip(), params=PARAMS)
