@@ -33,5 +33,8 @@ setup(
             "replay = engine_mpc.replay:main",
             "faults = engine_mpc.faults:main",
         ],
+        "engine-mpc.bench": [
+            "sweep = engine_mpc.sweep:main",
+        ],
     },
 )

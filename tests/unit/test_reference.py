@@ -83,3 +83,28 @@ def test_player_final_flag_and_preview():
     assert pl.at(3) == (130.0, 1500.0, True, [130.0, 130.0])
     with pytest.raises(IndexError):
         pl.at(4)
+    ramp = ReferencePlayer(Profile("r", np.full(4, 200.0), np.array([1000.0, 1100.0, 1200.0,
+                                                                      1300.0])), preview=2)
+    assert ramp.speed_preview(1) == [1200.0, 1300.0]      # the cycles the torque preview covers
+    assert ramp.speed_preview(3) == [1300.0, 1300.0]      # held past the end, as the torque is
+
+
+def test_sweep_profiles_are_paper_1500_scaled_to_each_speeds_torque_range(tmp_path):
+    from benchmark_ecu_node.maps import load_maps
+    from engine_mpc.sweep import sweep_profiles, torque_range, write_profiles
+    from engine_sim_node.reference import SWEEP
+    maps = load_maps()
+    base = load("paper_1500")
+    lo0, hi0 = torque_range(maps, 1500.0)
+    for name, prof in sweep_profiles(maps).items():
+        assert name in SWEEP and load(name).cycles == base.cycles
+        n = float(prof.speed_rpm[0])
+        assert np.all(prof.speed_rpm == n)
+        lo, hi = torque_range(maps, n)
+        # the same steps at the same cycles, mapped onto the speed's min-to-full-load range
+        frac0 = (base.torque_ref_nm - lo0) / (hi0 - lo0)
+        assert np.allclose((prof.torque_ref_nm - lo) / (hi - lo), frac0, atol=0.1 / (hi - lo))
+    assert np.array_equal(load("sweep_1500").torque_ref_nm, base.torque_ref_nm)
+    # the committed CSVs are the generator's output
+    for p in write_profiles(tmp_path):
+        assert p.read_text() == builtin_path(p.stem).read_text()

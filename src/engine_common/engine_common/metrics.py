@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .limits import NOX_LIMIT_PPM
+
 
 def rmse(y_true, y_pred) -> np.ndarray:
     y_true, y_pred = np.asarray(y_true, float), np.asarray(y_pred, float)
@@ -55,6 +57,12 @@ def exec_time_ms(solve_time_ms) -> dict:
     return {"mean": float(t.mean()), "p99": float(p99), "max": float(t[-1])}
 
 
+def above_limit_pct(nox_ppm, limit_ppm: float) -> float:
+    """Share of cycles [%] whose NOx is above the soft limit."""
+    nox = np.asarray(nox_ppm, float)
+    return float(100.0 * np.mean(nox > limit_ppm)) if nox.size else float("nan")
+
+
 def closed_loop_summary(torque_nm, torque_ref_nm, nox_ppm, fq_mg, solve_time_ms) -> dict:
     """The paper's table row (Table "Proposed MPC and Imitative MPC results") for one run."""
     nox = np.asarray(nox_ppm, float)
@@ -64,6 +72,7 @@ def closed_loop_summary(torque_nm, torque_ref_nm, nox_ppm, fq_mg, solve_time_ms)
             "cum_nox_ppm": cumulative_nox_ppm(nox), "avg_nox_ppm": float(nox.mean()),
             "load_error_pct": load_error_pct(torque_nm, torque_ref_nm),
             "max_nox_ppm": float(nox.max()) if nox.size else float("nan"),
+            "above_limit_pct": above_limit_pct(nox, NOX_LIMIT_PPM),
             "cum_fq_g": cumulative_fq_g(fq), "avg_fq_mg": float(fq.mean()),
             "exec_mean_ms": ex["mean"], "exec_p99_ms": ex["p99"], "exec_max_ms": ex["max"]}
 
