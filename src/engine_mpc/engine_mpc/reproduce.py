@@ -1,6 +1,7 @@
 """`engine-mpc reproduce`: the paper's pipeline from nothing, resumable. Steps: datagen ->
-train-model -> calibrate-ecu -> identify-lpv -> (imitation data and training, once available)
--> run + compare.
+train-model -> calibrate-ecu -> the speed-aware model (datagen over 1000-2000 rpm, training) ->
+the speed specialists (1200 and 1800 rpm; not with --quick) -> identify-lpv -> imitation data
+and training -> run + compare.
 
 A step is skipped when its outputs exist and its stamp (a hash of its command, its input files
 and the source code of the package that implements it) is current. Without --quick the steps
@@ -111,6 +112,34 @@ def plan(quick: bool, out: Path) -> list[Step]:
     steps = [Step("datagen", datagen, [data], [], esm_code),
              Step("train-model", train, [art / "model.json"], [data], lstm_code),
              Step("calibrate-ecu", calib, [maps], [], ecu_code)]
+    # the speed-aware model: datagen's speed schedule over 1000-2000 rpm, speed as a 4th input
+    if quick:
+        sdata, sart = out / "esm_speed.npz", out / "lstm_speed"
+        sgen = ["datagen", "--cycles", "2000", "--segment-cycles", "500", "--seed", "0",
+                "--speed-range", "1000", "2000", "--out", str(sdata), "--no-progress"]
+        strain = ["train-model", "--data", str(sdata), "--out", str(sart), "--speed-input"] + \
+            train[train.index("--out") + 2:]
+    else:
+        from engine_lstm.artifact import SPEED_ARTIFACT
+        sdata, sart = REPO / "data" / "esm_speed.npz", Path(SPEED_ARTIFACT)
+        sgen = ["datagen", "--seed", "0", "--cycles", "160000", "--speed-range", "1000", "2000",
+                "--out", str(sdata), "--no-progress"]
+        strain = ["train-model", "--data", str(sdata), "--out", str(sart), "--speed-input",
+                  "--threads", "1"]
+    steps += [Step("datagen-speed", sgen, [sdata], [], esm_code),
+              Step("train-model-speed", strain, [sart / "model.json"], [sdata], lstm_code)]
+    run += ["--speed-artifact", str(sart)]
+    # the speed specialists (benchmark models of `bench sweep`): the paper's recipe at one
+    # speed; not in --quick, whose runs do not use them
+    if not quick:
+        from engine_lstm.artifact import DEFAULT_ARTIFACT as _paper
+        for n in (1200, 1800):
+            d, a_n = REPO / "data" / f"esm_{n}.npz", _paper.parent / f"specialist_{n}"
+            steps += [Step(f"datagen-{n}", ["datagen", "--seed", "0", "--speed-rpm", str(n),
+                                            "--out", str(d), "--no-progress"], [d], [], esm_code),
+                      Step(f"train-model-{n}", ["train-model", "--data", str(d), "--out",
+                                                str(a_n), "--threads", "1"],
+                           [a_n / "model.json"], [d], lstm_code)]
     lpv_inputs = []
     if lpv:
         # the LPV model: the same data set as the LSTM; its validation compares with the LSTM
@@ -144,7 +173,8 @@ def plan(quick: bool, out: Path) -> list[Step]:
     else:
         run_inputs = []
     steps.append(Step("run", run, [bags / "comparison" / "results.md"],
-                      [art / "model.json", art / "weights.npz", maps] + run_inputs + lpv_inputs,
+                      [art / "model.json", art / "weights.npz", sart / "model.json",
+                       sart / "weights.npz", maps] + run_inputs + lpv_inputs,
                       graph_code))
     return steps
 
