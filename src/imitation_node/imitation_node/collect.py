@@ -37,6 +37,14 @@ COLLECT_PREVIEW = 0
 TEACHER_COMMAND = topics.controller_command("nmpc")
 RECORDED = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, TEACHER_COMMAND,
             topics.NMPC_STATUS, topics.RUN_STATUS, topics.SUPERVISOR_STATUS]
+# the teachers: the NMPC on the paper's model, or on the speed-aware one (its own option)
+TEACHERS = {"nmpc": "artifact", "nmpc_speed": "speed_artifact"}
+
+
+def recorded(teacher: str = "nmpc") -> list[str]:
+    return [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND,
+            topics.controller_command(teacher), topics.controller_status(teacher),
+            topics.RUN_STATUS, topics.SUPERVISOR_STATUS]
 TABLE = "imitation_table.npz"
 
 
@@ -58,11 +66,12 @@ def profile_for_seconds(seconds: float, seed: int, search: int = 80):
 
 
 def graph_specs(bag_dir: Path, cycles: int, seed: int, speed0: float, artifact: str = "",
-                preview: int = COLLECT_PREVIEW):
+                preview: int = COLLECT_PREVIEW, teacher: str = "nmpc"):
     """engine_common.loopgraph's NMPC closed loop on the seeded `random` profile, recorded."""
     from engine_common.loopgraph import closed_loop_graph
-    return closed_loop_graph("nmpc", "random", (speed0, *START), cycles=cycles, bag=str(bag_dir),
-                             record=RECORDED, options={"artifact": artifact}, preview=preview,
+    return closed_loop_graph(teacher, "random", (speed0, *START), cycles=cycles,
+                             bag=str(bag_dir), record=recorded(teacher),
+                             options={TEACHERS[teacher]: artifact}, preview=preview,
                              reference={"seed": seed}).nodes
 
 
@@ -83,7 +92,7 @@ class _GraphEnded(Exception):
 
 def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain: int,
                    timeout_s: float, progress: bool, artifact: str = "",
-                   preview: int = COLLECT_PREVIEW) -> float:
+                   preview: int = COLLECT_PREVIEW, teacher: str = "nmpc") -> float:
     """Run one segment's graph; returns its wall time. Raises RuntimeError on a failed run."""
     from engine_common.monitor import Collector
     from engine_common.procgraph import ProcessGraph
@@ -91,7 +100,7 @@ def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain:
     from engine_common.progress import bar as progress_bar
     if bag_dir.exists():
         shutil.rmtree(bag_dir)
-    specs = graph_specs(bag_dir, cycles, seed, speed0, artifact, preview)
+    specs = graph_specs(bag_dir, cycles, seed, speed0, artifact, preview, teacher)
     t0 = time.monotonic()
     bar = progress_bar(total=cycles, desc=bag_dir.name, unit="cycle", disable=not progress)
     with Collector(domain, "collect_progress", {topics.MEASUREMENT: EngineMeasurement},
@@ -134,7 +143,8 @@ def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain:
     return time.monotonic() - t0
 
 
-def export_table(bags: list[Path], train_seconds: float) -> dict[str, np.ndarray]:
+def export_table(bags: list[Path], train_seconds: float,
+                 teacher: str = "nmpc") -> dict[str, np.ndarray]:
     """Rows k of every bag: features of measurement k and reference k+1 -> command k+1."""
     X, Y, T, SEG, CYC, HELD = [], [], [], [], [], []
     t_offset = 0.0
@@ -142,9 +152,10 @@ def export_table(bags: list[Path], train_seconds: float) -> dict[str, np.ndarray
         r = BagReader(bag)
         meas = r.by_cycle(topics.MEASUREMENT)
         refs = r.by_cycle(topics.REFERENCE)
-        own = TEACHER_COMMAND if TEACHER_COMMAND in r.topics else topics.COMMAND   # older bags
+        mine = topics.controller_command(teacher)
+        own = mine if mine in r.topics else topics.COMMAND   # older bags
         cmds = {c: m for c, m in r.by_cycle(own).items()}
-        status = r.by_cycle(topics.NMPC_STATUS)
+        status = r.by_cycle(topics.controller_status(teacher))
         n = max(meas)
         missing = [k for k in range(1, n + 1) if k not in refs or k not in cmds] + \
                   [k for k in range(n) if k not in meas]
@@ -184,7 +195,7 @@ TEACHER_CODE = {"nmpc_node": ("ocp.py", "config.py", "controller.py", "estimator
                 "engine_lstm": ("artifact.py", "casadi_model.py", "numpy_model.py")}
 
 
-def teacher_identity(artifact: str = "") -> dict:
+def teacher_identity(artifact: str = "", teacher: str = "nmpc") -> dict:
     """What the recorded commands depend on: the LSTM model and the source of what computes the
     NMPC's commands (a re-run with the same identity records the same data: the lockstep graph
     is deterministic)."""
@@ -199,10 +210,14 @@ def teacher_identity(artifact: str = "") -> dict:
             h.update(f"{pkg}/{name}".encode())
             h.update((root / name).read_bytes())
     try:
-        lstm = load_artifact(artifact or DEFAULT_ARTIFACT).identity
+        lstm = load_artifact(artifact or ("speed_aware" if teacher == "nmpc_speed"
+                                          else DEFAULT_ARTIFACT)).identity
     except ValueError:
         lstm = ""
-    return {"lstm": lstm, "nmpc_source_sha256": h.hexdigest()[:16]}
+    out = {"lstm": lstm, "nmpc_source_sha256": h.hexdigest()[:16]}
+    if teacher != "nmpc":
+        out["controller"] = teacher
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -221,6 +236,20 @@ def main(argv: list[str] | None = None) -> int:
                     "bags already recorded")
     ap.add_argument("--artifact", default="", help="the NMPC's LSTM model folder (default: the "
                     "committed model)")
+    ap.add_argument("--teacher", choices=sorted(TEACHERS), default="nmpc",
+                    help="the NMPC to clone: nmpc (paper model) or nmpc_speed (speed-aware "
+                         "model); --artifact is its model")
+    ap.add_argument("--dagger", type=int, default=0, metavar="N",
+                    help="after the recorded table, N DAgger rounds: train, let the clone drive "
+                         "(pure cores), label its states with the NMPC, aggregate; the last "
+                         "policy goes to --policy-out (docs/imitation.md)")
+    ap.add_argument("--policy-out", default="",
+                    help="with --dagger: the final policy's folder (required)")
+    ap.add_argument("--dagger-seconds", type=float, default=0.0,
+                    help="engine time the clone drives per DAgger round (default: --seconds)")
+    for k in ("epochs", "window", "stride", "warmup"):
+        ap.add_argument(f"--train-{k}", type=int, default=0,
+                        help=f"with --dagger: the training's {k} (default: train-imitation's)")
     ap.add_argument("--preview", type=int, default=COLLECT_PREVIEW,
                     help="reference preview sent to the NMPC (default 0: the teacher sees what "
                     "the policy sees)")
@@ -234,11 +263,21 @@ def main(argv: list[str] | None = None) -> int:
         print("error: seconds and segment-seconds must be > 0, train-fraction in (0, 1)",
               file=sys.stderr)
         return 2
+    if a.dagger < 0 or (a.dagger and not a.policy_out):
+        print("error: --dagger N needs N >= 0 and --policy-out DIR", file=sys.stderr)
+        return 2
+    from engine_lstm.artifact import ArtifactError, load_artifact
+    try:
+        lstm_art = load_artifact(a.artifact or ("speed_aware" if a.teacher == "nmpc_speed"
+                                                else "paper"))
+    except ArtifactError as exc:
+        print(f"error: the teacher's model: {exc}", file=sys.stderr)
+        return 2
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     n_seg = int(np.ceil(a.seconds / a.segment_seconds - 1e-9))
     domain = a.domain_id if a.domain_id is not None else 150 + os.getpid() % 50
-    teacher = teacher_identity(a.artifact)
+    teacher = teacher_identity(a.artifact, a.teacher)
     log = {"seconds": a.seconds, "segment_seconds": a.segment_seconds, "seed": a.seed,
            "preview": a.preview, "teacher": teacher, "segments": []}
     state = out / "collect.json"
@@ -273,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             try:
                 wall = record_segment(bag, prof.cycles, seed, float(prof.speed_rpm[0]), domain,
-                                      a.timeout, not a.no_progress, a.artifact, a.preview)
+                                      a.timeout, not a.no_progress, a.artifact, a.preview,
+                                      a.teacher)
             except RuntimeError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 log.setdefault("failures", []).append(
@@ -294,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         # progress survives a crash: the next run keeps what is recorded
         state.write_text(json.dumps(dict(log, segments=log["segments"] + rest), indent=2) + "\n")
     total = sum(d for _, _, d, _ in plan)
-    table = export_table([b for b, *_ in plan], a.train_fraction * total)
+    table = export_table([b for b, *_ in plan], a.train_fraction * total, a.teacher)
     settings = dict(log, train_seconds=a.train_fraction * total, engine_seconds=total,
                     features=list(FEATURE_NAMES), outputs=list(OUTPUT_NAMES),
                     rows=int(len(table["x"])), validation_rows=int(table["validation"].sum()),
@@ -304,4 +344,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {out / TABLE}: {settings['rows']} rows ({total:.0f} s engine time), "
           f"{settings['validation_rows']} validation rows, {settings['held_commands']} held "
           f"NMPC commands")
+    if a.dagger:
+        from .dagger import run_rounds
+        from .train import DEFAULTS
+        kw = dict(DEFAULTS, threads=1)
+        kw.update({k: getattr(a, f"train_{k}") for k in ("epochs", "window", "stride", "warmup")
+                   if getattr(a, f"train_{k}")})
+        report = run_rounds(out / TABLE, out / "dagger", a.dagger, lstm_art,
+                            a.dagger_seconds or a.seconds, a.segment_seconds, a.seed,
+                            a.train_fraction, Path(a.policy_out), kw,
+                            log=lambda s: print(s, file=sys.stderr, flush=True))
+        print(f"wrote {a.policy_out}: DAgger round {report[-1]['round']} policy "
+              f"{report[-1]['policy_identity']} ({report[-1]['rows']} rows); rounds in "
+              f"{out / 'dagger' / 'dagger.json'}")
     return 0
