@@ -170,6 +170,23 @@ def plan(quick: bool, out: Path) -> list[Step]:
                        imit_code + lstm_code)]
         run += ["--policy", str(policy)]
         run_inputs = [policy / "policy.json", policy / "weights.npz"]
+        # the clone of the speed-aware NMPC: its recorded table, then DAgger rounds
+        sdir = out / "imitation_speed" if quick else REPO / "bags" / "imitation_speed"
+        if quick:
+            spolicy = out / "policy_speed"
+            dag = ["--seconds", "40", "--segment-seconds", "10", "--dagger", "1",
+                   "--train-epochs", "3", "--train-window", "40", "--train-stride", "10",
+                   "--train-warmup", "10", "--no-progress"]
+        else:
+            from imitation_node.policy import SPEED_POLICY
+            spolicy, dag = Path(SPEED_POLICY), ["--dagger", "2"]
+        steps.append(Step("dagger-imitation-speed",
+                          ["collect-imitation", "--teacher", "nmpc_speed", "--out", str(sdir),
+                           "--artifact", str(sart), "--policy-out", str(spolicy)] + dag,
+                          [spolicy / "policy.json"], [sart / "model.json", sart / "weights.npz"],
+                          imit_code + graph_code + lstm_code))
+        run += ["--speed-policy", str(spolicy)]
+        run_inputs += [spolicy / "policy.json", spolicy / "weights.npz"]
     else:
         run_inputs = []
     steps.append(Step("run", run, [bags / "comparison" / "results.md"],
