@@ -9,4 +9,4 @@ bash "$ROOT/scripts/setup.sh"
 cd "$ROOT"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 echo "[main] engine-mpc run: every available controller on paper_1500 and paper_1200 -> bags/" >&2
-exec "$ROOT/.venv/bin/engine-mpc" run --profiles paper_1500,paper_1200 --out bags/ "$@"
+exec "$ROOT/.venv/bin/engine-mpc" run --profiles paper_1500,paper_1200 --out bags/ --jobs 2 "$@"

@@ -230,6 +230,49 @@ def bag_outcome(bag: Path) -> tuple[str, str]:
         return outcome.ABORTED, f"aborted (its bag cannot be read: {exc})"
 
 
+def _run_parallel(args, profiles: list[str], chosen: list[str], domain: int,
+                  out: Path) -> tuple[list[Path], list[str]]:
+    """Every (profile, controller) run as its own `engine-mpc run` process, args.jobs at a time,
+    each in a domain of its own (domain + i); returns (bags in the sequential order, failed
+    runs). launch.run owns the process's signals, so a run is a process, not a thread."""
+    import subprocess
+    exe = str(Path(sys.executable).parent / "engine-mpc")
+    passed = []
+    for flag in ("cycles", "artifact", "speed_artifact", "policy", "speed_policy", "maps_file",
+                 "lpv_model", "launch_file"):
+        v = getattr(args, flag)
+        if v:
+            passed += ["--" + flag.replace("_", "-"), str(v)]
+    if args.allow_degraded:
+        passed.append("--allow-degraded")
+    todo = [(p, c) for p in profiles for c in chosen]
+    running: dict = {}
+    rcs: dict = {}
+    nxt = 0
+    try:
+        while nxt < len(todo) or running:
+            while nxt < len(todo) and len(running) < args.jobs:
+                p, c = todo[nxt]
+                print(f"[run] run {nxt + 1}/{len(todo)}: {c} on {p} (domain {domain + nxt})",
+                      file=sys.stderr, flush=True)
+                running[(p, c)] = subprocess.Popen(
+                    [exe, "run", "--profiles", p, "--controllers", c, "--out", str(out),
+                     "--no-compare", "--domain-id", str(domain + nxt), *passed])
+                nxt += 1
+            time.sleep(0.2)
+            for key, proc in list(running.items()):
+                if proc.poll() is not None:
+                    rcs[key] = proc.returncode
+                    del running[key]
+    except KeyboardInterrupt:
+        for proc in running.values():
+            proc.wait(30)
+        raise
+    bags = [out / run_name(p, c) for p, c in todo if rcs.get((p, c)) == 0]
+    failed = [run_name(p, c) for p, c in todo if rcs.get((p, c)) != 0]
+    return bags, failed
+
+
 def main(argv: list[str] | None = None) -> int:
     """the main job: closed-loop runs of every controller on each profile, then compare"""
     known = main_job_controllers()
@@ -265,6 +308,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="live view address (default %(default)s; 0.0.0.0 exposes the graph's "
                          "data to the network)")
     ap.add_argument("--live-port", type=int, default=8765, help="live view port (default %(default)s)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="runs at a time, each graph in its own domain (default 1; lockstep "
+                         "results do not depend on it, execution times do: runs side by side "
+                         "share the cores)")
     ap.add_argument("--allow-degraded", action="store_true",
                     help="compare runs that finished degraded too (marked in every table); "
                          "without it they are left out and the job exits 1")
@@ -319,7 +366,22 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     total = len(profiles) * len(chosen)
     launch_path = Path(args.launch_file) if args.launch_file else None
-    for i, (p, c) in enumerate(((p, c) for p in profiles for c in chosen), start=1):
+    if args.jobs < 1:
+        print("engine-mpc run: error: --jobs must be >= 1", file=sys.stderr)
+        return 2
+    if args.jobs > 1 and live is not None:
+        print("engine-mpc run: error: --live serves one run at a time: drop --jobs",
+              file=sys.stderr)
+        return 2
+    if args.jobs > 1 and total > 1:
+        try:
+            bags, failed = _run_parallel(args, profiles, chosen, domain, out)
+        except KeyboardInterrupt:
+            print("engine-mpc run: interrupted (the runs under way say aborted in their bags)",
+                  file=sys.stderr)
+            return 130
+    for i, (p, c) in enumerate(((p, c) for p in profiles for c in chosen
+                                if args.jobs == 1 or total == 1), start=1):
         print(f"[run] run {i}/{total}: {c} on {p}", file=sys.stderr, flush=True)
         try:
             bags.append(run_one(p, c, out, args.cycles, domain, options, launch_path,
