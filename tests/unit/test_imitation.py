@@ -176,3 +176,33 @@ def test_node_help_and_refusal_of_a_bad_policy_folder(tmp_path):
     out = subprocess.run([exe, "--ros-args", "-p", f"policy:={tmp_path}"], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 2 and "policy refused" in out.stdout + out.stderr
+
+
+def test_the_compiled_policy_is_the_numpy_policy_and_without_a_compiler_numpy_runs(monkeypatch):
+    from imitation_node import cpolicy
+    if cpolicy.available() is not None:
+        pytest.skip(f"compiled policy not buildable here: {cpolicy.available()}")
+    art, _ = random_policy(4)
+    rng = np.random.default_rng(4)
+    X = inputs(rng, 300)
+    h0, c0 = rng.uniform(-1, 1, 32), rng.normal(0, 2, 32)
+    a = NumpyPolicy(art).simulate(X, h0, c0)
+    comp = cpolicy.CompiledPolicy(art)
+    b = comp.simulate(X, h0, c0)
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+    ref = NumpyPolicy(art)
+    ref.simulate(X, h0, c0)
+    for got, want in zip(comp.state, ref.state):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    core = ImitationCore(art)
+    assert core.backend == "compiled" and core.backend_note == ""
+    # no compiler: the numpy form, and the core says why
+    monkeypatch.setattr(cpolicy, "_lib", None)
+    monkeypatch.setattr(cpolicy, "_why_not", None)
+    monkeypatch.setattr(cpolicy.cbuild, "compiler", lambda: None)
+    fallback = ImitationCore(art)
+    assert fallback.backend == "numpy" and "no C compiler" in fallback.backend_note
+    with pytest.raises(RuntimeError, match="not available"):
+        ImitationCore(art, backend="compiled")
+    assert ImitationCore(art, backend="numpy").step(250.0, 400.0, 1.9e5, 255.0, 1500.0).u == \
+        fallback.step(250.0, 400.0, 1.9e5, 255.0, 1500.0).u

@@ -123,7 +123,7 @@ def test_budget_stops_the_iterations(paper):
 def test_without_a_compiler_the_python_sqp_runs_and_says_why(paper, monkeypatch):
     monkeypatch.setattr(csqp, "_lib", None)
     monkeypatch.setattr(csqp, "_why_not", None)
-    monkeypatch.setattr(csqp, "compiler", lambda: None)
+    monkeypatch.setattr(csqp.cbuild, "compiler", lambda: None)
     core = NmpcCore(paper, NmpcConfig())
     assert core.solver_used == "sqp" and "no C compiler" in core.solver_note
     assert "using the Python SQP" in core.solver_note
@@ -131,7 +131,7 @@ def test_without_a_compiler_the_python_sqp_runs_and_says_why(paper, monkeypatch)
 
 
 def test_a_missing_cache_is_rebuilt_once_and_then_found(tmp_path, monkeypatch):
-    monkeypatch.setattr(csqp, "CACHE", tmp_path)
+    monkeypatch.setattr(csqp.cbuild, "CACHE", tmp_path)
     said = []
     so = csqp.shared_object(said.append)
     assert so.exists() and so.parent == tmp_path and len(said) == 1

@@ -42,9 +42,10 @@ def run(profile: str, cycles: int | None, warmup: int, policy: str, artifact: st
     t_nmpc, t_imi, u_nmpc, u_imi, inputs = [], [], [], [], []
     clock = time.perf_counter
     for k1 in range(1, prof.cycles + 1):
-        x, _, t_ref, bias, speed = loop.problem(k1, est, u_prev)
+        x, _, t_ref, bias, speeds = loop.problem(k1, est, u_prev)
+        speed = speeds[0]
         t0 = clock()
-        res = loop.core.solve(x, u_prev, t_ref, bias, speed)
+        res = loop.core.solve(x, u_prev, t_ref, bias, speeds)
         t1 = clock()
         r = core.step(out.torque_nm, out.nox_ppm, out.p_man_pa, t_ref[0], speed)
         t2 = clock()

@@ -22,8 +22,26 @@ class ImitationResult:
 class ImitationCore:
     """`step(measurement k, reference k+1)` -> command k+1."""
 
-    def __init__(self, art: PolicyArtifact, safe=(30.0, 6.0, 85.0)):
-        self.policy = NumpyPolicy(art)
+    def __init__(self, art: PolicyArtifact, safe=(30.0, 6.0, 85.0), backend: str = "auto"):
+        """backend: 'compiled' (cpolicy, C), 'numpy', or 'auto': compiled where it builds here,
+        else numpy with the reason in `backend_note`."""
+        self.backend_note = ""
+        self.policy = None
+        if backend in ("auto", "compiled"):
+            from .cpolicy import CompiledPolicy, available
+            why = available()
+            if why is None:
+                self.policy = CompiledPolicy(art)
+            elif backend == "compiled":
+                raise RuntimeError(f"the compiled policy is not available: {why}")
+            else:
+                self.backend_note = f"compiled policy not available ({why}): numpy form"
+        elif backend != "numpy":
+            raise ValueError(f"backend must be auto, compiled or numpy, got {backend!r}")
+        if self.policy is None:
+            self.policy = NumpyPolicy(art)
+        self.backend = "compiled" if self.policy.__class__.__name__ == "CompiledPolicy" \
+            else "numpy"
         self.identity = art.identity
         self.safe = tuple(float(v) for v in safe)
         self.last: tuple[float, float, float] | None = None

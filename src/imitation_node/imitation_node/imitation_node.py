@@ -49,8 +49,11 @@ class ImitationNode(LockstepController):
         self.source = self.CONTROLLER if p["source"] == "imitation" else p["source"]
         self.calibration = self.core.identity
         self.start_lockstep()
+        if self.core.backend_note:
+            self.get_logger().warn(self.core.backend_note)
         self.get_logger().info(f"imitation policy {self.core.identity} "
-                               f"(FC {art.arch.n_fc}, LSTM {art.arch.n_lstm})")
+                               f"(FC {art.arch.n_fc}, LSTM {art.arch.n_lstm}; "
+                               f"{self.core.backend})")
 
     def compute(self, cycle: int, inputs: dict) -> Control:
         m, ref = inputs["measurement"], inputs["reference"]

@@ -38,6 +38,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from engine_common import cbuild
+
 from .config import NmpcConfig
 from .ocp import NmpcResult, OcpProblem
 
@@ -98,10 +100,6 @@ def _setup_env() -> str | None:
         return f"acados would generate with CasADi {ca.__version__}, not the pinned 3.8.2"
     return None
 
-
-def _cpu() -> str:
-    from .csqp import _cpu as cpu
-    return cpu()
 
 
 def _build(code: Path) -> None:
@@ -308,7 +306,7 @@ class AcadosCore:
                                              "qp_solver_cond_N")}
         key_src = json.dumps({"model": art.identity, "cfg": cfg.to_dict(), "variant": self.variant,
                               "sym": self.sym, "flags": FLAGS, "acados": ACADOS_WHEEL,
-                              "casadi": ca.__version__, "cpu": _cpu(), "opts": opts, "v": 2},
+                              "casadi": ca.__version__, "cpu": cbuild.cpu(), "opts": opts, "v": 2},
                              sort_keys=True)
         key = hashlib.sha256(key_src.encode()).hexdigest()[:16]
         # the C names carry the key: two builds loaded in one process never share a symbol

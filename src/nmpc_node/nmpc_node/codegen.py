@@ -14,14 +14,7 @@ from pathlib import Path
 
 import casadi as ca
 
-CACHE = Path(os.environ.get("ENGINE_MPC_CACHE", Path.home() / ".cache" / "engine_mpc" / "casadi"))
-
-
-def compiler() -> str | None:
-    for cc in (os.environ.get("CC"), "gcc", "cc", "clang"):
-        if cc and shutil.which(cc):
-            return cc
-    return None
+from engine_common.cbuild import CACHE, compiler   # noqa: F401  (one definition of each)
 
 
 def compiled(f: ca.Function, mode: str = "auto", flags: str = "-O1") -> tuple[ca.Function, str]:

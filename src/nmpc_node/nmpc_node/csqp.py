@@ -9,20 +9,14 @@ wheel, a compile error) `available()` says why and the NMPC falls back to the Py
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
-import os
-import platform
-import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from .codegen import CACHE, compiler
+from engine_common import cbuild
 
 SOURCE = Path(__file__).parent / "csrc" / "csqp.c"
 # -ffp-contract=off: no fused multiply-add, so the rollout rounds as the CasADi VM's does;
@@ -35,53 +29,22 @@ _lib: ctypes.CDLL | None = None
 _why_not: str | None = None
 
 
-def _cpu() -> str:
-    """The CPU's model and feature flags: a -march=native build belongs to both (two hosts
-    with one model name may expose different features)."""
-    seen: dict[str, str] = {}
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key = line.split(":", 1)[0].strip()
-            if key in ("model name", "flags") and key not in seen:
-                seen[key] = line
-    except OSError:
-        pass
-    return "\n".join(seen.values()) or platform.processor() or platform.machine()
-
-
 def _casadi_dir() -> Path:
     return Path(ca.__file__).parent
 
 
 def shared_object(progress=None) -> Path:
     """The cached shared object, built first where missing. Raises RuntimeError with the reason."""
-    cc = compiler()
-    if cc is None:
-        raise RuntimeError("no C compiler found (gcc, cc or clang; or set CC)")
     cas = _casadi_dir()
     daqp = cas / "libdaqpstat.a"
+    if cbuild.compiler() is None:
+        raise RuntimeError("no C compiler found (gcc, cc or clang; or set CC)")
     if not daqp.exists() or not (cas / "include" / "daqp" / "api.h").exists():
         raise RuntimeError(f"the CasADi wheel at {cas} has no DAQP library and headers")
-    src = SOURCE.read_text()
-    key = hashlib.sha256("\n".join([src, " ".join(FLAGS), cc, ca.__version__, _cpu()])
-                         .encode()).hexdigest()[:20]
-    so = CACHE / f"csqp_{key}.so"
-    if so.exists():
-        return so
-    if progress:
-        progress(f"building the compiled NMPC solver into {so} (once per machine)")
-    CACHE.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
-        out = Path(tmp) / "csqp.so"
-        cmd = [cc, *FLAGS, "-o", str(out), str(SOURCE), f"-I{cas / 'include'}", str(daqp),
-               "-Wl,--exclude-libs,ALL", "-Wl,-Bsymbolic", "-lm"]
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        if r.returncode != 0:
-            raise RuntimeError(f"compiling {SOURCE.name} failed: {r.stderr.strip()[-300:]}")
-        so.with_suffix(".build_s").write_text(f"{time.perf_counter() - t0:.3f}\n")
-        os.replace(out, so)          # atomic: a concurrent builder never sees half a file
-    return so
+    return cbuild.shared_object(SOURCE, "csqp", FLAGS,
+                                [f"-I{cas / 'include'}", str(daqp), "-Wl,--exclude-libs,ALL",
+                                 "-Wl,-Bsymbolic", "-lm"], (ca.__version__,), progress,
+                                "the compiled NMPC solver")
 
 
 def build_seconds() -> float:
