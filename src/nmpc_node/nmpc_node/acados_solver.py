@@ -306,7 +306,11 @@ class AcadosCore:
                                              "qp_solver_cond_N")}
         key_src = json.dumps({"model": art.identity, "cfg": cfg.to_dict(), "variant": self.variant,
                               "sym": self.sym, "flags": FLAGS, "acados": ACADOS_WHEEL,
-                              "casadi": ca.__version__, "cpu": cbuild.cpu(), "opts": opts, "v": 2},
+                              "casadi": ca.__version__, "cpu": cbuild.cpu(), "opts": opts, "v": 3,
+                              # the formulation is this file's code: a change of its parameter
+                              # layout must not load a solver built for the old one (acados
+                              # exits the process on a parameter count mismatch)
+                              "src": hashlib.sha256(Path(__file__).read_bytes()).hexdigest()},
                              sort_keys=True)
         key = hashlib.sha256(key_src.encode()).hexdigest()[:16]
         # the C names carry the key: two builds loaded in one process never share a symbol
