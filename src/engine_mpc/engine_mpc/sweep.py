@@ -204,6 +204,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"engine-mpc bench sweep: error: {exc}", file=sys.stderr)
             failed.append(f"{prof}_{key}")
             continue
+        except KeyboardInterrupt:
+            print(f"engine-mpc bench sweep: interrupted during {bag.name}; the finished runs "
+                  "are kept (--reuse takes them up again)", file=sys.stderr)
+            return 130
         results.append(dict(run.summary, row=key, label=label, speed_rpm=float(prof.split("_")[1]),
                             artifact=opts.get("artifact", "")))
     rows_out = table_rows(results)
