@@ -27,5 +27,7 @@ IMITATION_SPEED = ControllerSpec(
     nodes=(ControllerNode("imitation_node", "imitation_speed_node", options=("speed_policy",),
                           renames=(("speed_policy", "policy"),),
                           defaults=(("speed_policy", "speed_aware"),)),),
-    color="tab:red", order=21,
+    # not in the main job (which holds both NMPC rows and the paper's clone within its time
+    # budget): `bench sweep` and `run --controllers imitation_speed` run it
+    color="tab:red", order=21, in_main_job=False,
     unavailable=lambda o: _unavailable(o, "speed_policy", "speed_aware"))
