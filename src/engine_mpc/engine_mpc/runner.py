@@ -21,6 +21,8 @@ from engine_common import loopgraph
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
 
 DEFAULT_PROFILES = ("paper_1500", "paper_1200")
+# set in the runs --jobs starts: they leave the job's count lines to the parent
+CHILD_ENV = "ENGINE_MPC_RUN_CHILD"
 
 
 def launch_file() -> Path:
@@ -257,7 +259,8 @@ def _run_parallel(args, profiles: list[str], chosen: list[str], domain: int,
                       file=sys.stderr, flush=True)
                 running[(p, c)] = subprocess.Popen(
                     [exe, "run", "--profiles", p, "--controllers", c, "--out", str(out),
-                     "--no-compare", "--domain-id", str(domain + nxt), *passed])
+                     "--no-compare", "--domain-id", str(domain + nxt), *passed],
+                    env=dict(os.environ, **{CHILD_ENV: "1"}))
                 nxt += 1
             time.sleep(0.2)
             for key, proc in list(running.items()):
@@ -382,7 +385,8 @@ def main(argv: list[str] | None = None) -> int:
             return 130
     for i, (p, c) in enumerate(((p, c) for p in profiles for c in chosen
                                 if args.jobs == 1 or total == 1), start=1):
-        print(f"[run] run {i}/{total}: {c} on {p}", file=sys.stderr, flush=True)
+        if not os.environ.get(CHILD_ENV):
+            print(f"[run] run {i}/{total}: {c} on {p}", file=sys.stderr, flush=True)
         try:
             bags.append(run_one(p, c, out, args.cycles, domain, options, launch_path,
                                 live=live))
@@ -401,8 +405,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"engine-mpc run: error: {exc}; left out of the comparison "
                       "(--allow-degraded takes it)", file=sys.stderr)
                 failed.append(run_name(p, c))
-    print(f"[run] {total - len(failed)} of {total} run(s) done in {time.monotonic() - t0:.0f} s"
-          + (f"; failed: {', '.join(failed)}" if failed else ""), file=sys.stderr)
+    if not os.environ.get(CHILD_ENV):
+        print(f"[run] {total - len(failed)} of {total} run(s) done in "
+              f"{time.monotonic() - t0:.0f} s" + (f"; failed: {', '.join(failed)}" if failed
+                                                  else ""), file=sys.stderr)
     rc = 1 if failed else 0
     if args.no_compare or not bags:
         return rc
