@@ -179,7 +179,9 @@ def plan(quick: bool, out: Path) -> list[Step]:
                    "--train-warmup", "10", "--no-progress"]
         else:
             from imitation_node.policy import SPEED_POLICY
-            spolicy, dag = Path(SPEED_POLICY), ["--dagger", "2"]
+            # the committed clone's rounds (docs/imitation.md, "DAgger")
+            spolicy, dag = Path(SPEED_POLICY), ["--dagger", "1", "--dagger-seconds", "1000",
+                                                "--train-epochs", "200"]
         steps.append(Step("dagger-imitation-speed",
                           ["collect-imitation", "--teacher", "nmpc_speed", "--out", str(sdir),
                            "--artifact", str(sart), "--policy-out", str(spolicy)] + dag,
