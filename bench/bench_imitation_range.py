@@ -31,13 +31,11 @@ def run(lstm: str, policy: str, profile, clone: bool) -> dict:
     from nmpc_node.closed_loop import NmpcLoop
     from nmpc_node.config import NmpcConfig
     loop = NmpcLoop(load_artifact(lstm), NmpcConfig(), profile, initial=START)
-    drive = None
-    if clone:
-        core = ImitationCore(load_policy(policy))
+    core = ImitationCore(load_policy(policy)) if clone else None
 
-        def drive(k1, out, t_ref, speed):
-            return core.step(out.torque_nm, out.nox_ppm, out.p_man_pa, t_ref, speed).u
-    log = loop.run(drive=drive)
+    def drive(k1, out, t_ref, speed):
+        return core.step(out.torque_nm, out.nox_ppm, out.p_man_pa, t_ref, speed).u
+    log = loop.run(drive=drive if clone else None)
     u = np.array(log.u)
     return closed_loop_summary(log.torque, log.torque_ref, log.nox, u[:, 0], log.solve_ms)
 

@@ -197,12 +197,13 @@ def test_the_compiled_policy_is_the_numpy_policy_and_without_a_compiler_numpy_ru
     core = ImitationCore(art)
     assert core.backend == "compiled" and core.backend_note == ""
     # no compiler: the numpy form, and the core says why
-    monkeypatch.setattr(cpolicy, "_lib", None)
-    monkeypatch.setattr(cpolicy, "_why_not", None)
+    cpolicy._load.cache_clear()
     monkeypatch.setattr(cpolicy.cbuild, "compiler", lambda: None)
+    monkeypatch.setattr(cpolicy.cbuild, "CACHE", cpolicy.cbuild.CACHE / "none-here")
     fallback = ImitationCore(art)
     assert fallback.backend == "numpy" and "no C compiler" in fallback.backend_note
     with pytest.raises(RuntimeError, match="not available"):
         ImitationCore(art, backend="compiled")
     assert ImitationCore(art, backend="numpy").step(250.0, 400.0, 1.9e5, 255.0, 1500.0).u == \
         fallback.step(250.0, 400.0, 1.9e5, 255.0, 1500.0).u
+    cpolicy._load.cache_clear()      # the next test finds the compiled form again

@@ -5,6 +5,7 @@ numpy form."""
 from __future__ import annotations
 
 import ctypes
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -17,29 +18,29 @@ SOURCE = Path(__file__).parent / "csrc" / "cpolicy.c"
 # -ffp-contract=off: no fused multiply-add, the numpy form's rounding step by step
 FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared")
 
-_lib: ctypes.CDLL | None = None
-_why_not: str | None = None
 _dp = ctypes.POINTER(ctypes.c_double)
 
 
-def library() -> ctypes.CDLL:
-    global _lib, _why_not
-    if _lib is not None:
-        return _lib
-    if _why_not is not None:
-        raise RuntimeError(_why_not)
+@functools.cache
+def _load() -> tuple[ctypes.CDLL | None, str]:
+    """(the library, '') or (None, why not): tried once per process."""
     try:
         lib = ctypes.CDLL(str(cbuild.shared_object(SOURCE, "cpolicy", FLAGS, ["-lm"],
                                                    what="the compiled imitation policy")))
     except (RuntimeError, OSError) as exc:
-        _why_not = str(exc)
-        raise RuntimeError(_why_not) from None
+        return None, str(exc)
     lib.cpol_new.restype = ctypes.c_void_p
     lib.cpol_new.argtypes = [ctypes.POINTER(ctypes.c_int), _dp]
     lib.cpol_free.argtypes = [ctypes.c_void_p]
     lib.cpol_step.argtypes = [ctypes.c_void_p, _dp, _dp]
     lib.cpol_state.argtypes = [ctypes.c_void_p, _dp, _dp, ctypes.c_int]
-    _lib = lib
+    return lib, ""
+
+
+def library() -> ctypes.CDLL:
+    lib, why = _load()
+    if lib is None:
+        raise RuntimeError(why)
     return lib
 
 
