@@ -25,14 +25,17 @@ def replay(domain, *args, timeout=300):
 
 @pytest.mark.parametrize("bag,controller", [("paper_1500_nmpc", "nmpc"),
                                             ("paper_1200_imitation", "imitation"),
-                                            ("paper_1500_ecu", "ecu")])
+                                            ("paper_1500_ecu", "ecu"),
+                                            # the speed-aware NMPC: references with the speed
+                                            # preview (TorqueReference version 2)
+                                            ("paper_1200_nmpc_speed", "nmpc_speed")])
 def test_an_unchanged_controller_replays_its_reference_bag_exactly(bag, controller, tmp_path,
                                                                    domain_id):
     out = tmp_path / "out"
     res = replay(domain_id, REF / bag, "--controller", controller, "--out", out)
     report = json.loads((out / "report.json").read_text())
     assert report["cycles"] == 1476 and report["tol"] == 1e-9
-    if controller == "nmpc" and not reference_numerics():
+    if controller.startswith("nmpc") and not reference_numerics():
         # another CPU's last-bit rounding (tests/bags.py): the SQP may end a few cycles at
         # another iterate, never far from the recorded one
         assert res.returncode in (0, 1), res.stdout + res.stderr

@@ -210,6 +210,16 @@ def main(argv: list[str] | None = None) -> int:
             return 130
         results.append(dict(run.summary, row=key, label=label, speed_rpm=float(prof.split("_")[1]),
                             artifact=opts.get("artifact", "")))
+    # the paper's model is the specialist of its own training speed: its row stands for it
+    from engine_lstm.artifact import load_artifact
+    own = float(load_artifact(a.artifact or "paper").training.get("datagen", {})
+                .get("speed_rpm") or 0.0)
+    have = {r["speed_rpm"] for r in results if r["row"] == "specialist"}
+    for r in list(results):
+        if r["row"] == "nmpc" and r["speed_rpm"] == own and own not in have:
+            results.append(dict(r, row="specialist",
+                                label=f"LSTM-NMPC ({own:.0f} rpm specialist = the paper model)"))
+    results.sort(key=lambda r: r["speed_rpm"])
     rows_out = table_rows(results)
     print(markdown(rows_out))
     doc = dict(command="engine-mpc bench sweep " + " ".join(argv if argv is not None
