@@ -231,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
         Path(a.json).write_text(json.dumps(doc, indent=1, default=str) + "\n")
     if a.figure:
         print(f"figure: {figure(rows_out, Path(a.figure))}", file=sys.stderr)
-    print(f"[sweep] {len(results)} of {len(runs)} run(s) in {time.monotonic() - t0:.0f} s"
+    print(f"[sweep] {len(runs) - len(failed)} of {len(runs)} run(s) in "
+          f"{time.monotonic() - t0:.0f} s"
           + (f"; failed: {', '.join(failed)}" if failed else ""), file=sys.stderr)
     return 1 if failed else 0
 
