@@ -5,10 +5,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from engine_common.limits import clamp_command
+from engine_common.limits import ACTUATORS
 
 from .features import OUTPUT_NAMES, features
 from .policy import NumpyPolicy, PolicyArtifact
+
+
+_BOX = tuple(ACTUATORS.values())     # FQ, SOI, VGT ranges, in command order
 
 
 @dataclass
@@ -64,7 +67,9 @@ class ImitationCore:
                                    reason=f"non-finite input ({', '.join(bad)}): holding the "
                                           f"{what} command")
         raw = tuple(self.policy.step(x).tolist())
-        u, _ = clamp_command(raw)
+        # the actuator box of engine_common.limits, without clamp_command's notes: the reason
+        # below is the one this core reports, built only when an output was clipped
+        u = tuple(min(max(v, r.lo), r.hi) for v, r in zip(raw, _BOX))
         self.last = u
         if u != raw:
             parts = [f"{n} {r:.3g} -> {c:g}" for n, r, c in zip(OUTPUT_NAMES, raw, u) if r != c]
