@@ -32,16 +32,16 @@ START = (40.0, 4.0, 85.0)       # the plant's initial steady state, as the NMPC 
 # moves up to 4 cycles before a torque step, which no function of the policy's inputs can
 # reproduce (docs/imitation.md: the clone's error concentrates there).
 COLLECT_PREVIEW = 0
-# the teacher's labels are the NMPC's own commands: where the supervisor forwarded the fallback
-# ECU's (the NMPC held), the row is flagged held either way
-TEACHER_COMMAND = topics.controller_command("nmpc")
-RECORDED = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, TEACHER_COMMAND,
-            topics.NMPC_STATUS, topics.RUN_STATUS, topics.SUPERVISOR_STATUS]
-# the teachers: the NMPC on the paper's model, or on the speed-aware one (its own option)
+# the teachers: the NMPC on the paper's model, or on the speed-aware one: the graph option that
+# names its model, and the committed model it runs when none is named
 TEACHERS = {"nmpc": "artifact", "nmpc_speed": "speed_artifact"}
+TEACHER_MODELS = {"nmpc": "paper", "nmpc_speed": "speed_aware"}
 
 
 def recorded(teacher: str = "nmpc") -> list[str]:
+    """What a segment's bag holds. The labels are the teacher's own commands: where the
+    supervisor forwarded the fallback ECU's (the NMPC held), the row is flagged held either
+    way."""
     return [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND,
             topics.controller_command(teacher), topics.controller_status(teacher),
             topics.RUN_STATUS, topics.SUPERVISOR_STATUS]
@@ -202,7 +202,7 @@ def teacher_identity(artifact: str = "", teacher: str = "nmpc") -> dict:
     import hashlib
     import importlib.util
 
-    from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
+    from engine_lstm.artifact import load_artifact
     h = hashlib.sha256()
     for pkg, files in TEACHER_CODE.items():
         root = Path(importlib.util.find_spec(pkg).origin).parent
@@ -210,8 +210,7 @@ def teacher_identity(artifact: str = "", teacher: str = "nmpc") -> dict:
             h.update(f"{pkg}/{name}".encode())
             h.update((root / name).read_bytes())
     try:
-        lstm = load_artifact(artifact or ("speed_aware" if teacher == "nmpc_speed"
-                                          else DEFAULT_ARTIFACT)).identity
+        lstm = load_artifact(artifact or TEACHER_MODELS[teacher]).identity
     except ValueError:
         lstm = ""
     out = {"lstm": lstm, "nmpc_source_sha256": h.hexdigest()[:16]}
@@ -268,8 +267,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from engine_lstm.artifact import ArtifactError, load_artifact
     try:
-        lstm_art = load_artifact(a.artifact or ("speed_aware" if a.teacher == "nmpc_speed"
-                                                else "paper"))
+        lstm_art = load_artifact(a.artifact or TEACHER_MODELS[a.teacher])
     except ArtifactError as exc:
         print(f"error: the teacher's model: {exc}", file=sys.stderr)
         return 2
