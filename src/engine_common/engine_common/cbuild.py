@@ -1,7 +1,17 @@
-"""Build a C source into a cached shared object, once per (source, flags, compiler, CPU, extra
-key parts), with the machine's C compiler; used by the compiled NMPC solver and the compiled
-imitation policy. A concurrent builder never sees half a file (atomic rename); a failed build
-raises RuntimeError with the compiler's last words."""
+"""Build a C source into a cached shared object, once per (source and the headers it can
+include, flags, compiler, extra key parts), with the machine's C compiler; used by every compiled
+piece of the decision path (the plant, the LSTM step, the compiled SQP, the imitation policy). A
+concurrent builder never sees half a file (atomic rename); a failed build raises RuntimeError
+with the compiler's last words.
+
+Every such piece is built with `portable_flags()`: no fused multiply-add (-ffp-contract=off), no
+fast-math, and its transcendental functions from the project's csrc/pmath.h, never the C
+library's (docs/design.md, "Numerics"). Its results are then the same bits on every CPU of the
+architecture, whatever instructions the build uses: the ISA only decides the speed. So the build
+targets the highest of the architecture's standard levels the CPU executes (x86-64, -v2, -v3:
+AVX2 halves the NMPC's solve), never `native`. ENGINE_MPC_MARCH=<level or native> overrides it:
+the emulation tests build for the host that way to show that the ISA does not change a bit.
+"""
 from __future__ import annotations
 
 import hashlib
@@ -15,6 +25,20 @@ from pathlib import Path
 
 # the CasADi code generation's cache, shared by every compiled piece of the project
 CACHE = Path(os.environ.get("ENGINE_MPC_CACHE", Path.home() / ".cache" / "engine_mpc" / "casadi"))
+# csrc/pmath.h, the portable math every decision-path source includes
+INCLUDE = Path(__file__).parent / "csrc"
+MARCH_ENV = "ENGINE_MPC_MARCH"
+# the baseline ISA of each architecture (what every CPU of it executes)
+BASELINE_ISA = {"x86_64": "x86-64", "amd64": "x86-64", "aarch64": "armv8-a", "arm64": "armv8-a"}
+# x86-64's micro-architecture levels above the baseline and the CPU flags each needs (psABI)
+X86_LEVELS = (("x86-64-v3", {"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe",
+                             "xsave", "sse4_2", "popcnt", "ssse3", "cx16"}),
+              ("x86-64-v2", {"sse4_2", "sse4_1", "popcnt", "ssse3", "cx16", "pni"}))
+# flags that would let the compiler change a result's rounding: never in a portable build
+UNSAFE_FLAGS = ("-ffast-math", "-Ofast", "-funsafe-math-optimizations", "-fassociative-math",
+                "-freciprocal-math", "-ffinite-math-only", "-fno-signed-zeros",
+                "-ffp-contract=fast", "-ffp-contract=on", "-mfma", "-march=native",
+                "-mtune=native")
 
 
 def compiler() -> str | None:
@@ -22,6 +46,45 @@ def compiler() -> str | None:
         if cc and shutil.which(cc):
             return cc
     return None
+
+
+def baseline_isa() -> str:
+    """The -march of portable builds on this architecture ('' where none is known)."""
+    return BASELINE_ISA.get(platform.machine().lower(), "")
+
+
+def cpu_flags() -> set[str]:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def march() -> str:
+    """The ISA the next portable build targets: ENGINE_MPC_MARCH's value, else the highest
+    standard level of the architecture this CPU executes (its baseline where none is known)."""
+    env = os.environ.get(MARCH_ENV, "").strip()
+    if env:
+        return env
+    base = baseline_isa()
+    if base == "x86-64":
+        flags = cpu_flags()
+        for level, need in X86_LEVELS:
+            if need <= flags:
+                return level
+    return base
+
+
+def portable_flags(opt: str = "-O3") -> tuple[str, ...]:
+    """The flags of every build that computes a lockstep result. -ffp-contract=off: a * b + c
+    rounds twice, as written (a fused multiply-add would round once, and only where the CPU has
+    one); no -ffast-math family flag (tests/unit/test_numerics_lint.py checks)."""
+    isa = march()
+    return (opt, *((f"-march={isa}",) if isa else ()), "-ffp-contract=off", "-fno-fast-math",
+            "-fPIC", "-shared")
 
 
 def cpu() -> str:
@@ -38,15 +101,30 @@ def cpu() -> str:
     return "\n".join(seen.values()) or platform.processor() or platform.machine()
 
 
+def _headers(dirs) -> str:
+    """The text of every header a build can include: a changed header rebuilds."""
+    parts = []
+    for d in dirs:
+        for h in sorted(Path(d).glob("*.h")):
+            parts.append(f"{h.name}\n{h.read_text()}")
+    return "\n".join(parts)
+
+
 def shared_object(source: Path, name: str, flags: tuple[str, ...], link: list[str] = (),
-                  key_parts: tuple[str, ...] = (), progress=None, what: str = "") -> Path:
+                  key_parts: tuple[str, ...] = (), progress=None, what: str = "",
+                  includes: tuple[Path, ...] = ()) -> Path:
     """CACHE/<name>_<key>.so for `source`, built where missing (and its build time beside it,
-    <...>.build_s)."""
+    <...>.build_s). `includes`: header folders beside engine_common's csrc/ (always on the
+    include path)."""
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (gcc, cc or clang; or set CC)")
+    dirs = (INCLUDE, *map(Path, includes))
     src = Path(source).read_text()
-    key = hashlib.sha256("\n".join([src, " ".join(flags), " ".join(link), cc, *key_parts, cpu()])
+    # a host build belongs to its CPU; a portable one to no CPU in particular
+    host = any("native" in f for f in flags)
+    key = hashlib.sha256("\n".join([src, _headers(dirs), " ".join(flags), " ".join(link), cc,
+                                    *key_parts, cpu() if host else ""])
                          .encode()).hexdigest()[:20]
     so = CACHE / f"{name}_{key}.so"
     if so.exists():
@@ -57,10 +135,21 @@ def shared_object(source: Path, name: str, flags: tuple[str, ...], link: list[st
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
         out = Path(tmp) / f"{name}.so"
-        r = subprocess.run([cc, *flags, "-o", str(out), str(source), *link],
-                           capture_output=True, text=True)
+        r = subprocess.run([cc, *flags, *(f"-I{d}" for d in dirs), "-o", str(out), str(source),
+                            *link], capture_output=True, text=True)
         if r.returncode != 0:
             raise RuntimeError(f"compiling {Path(source).name} failed: {r.stderr.strip()[-300:]}")
         so.with_suffix(".build_s").write_text(f"{time.perf_counter() - t0:.3f}\n")
         os.replace(out, so)          # atomic: a concurrent builder never sees half a file
     return so
+
+
+def main(build) -> None:
+    """`python -m <module>`: build one compiled part now (set-up does, so that no node builds
+    it at start-up), print where; exit 1 with the reason where it cannot be built."""
+    import sys
+    try:
+        print(build())
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)
