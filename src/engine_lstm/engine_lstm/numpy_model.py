@@ -11,7 +11,13 @@ def _sigmoid(z):
 
 
 class NumpyLstm:
-    """x_next, y = step(x, u): x = [h1, h2, c1, c2]; u, y physical (y: torque, p_man, nox)."""
+    """x_next, y = step(x, u): x = [h1, h2, c1, c2]; u, y physical (y: torque, p_man, nox).
+
+    The oracle of the compiled step (engine_lstm.clstm, what the estimator runs): its matrix
+    products go through the CPU's BLAS and its exp/tanh through numpy's SIMD kernels, so its
+    last bits depend on the machine."""
+
+    backend = "numpy"
 
     def __init__(self, art: Artifact):
         self.art = art
@@ -64,7 +70,11 @@ class NumpyLstm:
             x = xn
             if done:
                 return x, self.step(x, u)[1]
-        from scipy.optimize import root
+        return self.finish_steady_state(x, u)
+
+    def finish_steady_state(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """A root solve of x = f(x, u) from the last iterate (any form with `step`)."""
+        from scipy.optimize import root     # rarely reached: the trained network contracts
         sol = root(lambda z: self.step(z, u)[0] - z, x, method="hybr", tol=1e-14)
         if sol.success and np.max(np.abs(self.step(sol.x, u)[0] - sol.x)) < 1e-9:
             x = sol.x

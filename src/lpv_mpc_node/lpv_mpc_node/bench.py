@@ -18,7 +18,7 @@ import numpy as np
 
 def run(profile: str, cycles: int, warmup: int) -> dict:
     from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
-    from engine_lstm.numpy_model import NumpyLstm
+    from engine_lstm.clstm import model_form
     from engine_sim_node.esm import EngineModel
     from engine_sim_node.reference import ReferencePlayer, load
     from nmpc_node.config import NmpcConfig
@@ -34,7 +34,7 @@ def run(profile: str, cycles: int, warmup: int) -> dict:
     ncfg, lcfg = NmpcConfig(), LpvConfig()
     nmpc = NmpcController(NmpcCore(art, ncfg))
     lpv = LpvController(LpvMpcCore(model, lcfg))
-    est, hist_est = LstmEstimator(NumpyLstm(art)), LpvEstimator(model, lcfg.bias_filter)
+    est, hist_est = LstmEstimator(model_form(art)), LpvEstimator(model, lcfg.bias_filter)
     player = ReferencePlayer(prof, preview=ncfg.horizon - 1)
     plant = EngineModel()
     u = np.array([40.0, 4.0, 85.0])

@@ -28,9 +28,9 @@ def _nrmse(y_true: np.ndarray, y_pred: np.ndarray, span: np.ndarray) -> dict:
 def lstm_multistep(art, U, Y, ks, steps: int, segment) -> np.ndarray:
     """The LSTM's predictions of y_{k+1..k+steps} from the state its estimator holds at k (run
     over each segment with the applied inputs, as in the closed loop), no output bias."""
-    from engine_lstm.numpy_model import NumpyLstm
+    from engine_lstm.clstm import model_form
     from nmpc_node.estimator import LstmEstimator
-    model = NumpyLstm(art)
+    model = model_form(art)
     want = set(int(k) for k in ks)
     states = {}
     for seg in np.unique(segment[ks]):

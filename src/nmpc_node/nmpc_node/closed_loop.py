@@ -11,7 +11,7 @@ from engine_sim_node.esm import EngineModel
 from engine_sim_node.reference import Profile, ReferencePlayer
 
 from engine_lstm.artifact import Artifact
-from engine_lstm.numpy_model import NumpyLstm
+from engine_lstm.clstm import model_form
 
 from .config import NmpcConfig
 from .controller import NmpcController
@@ -46,7 +46,7 @@ class NmpcLoop:
         self.art, self.cfg, self.profile = art, cfg, profile
         self.player = ReferencePlayer(profile, preview=cfg.horizon - 1)
         self.plant = EngineModel()
-        self.est = LstmEstimator(NumpyLstm(art))
+        self.est = LstmEstimator(model_form(art))
         self.ctrl = NmpcController(NmpcCore(art, cfg), safe)
         self.initial = np.asarray(initial, float)
 

@@ -1,9 +1,11 @@
 """`solver: sqp_compiled`: the Gauss-Newton SQP of `ocp.SqpSolver` as one compiled C call.
 
-The C source (`csrc/csqp.c`) is built once per (source, compiler flags, CasADi, CPU) with the
-machine's C compiler and DAQP from the CasADi wheel, and the shared object cached beside the
-CasADi code generation's (`ENGINE_MPC_CACHE`, default ~/.cache/engine_mpc/casadi); a process that
-finds it loads it in milliseconds. Where it cannot be built (no compiler, no DAQP in the CasADi
+The C source (`csrc/csqp.c`, with the model's step from engine_lstm's csrc/lstm_model.h) is built
+once per (source and headers, compiler flags, CasADi) with the machine's C compiler, for the
+baseline ISA with the portable flags (engine_common.cbuild: its solves are the same bits on every
+CPU), and DAQP from the CasADi wheel; the shared object is cached beside the CasADi code
+generation's (`ENGINE_MPC_CACHE`, default ~/.cache/engine_mpc/casadi); a process that finds it
+loads it in milliseconds. Where it cannot be built (no compiler, no DAQP in the CasADi
 wheel, a compile error) `available()` says why and the NMPC falls back to the Python SQP.
 """
 from __future__ import annotations
@@ -17,12 +19,12 @@ import casadi as ca
 import numpy as np
 
 from engine_common import cbuild
+from engine_lstm.clstm import CSRC as LSTM_CSRC, pack_model
 
 SOURCE = Path(__file__).parent / "csrc" / "csqp.c"
-# -ffp-contract=off: no fused multiply-add, so the rollout rounds as the CasADi VM's does;
 # --exclude-libs: DAQP's symbols stay private to this object (CasADi's own DAQP plugin may be
 # loaded in the same process)
-FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared")
+LINK = ("-Wl,--exclude-libs,ALL", "-Wl,-Bsymbolic", "-lm")
 STATUS = ("max_iter", "converged", "stalled", "budget", "qp_failed", "failed", "rti")
 
 _lib: ctypes.CDLL | None = None
@@ -41,10 +43,9 @@ def shared_object(progress=None) -> Path:
         raise RuntimeError("no C compiler found (gcc, cc or clang; or set CC)")
     if not daqp.exists() or not (cas / "include" / "daqp" / "api.h").exists():
         raise RuntimeError(f"the CasADi wheel at {cas} has no DAQP library and headers")
-    return cbuild.shared_object(SOURCE, "csqp", FLAGS,
-                                [f"-I{cas / 'include'}", str(daqp), "-Wl,--exclude-libs,ALL",
-                                 "-Wl,-Bsymbolic", "-lm"], (ca.__version__,), progress,
-                                "the compiled NMPC solver")
+    return cbuild.shared_object(SOURCE, "csqp", cbuild.portable_flags(),
+                                [f"-I{cas / 'include'}", str(daqp), *LINK], (ca.__version__,),
+                                progress, "the compiled NMPC solver", includes=(LSTM_CSRC,))
 
 
 def build_seconds() -> float:
@@ -93,27 +94,19 @@ def _ptr(a: np.ndarray, kind=ctypes.c_double):
 
 
 def _pack(prob) -> tuple[np.ndarray, np.ndarray]:
-    """(dims, data) of csqp_new from the artifact and the settings."""
+    """(dims, data) of csqp_new from the settings and the artifact (its model part in
+    engine_lstm's layout). math.sqrt rounds correctly everywhere (IEEE 754)."""
     art, cfg = prob.art, prob.cfg
-    arch = art.arch
-    n_um = arch.n_u
-    dims, data = [n_um, int(arch.speed_input), int(arch.relu_output), cfg.horizon,
-                  cfg.control_horizon, int(prob.smoothing_gap is not None)], []
-    data += list(art.u_mean) + list(art.u_std) + list(art.y_mean) + list(art.y_std)
-    data.append(cfg.relu_smoothing)
-    data += [math.sqrt(cfg.w_torque), cfg.torque_scale_nm, math.sqrt(cfg.w_nox), cfg.nox_scale_ppm,
-             math.sqrt(cfg.w_fq), cfg.fq_scale_mg, math.sqrt(cfg.w_du), cfg.du_scale_fq_mg,
-             cfg.du_scale_soi_cad, cfg.du_scale_vgt_pct, cfg.nox_max_ppm,
-             math.sqrt(cfg.w_slack_quad), cfg.w_slack_quad, cfg.w_slack_lin, cfg.sqp_tol]
+    dims = [cfg.horizon, cfg.control_horizon, int(prob.smoothing_gap is not None)]
+    data = [cfg.relu_smoothing,
+            math.sqrt(cfg.w_torque), cfg.torque_scale_nm, math.sqrt(cfg.w_nox), cfg.nox_scale_ppm,
+            math.sqrt(cfg.w_fq), cfg.fq_scale_mg, math.sqrt(cfg.w_du), cfg.du_scale_fq_mg,
+            cfg.du_scale_soi_cad, cfg.du_scale_vgt_pct, cfg.nox_max_ppm,
+            math.sqrt(cfg.w_slack_quad), cfg.w_slack_quad, cfg.w_slack_lin, cfg.sqp_tol]
     data += list(prob.lbw) + list(prob.ubw) + list(prob.w_scale)
-    for net in ("a", "b"):
-        w = art.weights[net]
-        dims += [w["fc_in_W"].shape[1], w["fc_in_W"].shape[0], w["lstm_Whh"].shape[1],
-                 w["fc_hidden_W"].shape[0], w["fc_out_W"].shape[0]]
-        for k in ("fc_in_W", "fc_in_b", "lstm_Wih", "lstm_Whh", "lstm_b", "fc_hidden_W",
-                  "fc_hidden_b", "fc_out_W", "fc_out_b"):
-            data += list(np.asarray(w[k], float).ravel())
-    return np.asarray(dims, np.intc), np.asarray(data, float)
+    mdims, mdata = pack_model(art)
+    return (np.concatenate([np.asarray(dims, np.intc), mdims]),
+            np.concatenate([np.asarray(data, float), mdata]))
 
 
 class CompiledSqp:

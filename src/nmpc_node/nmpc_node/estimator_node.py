@@ -24,7 +24,7 @@ class StateEstimatorNode(LockstepNode):
     def __init__(self):
         super().__init__("state_estimator_node", "estimator",
                          {"measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 0)})
-        from engine_lstm.numpy_model import NumpyLstm
+        from engine_lstm.clstm import model_form
 
         from .estimator import LstmEstimator
         p = declare_params(self, PARAMS)
@@ -34,7 +34,10 @@ class StateEstimatorNode(LockstepNode):
             self.get_logger().error(f"model refused: {exc}")
             self.finish(2)
             return
-        self.core = LstmEstimator(NumpyLstm(art), p["bias_filter"])
+        model = model_form(art)
+        if getattr(model, "note", ""):
+            self.get_logger().warn(model.note)
+        self.core = LstmEstimator(model, p["bias_filter"])
         self.model_id = art.identity
         self.pub = self.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP_WATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,

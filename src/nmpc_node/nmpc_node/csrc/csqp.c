@@ -8,35 +8,27 @@
  * matrix-matrix products (one pass gives r, g and their Jacobians), and no Python runs between
  * the pieces of an iteration.
  *
- * The value column is computed in CasADi's order of operations (products accumulated over the
- * inner index, bias added after, no fused multiply-add: built with -ffp-contract=off), so that
- * the rollout rounds as the CasADi VM's does.
+ * The model's arithmetic is engine_lstm's csrc/lstm_model.h (one definition with the state
+ * estimator's step): a fixed order of operations (products summed over the inner index, bias
+ * after), no fused multiply-add, exp/tanh/log1p from the project's pmath.h, so that a solve is
+ * the same bits on every CPU (built with engine_common.cbuild.portable_flags()). DAQP, linked
+ * from the CasADi wheel, is baseline x86-64 code that calls no libm function but sqrt.
  */
-#include <math.h>
+#include <math.h>           /* INFINITY, NAN, isfinite, isnan: macros, no libm call */
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
 #include "daqp/api.h"
-
-/* one LSTM cell's weights (row-major, as the artifact stores them) */
-typedef struct {
-  int n_in, n_fc, H, n_fc2, n_out;
-  double *W_in, *b_in, *Wih, *Whh, *b_g, *W_h, *b_h, *W_out, *b_out;
-} Cell;
+#include "lstm_model.h"       /* the model's step (engine_lstm csrc/), with pmath.h */
 
 typedef struct {
-  /* model */
-  int n_um;                 /* model inputs: 3 commands (+ speed) */
-  int speed_input, relu_output;
-  Cell a, b;
-  int n_x;                  /* 4 H */
-  double u_mean[4], u_std[4], y_mean[3], y_std[3];
+  LstmModel mod;            /* the two-level LSTM */
   double beta;              /* softplus sharpness of the OCP's copy (0: exact ReLU) */
   /* problem */
   int P, M, n_w, n_r, nd, nc;
   double sw_t, t_s, sw_n, n_s, sw_f, f_s, sw_du, du_s[3], n_max, sw_sq, w_sq, w_sl;
-  double *lbw, *ubw, *w_scale;
+  const double *lbw, *ubw, *w_scale;
   double sqp_tol;
   int gap;                  /* add the exact-minus-smoothed one-step gap to the bias */
   /* work */
@@ -47,141 +39,10 @@ enum { ST_MAX_ITER = 0, ST_CONVERGED, ST_STALLED, ST_BUDGET, ST_QP_FAILED, ST_FA
 enum { WHY_NONE = 0, WHY_QP_EXIT, WHY_QP_NONFINITE, WHY_QP_VIOLATION };
 
 static double *take(double **p, int n) { double *r = *p; *p += n; return r; }
-
-static void cell_take(Cell *c, const int *d, double **p) {
-  c->n_in = d[0]; c->n_fc = d[1]; c->H = d[2]; c->n_fc2 = d[3]; c->n_out = d[4];
-  c->W_in = take(p, c->n_fc * c->n_in); c->b_in = take(p, c->n_fc);
-  c->Wih = take(p, 4 * c->H * c->n_fc); c->Whh = take(p, 4 * c->H * c->H); c->b_g = take(p, 4 * c->H);
-  c->W_h = take(p, c->n_fc2 * c->H); c->b_h = take(p, c->n_fc2);
-  c->W_out = take(p, c->n_out * c->n_fc2); c->b_out = take(p, c->n_out);
-}
-
-static int cell_size(const int *d) {
-  return d[1] * d[0] + d[1] + 4 * d[2] * d[1] + 4 * d[2] * d[2] + 4 * d[2] + d[3] * d[2] + d[3]
-         + d[4] * d[3] + d[4];
-}
-
-/* y (n x nc) = W (n x k) x (k x nc); column 0 += b after the sum (CasADi's order) */
-typedef double v4 __attribute__((vector_size(32)));
-
-static void lin(double *y, const double *W, const double *b, const double *x, int n, int k, int nc) {
-  if (nc == 4) {
-    /* the paper's control horizon M = 1: value and 3 tangents fill one 4-wide vector; four rows
-     * at a time keep four independent sums in flight (each lane still sums in CasADi's order) */
-    int i = 0;
-    for (; i + 4 <= n; i += 4) {
-      const double *W0 = W + i * k, *W1 = W0 + k, *W2 = W1 + k, *W3 = W2 + k;
-      v4 a0 = {0, 0, 0, 0}, a1 = a0, a2 = a0, a3 = a0;
-      for (int j = 0; j < k; j++) {
-        v4 xj;
-        memcpy(&xj, x + 4 * j, sizeof xj);
-        a0 += W0[j] * xj; a1 += W1[j] * xj; a2 += W2[j] * xj; a3 += W3[j] * xj;
-      }
-      memcpy(y + 4 * i, &a0, sizeof a0); memcpy(y + 4 * i + 4, &a1, sizeof a1);
-      memcpy(y + 4 * i + 8, &a2, sizeof a2); memcpy(y + 4 * i + 12, &a3, sizeof a3);
-    }
-    for (; i < n; i++) {
-      const double *Wi = W + i * k;
-      v4 a = {0, 0, 0, 0};
-      for (int j = 0; j < k; j++) {
-        v4 xj;
-        memcpy(&xj, x + 4 * j, sizeof xj);
-        a += Wi[j] * xj;
-      }
-      memcpy(y + 4 * i, &a, sizeof a);
-    }
-    if (b) for (i = 0; i < n; i++) y[4 * i] += b[i];
-    return;
-  }
-  for (int i = 0; i < n; i++) {
-    double *yi = y + i * nc;
-    for (int c = 0; c < nc; c++) yi[c] = 0.0;
-    const double *Wi = W + i * k;
-    for (int j = 0; j < k; j++) {
-      const double w = Wi[j];
-      const double *xj = x + j * nc;
-      for (int c = 0; c < nc; c++) yi[c] += w * xj[c];
-    }
-    if (b) yi[0] += b[i];
-  }
-}
-
-static double sigm(double z) { return 1.0 / (1.0 + exp(-z)); }
-
-/* relu or its softplus copy, in place, with tangents: max(z,0) + log1p(exp(-beta|z|))/beta */
-static void relu_t(double *x, int n, int nc, double beta) {
-  for (int i = 0; i < n; i++) {
-    double *xi = x + i * nc;
-    const double z = xi[0];
-    double v, d;
-    if (beta > 0) {
-      /* the derivative sigmoid(beta z) from the same exponential: e / (1 + e) or 1 / (1 + e) */
-      const double e = exp(-beta * fabs(z));
-      v = fmax(z, 0.0) + log1p(e) / beta;
-      d = (z >= 0 ? 1.0 : e) / (1.0 + e);
-    } else {
-      v = fmax(z, 0.0);
-      d = z > 0 ? 1.0 : 0.0;
-    }
-    xi[0] = v;
-    for (int c = 1; c < nc; c++) xi[c] *= d;
-  }
-}
-
-/* one cell with tangents: v (n_in x nc), h, c (H x nc) -> h2, c2 (H x nc), out (n_out x nc) */
-static void cell_t(const Cell *w, const double *v, const double *h, const double *cs, double *h2,
-                   double *c2, double *out, int nc, double beta, int relu_output, double *tmp) {
-  const int H = w->H;
-  double *z = tmp, *g = z + w->n_fc * nc, *g2 = g + 4 * H * nc, *z2 = g2 + 4 * H * nc;
-  lin(z, w->W_in, w->b_in, v, w->n_fc, w->n_in, nc);
-  relu_t(z, w->n_fc, nc, beta);
-  lin(g, w->Wih, NULL, z, 4 * H, w->n_fc, nc);
-  lin(g2, w->Whh, NULL, h, 4 * H, H, nc);
-  for (int i = 0; i < 4 * H; i++) {
-    double *gi = g + i * nc;
-    const double *g2i = g2 + i * nc;
-    gi[0] = gi[0] + g2i[0] + w->b_g[i];
-    for (int c = 1; c < nc; c++) gi[c] += g2i[c];
-  }
-  for (int j = 0; j < H; j++) {
-    const double *gi = g + j * nc, *gf = g + (H + j) * nc, *gg = g + (2 * H + j) * nc,
-                 *go = g + (3 * H + j) * nc, *cj = cs + j * nc;
-    const double i0 = sigm(gi[0]), f0 = sigm(gf[0]), t0 = tanh(gg[0]), o0 = sigm(go[0]);
-    const double di = i0 * (1 - i0), df = f0 * (1 - f0), dt = 1 - t0 * t0, dox = o0 * (1 - o0);
-    const double cn = f0 * cj[0] + i0 * t0;
-    const double tc = tanh(cn), dtc = 1 - tc * tc;
-    double *c2j = c2 + j * nc, *h2j = h2 + j * nc;
-    c2j[0] = cn;
-    h2j[0] = o0 * tc;
-    for (int c = 1; c < nc; c++) {
-      const double dc = df * gf[c] * cj[0] + f0 * cj[c] + di * gi[c] * t0 + i0 * dt * gg[c];
-      c2j[c] = dc;
-      h2j[c] = dox * go[c] * tc + o0 * dtc * dc;
-    }
-  }
-  lin(z2, w->W_h, w->b_h, h2, w->n_fc2, H, nc);
-  relu_t(z2, w->n_fc2, nc, beta);
-  lin(out, w->W_out, w->b_out, z2, w->n_out, w->n_fc2, nc);
-  if (relu_output) relu_t(out, w->n_out, nc, beta);
-}
-
-/* one model step: x (n_x x nc) -> xn (n_x x nc), y (3 x nc) physical; un (n_um x nc) normalised */
-static void step_t(const Ctx *m, const double *x, const double *un, double *xn, double *y, int nc,
-                   double beta, double *tmp) {
-  const int H = m->a.H;
-  const int na = m->a.n_out, nb = m->b.n_out;
-  double *vb = tmp, *ya = vb + m->b.n_in * nc, *yb = ya + na * nc, *t2 = yb + nb * nc;
-  cell_t(&m->a, un, x, x + 2 * H * nc, xn, xn + 2 * H * nc, ya, nc, beta, m->relu_output, t2);
-  memcpy(vb, un, sizeof(double) * m->n_um * nc);
-  memcpy(vb + m->n_um * nc, ya, sizeof(double) * na * nc);
-  cell_t(&m->b, vb, x + H * nc, x + 3 * H * nc, xn + H * nc, xn + 3 * H * nc, yb, nc, beta,
-         m->relu_output, t2);
-  for (int i = 0; i < 3; i++) {
-    const double *yi = i < na ? ya + i * nc : yb + (i - na) * nc;
-    y[i * nc] = yi[0] * m->y_std[i] + m->y_mean[i];
-    for (int c = 1; c < nc; c++) y[i * nc + c] = yi[c] * m->y_std[i];
-  }
-}
+/* fmin/fmax as C99 defines them (a NaN operand loses), written out: no libm call */
+static double mind(double a, double b) { return a < b || b != b ? a : b; }
+static double maxd(double a, double b) { return a > b || b != b ? a : b; }
+static double clampd(double x, double lo, double hi) { return mind(maxd(x, lo), hi); }
 
 /* problem data of one cycle */
 typedef struct {
@@ -197,18 +58,15 @@ typedef struct {
 } Pt;
 
 static size_t work_size(const Ctx *m) {
-  const int nc = m->nc, nx = m->n_x;
-  const int cell_tmp = (m->a.n_fc > m->b.n_fc ? m->a.n_fc : m->b.n_fc) * nc
-                       + 8 * (m->a.H > m->b.H ? m->a.H : m->b.H) * nc
-                       + (m->a.n_fc2 > m->b.n_fc2 ? m->a.n_fc2 : m->b.n_fc2) * nc;
-  const int step_tmp = (m->b.n_in + m->a.n_out + m->b.n_out) * nc + cell_tmp;
-  return (size_t)(2 * nx * nc + 3 * nc + m->n_um * nc + step_tmp);
+  const int nc = m->nc, nx = m->mod.n_x;
+  return (size_t)(2 * nx * nc + 3 * nc + m->mod.n_um * nc + lstm_step_tmp(&m->mod, nc));
 }
 
 /* r, g, Jr, Jg, J and the predictions at p->w (one rollout with 3M tangents) */
 static void linearize(const Ctx *m, const Par *q, Pt *p, double *work) {
-  const int nc = m->nc, nx = m->n_x, M = m->M, n_w = m->n_w;
-  double *x = work, *xn = x + nx * nc, *y = xn + nx * nc, *un = y + 3 * nc, *tmp = un + m->n_um * nc;
+  const int nc = m->nc, nx = m->mod.n_x, M = m->M, n_w = m->n_w;
+  const LstmModel *mod = &m->mod;
+  double *x = work, *xn = x + nx * nc, *y = xn + nx * nc, *un = y + 3 * nc, *tmp = un + mod->n_um * nc;
   const double *w = p->w;
   const double s = w[n_w - 1];
   for (int i = 0; i < nx; i++) {
@@ -221,14 +79,14 @@ static void linearize(const Ctx *m, const Par *q, Pt *p, double *work) {
   for (int i = 0; i < m->P; i++) {
     const int mv = i < M - 1 ? i : M - 1;
     const double *ui = w + 3 * mv;
-    for (int j = 0; j < m->n_um; j++) {
+    for (int j = 0; j < mod->n_um; j++) {
       double *uj = un + j * nc;
       const double uval = j < 3 ? ui[j] : q->speed[i];
-      uj[0] = (uval - m->u_mean[j]) / m->u_std[j];
+      uj[0] = (uval - mod->u_mean[j]) / mod->u_std[j];
       for (int c = 1; c < nc; c++) uj[c] = 0.0;
-      if (j < 3) uj[1 + 3 * mv + j] = 1.0 / m->u_std[j];
+      if (j < 3) uj[1 + 3 * mv + j] = 1.0 / mod->u_std[j];
     }
-    step_t(m, x, un, xn, y, nc, m->beta, tmp);
+    lstm_step(mod, x, un, xn, y, nc, m->beta, tmp);
     double *t = x; x = xn; xn = t;
     const double ti = y[0] + q->bias[0], ni = y[2 * nc] + q->bias[2];
     p->tq[i] = ti;
@@ -278,9 +136,9 @@ static void linearize(const Ctx *m, const Par *q, Pt *p, double *work) {
 /* the model's output one step from x0 with u (no tangents) */
 static void output1(const Ctx *m, const double *x0, const double *u, double speed, double beta,
                     double *y, double *work) {
-  double *xn = work, *un = xn + m->n_x, *tmp = un + 4;
-  for (int j = 0; j < m->n_um; j++) un[j] = ((j < 3 ? u[j] : speed) - m->u_mean[j]) / m->u_std[j];
-  step_t(m, x0, un, xn, y, 1, beta, tmp);
+  double *xn = work, *un = xn + m->mod.n_x, *tmp = un + 4;
+  lstm_normalise(&m->mod, u, speed, un);
+  lstm_step(&m->mod, x0, un, xn, y, 1, beta, tmp);
 }
 
 static double now_s(void) {
@@ -291,43 +149,35 @@ static double now_s(void) {
 
 /* ---- public interface (ctypes) ---- */
 
-/* dims: [n_um, speed_input, relu_output, P, M, gap, cellA(n_in n_fc H n_fc2 n_out), cellB(...)]
- * data: u_mean[n_um] u_std[n_um] y_mean[3] y_std[3] beta, sw_t t_s sw_n n_s sw_f f_s sw_du
- *       du_s[3] n_max sw_sq w_sq w_sl sqp_tol, lbw[n_w] ubw[n_w] w_scale[n_w], cellA, cellB */
+/* dims: [P, M, gap, model (LSTM_MODEL_DIMS: lstm_model.h)]
+ * data: beta, sw_t t_s sw_n n_s sw_f f_s sw_du du_s[3] n_max sw_sq w_sq w_sl sqp_tol,
+ *       lbw[n_w] ubw[n_w] w_scale[n_w], then the model's data */
 void *csqp_new(const int *dims, const double *data, int n_data) {
   Ctx *m = calloc(1, sizeof(Ctx));
   if (!m) return NULL;
-  m->n_um = dims[0]; m->speed_input = dims[1]; m->relu_output = dims[2];
-  m->P = dims[3]; m->M = dims[4]; m->gap = dims[5];
+  m->P = dims[0]; m->M = dims[1]; m->gap = dims[2];
   m->n_w = 3 * m->M + 1;
   m->n_r = 3 * m->P + 3 * m->M + 1;
   m->nd = 3 * m->M;
   m->nc = 1 + m->nd;
-  const int need = 2 * m->n_um + 7 + 15 + 3 * m->n_w + cell_size(dims + 6) + cell_size(dims + 11);
+  const int head = 1 + 15 + 3 * m->n_w;
+  const int model = lstm_model_size(dims + 3);
   /* the shapes the kernels assume (the artifact and NmpcConfig guarantee them today) */
-  if (n_data != need || m->n_um < 3 || m->n_um > 4 || dims[6 + 4] + dims[11 + 4] != 3 ||
-      dims[6] != m->n_um || dims[11] != m->n_um + dims[6 + 4] || dims[6 + 2] != dims[11 + 2] ||
-      m->M < 1 || m->M > m->P) {
+  if (model < 0 || n_data != head + model || m->M < 1 || m->M > m->P) {
     free(m);
     return NULL;
   }
-  m->buf = malloc(sizeof(double) * need);
+  m->buf = malloc(sizeof(double) * n_data);
   if (!m->buf) { free(m); return NULL; }
-  memcpy(m->buf, data, sizeof(double) * need);
+  memcpy(m->buf, data, sizeof(double) * n_data);
   double *p = m->buf;
-  for (int j = 0; j < m->n_um; j++) m->u_mean[j] = *p++;
-  for (int j = 0; j < m->n_um; j++) m->u_std[j] = *p++;
-  for (int j = 0; j < 3; j++) m->y_mean[j] = *p++;
-  for (int j = 0; j < 3; j++) m->y_std[j] = *p++;
   m->beta = *p++;
   m->sw_t = *p++; m->t_s = *p++; m->sw_n = *p++; m->n_s = *p++; m->sw_f = *p++; m->f_s = *p++;
   m->sw_du = *p++;
   for (int j = 0; j < 3; j++) m->du_s[j] = *p++;
   m->n_max = *p++; m->sw_sq = *p++; m->w_sq = *p++; m->w_sl = *p++; m->sqp_tol = *p++;
   m->lbw = take(&p, m->n_w); m->ubw = take(&p, m->n_w); m->w_scale = take(&p, m->n_w);
-  cell_take(&m->a, dims + 6, &p);
-  cell_take(&m->b, dims + 11, &p);
-  m->n_x = 4 * m->a.H;
+  if (lstm_model_load(&m->mod, dims + 3, p, model) != 0) { free(m->buf); free(m); return NULL; }
   return m;
 }
 
@@ -349,9 +199,10 @@ void csqp_output(void *h, const double *x0, const double *u, double speed, doubl
 void csqp_linearize(void *h, const double *par, double *w, double *r, double *g, double *Jr,
                     double *Jg, double *tq, double *nx, double *J) {
   Ctx *m = h;
-  Par q = {par, par + m->n_x, par + m->n_x + 3, par + m->n_x + 7 + m->P,
-           {par[m->n_x + 3 + m->P], par[m->n_x + 4 + m->P], par[m->n_x + 5 + m->P]},
-           par[m->n_x + 6 + m->P]};
+  const int n_x = m->mod.n_x;
+  Par q = {par, par + n_x, par + n_x + 3, par + n_x + 7 + m->P,
+           {par[n_x + 3 + m->P], par[n_x + 4 + m->P], par[n_x + 5 + m->P]},
+           par[n_x + 6 + m->P]};
   Pt p = {w, r, g, Jr, Jg, tq, nx, 0.0};
   double *work = malloc(sizeof(double) * work_size(m));
   if (!work) { *J = NAN; return; }
@@ -373,9 +224,10 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
   Ctx *m = h;
   const int n_w = m->n_w, P = m->P, n_r = m->n_r, max_iter = io[0], rti = io[1], inject = io[2];
   const double budget = fo[1];
-  Par q = {par, par + m->n_x, par + m->n_x + 3, par + m->n_x + 7 + P,
-           {par[m->n_x + 3 + P], par[m->n_x + 4 + P], par[m->n_x + 5 + P]},
-           par[m->n_x + 6 + P]};
+  const int n_x = m->mod.n_x;
+  Par q = {par, par + n_x, par + n_x + 3, par + n_x + 7 + P,
+           {par[n_x + 3 + P], par[n_x + 4 + P], par[n_x + 5 + P]},
+           par[n_x + 6 + P]};
   const size_t pt_size = (size_t)(n_w + n_r + P + n_r * n_w + P * n_w + 2 * P);
   const size_t n_work = work_size(m);
   const int n_con = n_w + P;
@@ -402,11 +254,11 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
     output1(m, q.x0, q.u_prev, q.speed[0], m->beta, ys, work);
     for (int j = 0; j < 3; j++) q.bias[j] = q.bias[j] + (ye[j] - ys[j]);
   }
-  for (int j = 0; j < n_w; j++) pt->w[j] = fmin(fmax(w[j], m->lbw[j]), m->ubw[j]);
+  for (int j = 0; j < n_w; j++) pt->w[j] = clampd(w[j], m->lbw[j], m->ubw[j]);
   linearize(m, &q, pt, work);
   int status = ST_MAX_ITER, why = WHY_NONE, iters = 0;
   double why_val = 0.0;
-  double radius = fmin(1.0, fmax(0.1, 4.0 * fo[0]));
+  double radius = mind(1.0, maxd(0.1, 4.0 * fo[0]));
   int have_model = 0;
   DAQPSettings settings;
   daqp_default_settings(&settings);
@@ -430,8 +282,8 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
     /* the QP in DAQP's form: simple bounds first (box and trust region), then the NOx rows */
     for (int j = 0; j < n_w; j++) {
       tr[j] = j < n_w - 1 ? radius * m->w_scale[j] : INFINITY;
-      blo[j] = fmax(m->lbw[j] - pt->w[j], -tr[j]);
-      bup[j] = fmin(m->ubw[j] - pt->w[j], tr[j]);
+      blo[j] = maxd(m->lbw[j] - pt->w[j], -tr[j]);
+      bup[j] = mind(m->ubw[j] - pt->w[j], tr[j]);
       sense[j] = blo[j] == bup[j] ? 5 : 0;
     }
     for (int i = 0; i < P; i++) {
@@ -470,10 +322,10 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
       break;
     }
     double size = 0.0;
-    for (int j = 0; j < n_w - 1; j++) size = fmax(size, fabs(dw[j]) / m->w_scale[j]);
+    for (int j = 0; j < n_w - 1; j++) size = maxd(size, pm_fabs(dw[j]) / m->w_scale[j]);
     const int free_step = size < 0.5 * radius;
     if (size < m->sqp_tol && free_step) { status = ST_CONVERGED; break; }
-    for (int j = 0; j < n_w; j++) trial->w[j] = fmin(fmax(pt->w[j] + dw[j], m->lbw[j]), m->ubw[j]);
+    for (int j = 0; j < n_w; j++) trial->w[j] = clampd(pt->w[j] + dw[j], m->lbw[j], m->ubw[j]);
     linearize(m, &q, trial, work);
     double gd = 0.0, dHd = 0.0;
     for (int a = 0; a < n_w; a++) {
@@ -487,8 +339,8 @@ int csqp_solve(void *h, const double *par, double *w, int *io, double *fo, doubl
     } else {
       rho = predicted > 0 ? actual / predicted : (actual > 0 ? 1.0 : -1.0);
     }
-    if (rho < 0.25) radius = fmax(1e-6, 0.25 * size);
-    else if (rho > 0.75 && size > 0.9 * radius) radius = fmin(1.0, 2.0 * radius);
+    if (rho < 0.25) radius = maxd(1e-6, 0.25 * size);
+    else if (rho > 0.75 && size > 0.9 * radius) radius = mind(1.0, 2.0 * radius);
     if (rti || actual > 0) {
       Pt *t = pt; pt = trial; trial = t;
       have_model = 0;
