@@ -1,7 +1,8 @@
 """The imitation policy's step as one compiled C call (csrc/cpolicy.c), with NumpyPolicy's
-interface and arithmetic. Built once per machine with its C compiler and cached
-(engine_common.cbuild); where it cannot be built, `available()` says why and the core runs the
-numpy form."""
+interface and arithmetic. Built once per machine with its C compiler for the baseline ISA with the
+portable flags and math (engine_common.cbuild: its commands are the same bits on every CPU) and
+cached; where it cannot be built, `available()` says why and the core runs the numpy form (whose
+last bits depend on the CPU)."""
 from __future__ import annotations
 
 import ctypes
@@ -12,21 +13,24 @@ import numpy as np
 
 from engine_common import cbuild
 
-from .policy import NumpyPolicy, PolicyArtifact
+from .policy import WEIGHT_NAMES, PolicyArtifact
 
 SOURCE = Path(__file__).parent / "csrc" / "cpolicy.c"
-# -ffp-contract=off: no fused multiply-add, the numpy form's rounding step by step
-FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared")
 
 _dp = ctypes.POINTER(ctypes.c_double)
+
+
+def shared_object() -> Path:
+    """Build (where missing) and return the cached library (set-up calls this)."""
+    return cbuild.shared_object(SOURCE, "cpolicy", cbuild.portable_flags(),
+                                what="the compiled imitation policy")
 
 
 @functools.cache
 def _load() -> tuple[ctypes.CDLL | None, str]:
     """(the library, '') or (None, why not): tried once per process."""
     try:
-        lib = ctypes.CDLL(str(cbuild.shared_object(SOURCE, "cpolicy", FLAGS, ["-lm"],
-                                                   what="the compiled imitation policy")))
+        lib = ctypes.CDLL(str(shared_object()))
     except (RuntimeError, OSError) as exc:
         return None, str(exc)
     lib.cpol_new.restype = ctypes.c_void_p
@@ -59,17 +63,17 @@ class CompiledPolicy:
 
     def __init__(self, art: PolicyArtifact):
         self.lib = library()
-        ref = NumpyPolicy(art)      # the folded weights, built once by the numpy form
-        self.art, self.H = art, ref.H
-        data = np.concatenate([a.ravel() for a in (ref.W1, ref.b1, ref.Wg, ref.bg, ref.W2,
-                                                   ref.b2, ref.W3, ref.b3)])
-        dims = (ctypes.c_int * 5)(ref.W1.shape[1], ref.F, ref.H, ref.W2.shape[0],
-                                  ref.W3.shape[0])
+        arch, w = art.arch, art.weights
+        self.art, self.H = art, arch.n_lstm
+        # the raw arrays: cpol_new folds the normalisation in a fixed order itself
+        data = np.concatenate([np.asarray(a, float).ravel() for a in (
+            *(w[k] for k in WEIGHT_NAMES), art.x_mean, art.x_std, art.y_mean, art.y_std)])
+        dims = (ctypes.c_int * 5)(arch.n_in, arch.n_fc, arch.n_lstm, arch.n_fc, arch.n_out)
         self._h = self.lib.cpol_new(dims, np.ascontiguousarray(data).ctypes.data_as(_dp))
         if not self._h:
             raise MemoryError("the compiled policy could not allocate its buffers")
-        self.x = np.zeros(ref.x.size)
-        self.y = np.zeros(ref.y.size)
+        self.x = np.zeros(arch.n_in)
+        self.y = np.zeros(arch.n_out)
         self._xp, self._yp = self.x.ctypes.data_as(_dp), self.y.ctypes.data_as(_dp)
         self._step = self.lib.cpol_step
 
@@ -97,3 +101,7 @@ class CompiledPolicy:
     def simulate(self, X: np.ndarray, h0=None, c0=None) -> np.ndarray:
         self.reset(h0, c0)
         return np.array([self.step(x).copy() for x in np.asarray(X, float)])
+
+
+if __name__ == "__main__":      # `python -m imitation_node.cpolicy`: build it now, say where
+    cbuild.main(shared_object)
