@@ -17,6 +17,7 @@ from engine_common.limits import (FQ_MG, SOI_CAD_ATDC, VGT_PCT, SPEED_RPM, PILOT
 
 from .params import EngineParams
 from .closed_cycle import make_geometry, run_closed_cycle, Geometry
+from . import compiled
 
 N_STATE = 6
 STATE_NAMES = ("p_im_pa", "p_em_pa", "omega_t_rad_s", "u_vgt_pct", "nox_sensor_ppm", "t_em_k")
@@ -76,6 +77,15 @@ def clamp_inputs(fq, soi, vgt, speed, n):
         if bad.any():
             arr[bad] = 0.5 * (rng.lo + rng.hi)
     return fq, soi, vgt, speed
+
+
+def _clamp1(fq, soi, vgt, speed) -> tuple[float, float, float, float]:
+    """clamp_inputs for one engine, on floats: clipped to the box, a NaN to its centre."""
+    out = []
+    for v, rng in ((fq, FQ_MG), (soi, SOI_CAD_ATDC), (vgt, VGT_PCT), (speed, SPEED_RPM)):
+        v = float(v)
+        out.append(0.5 * (rng.lo + rng.hi) if v != v else min(max(v, rng.lo), rng.hi))
+    return out[0], out[1], out[2], out[3]
 
 
 class _Physics:
@@ -300,7 +310,8 @@ class _Physics:
             p_em = max(p_em, pem_min)
         return p_im, p_em, omega, u_s
 
-    def initial_guess(self, n):
+    @staticmethod
+    def initial_guess(n):
         s = np.empty((n, N_STATE))
         s[:, 0] = 1.6e5
         s[:, 1] = 1.9e5
@@ -344,18 +355,40 @@ class _Physics:
         return ns, outs, done
 
 
+BACKENDS = ("auto", "compiled", "numpy")
+
+
+def physics(params: EngineParams, backend: str = "auto"):
+    """(physics, note): the compiled cycle (esm/compiled.py: the same bits on every CPU) for
+    'compiled', the numpy form (the definition; its last bits depend on the CPU's SIMD kernels)
+    for 'numpy', and for 'auto' the compiled one where it builds here, else numpy, with the
+    reason in the note."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend != "numpy":
+        why = compiled.available()
+        if why is None:
+            return compiled.CompiledPhysics(params, OUTPUT_NAMES), ""
+        if backend == "compiled":
+            raise RuntimeError(f"the compiled engine model is not available: {why}")
+        return _Physics(params), f"compiled ESM not available ({why}): numpy form (CPU-dependent)"
+    return _Physics(params), ""
+
+
 class BatchEngineModel:
-    """n independent engines, advanced together (numpy-vectorised)."""
+    """n independent engines, advanced together (compiled, or numpy-vectorised)."""
 
     def __init__(self, n: int, params: EngineParams | None = None, noise: bool = False,
-                 seed: int | None = None):
+                 seed: int | None = None, backend: str = "auto"):
         self.n = int(n)
         self.params = params or EngineParams()
         self.noise = bool(noise)
         self.seed = seed
         self.rng = np.random.default_rng(seed)
-        self._phys = _Physics(self.params)
-        self.state = self._phys.initial_guess(self.n)
+        self._phys, self.backend_note = physics(self.params, backend)
+        self.backend = "numpy" if isinstance(self._phys, _Physics) else "compiled"
+        self._numpy = self._phys if self.backend == "numpy" else None
+        self.state = _Physics.initial_guess(self.n)
         self.cycle_count = np.zeros(self.n, dtype=np.int64)
         self._reset_done = False
 
@@ -412,8 +445,10 @@ class BatchEngineModel:
         """Run one cycle on a copy of the state and return the crank-angle traces (diagnostics)."""
         fq, soi, vgt, speed = self._inputs(fq_mg, soi_cad_atdc, vgt_pct, speed_rpm)
         p = self.params
-        _, outs, cc = self._phys.cycle(self.state.copy(), fq, soi, vgt, speed, p.j_turbo_kgm2,
-                                       p.v_im_m3, trace=True)
+        if self._numpy is None:          # only the numpy form records the crank-angle traces
+            self._numpy = _Physics(self.params)
+        _, outs, cc = self._numpy.cycle(self.state.copy(), fq, soi, vgt, speed, p.j_turbo_kgm2,
+                                        p.v_im_m3, trace=True)
         cc = dict(cc)
         cc["outputs"] = outs
         return cc
@@ -423,8 +458,16 @@ class EngineModel:
     """One engine. Shares the batch code with n = 1, so it equals BatchEngineModel exactly."""
 
     def __init__(self, params: EngineParams | None = None, noise: bool = False,
-                 seed: int | None = None):
-        self._b = BatchEngineModel(1, params=params, noise=noise, seed=seed)
+                 seed: int | None = None, backend: str = "auto"):
+        self._b = BatchEngineModel(1, params=params, noise=noise, seed=seed, backend=backend)
+
+    @property
+    def backend(self) -> str:
+        return self._b.backend
+
+    @property
+    def backend_note(self) -> str:
+        return self._b.backend_note
 
     @property
     def params(self) -> EngineParams:
@@ -442,7 +485,16 @@ class EngineModel:
         return self._scalar(self._b.reset(fq_mg, soi_cad_atdc, vgt_pct, speed_rpm))
 
     def step(self, fq_mg, soi_cad_atdc, vgt_pct, speed_rpm) -> EngineOutputs:
-        return self._scalar(self._b.step(fq_mg, soi_cad_atdc, vgt_pct, speed_rpm))
+        b = self._b
+        if b.backend == "compiled" and not b.noise:
+            # one engine without noise: the batch path's arithmetic, without its arrays (the
+            # plant node steps one engine per cycle; this is most of its cost otherwise)
+            p = b.params
+            vals = b._phys.step1(b.state, *_clamp1(fq_mg, soi_cad_atdc, vgt_pct, speed_rpm),
+                                 p.j_turbo_kgm2, p.v_im_m3)
+            b.cycle_count += 1
+            return EngineOutputs(*vals)
+        return self._scalar(b.step(fq_mg, soi_cad_atdc, vgt_pct, speed_rpm))
 
     def steady_state(self, fq_mg, soi_cad_atdc, vgt_pct, speed_rpm) -> EngineOutputs:
         return self._scalar(self._b.steady_state(fq_mg, soi_cad_atdc, vgt_pct, speed_rpm))

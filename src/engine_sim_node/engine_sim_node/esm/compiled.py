@@ -1,0 +1,134 @@
+"""The ESM's cycle compiled (csrc/esm.c): what the plant node, data generation and the pure-core
+loops run. It follows the numpy form (model._Physics, the definition and the oracle) formula by
+formula; its math is the project's portable pmath.h and its build the portable flags, so a run is
+the same bits on every CPU (docs/design.md, "Numerics").
+
+`CompiledPhysics` has _Physics' `cycle` and `steady`; BatchEngineModel picks it (backend 'auto'
+or 'compiled') or the numpy form ('numpy', and the crank-angle traces, which only it records)."""
+from __future__ import annotations
+
+import ctypes
+import functools
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from engine_common import cbuild
+from engine_common.limits import PILOT_ADVANCE_CAD, PILOT_FQ_MG
+
+from .params import EngineParams
+
+SOURCE = Path(__file__).resolve().parents[1] / "csrc" / "esm.c"
+N_STATE = 6
+_dp = ctypes.POINTER(ctypes.c_double)
+_ip = ctypes.POINTER(ctypes.c_int)
+
+
+@functools.cache
+def _load() -> tuple[ctypes.CDLL | None, str]:
+    try:
+        lib = ctypes.CDLL(str(shared_object()))
+    except (RuntimeError, OSError) as exc:
+        return None, str(exc)
+    lib.esm_new.restype = ctypes.c_void_p
+    lib.esm_new.argtypes = [_dp, ctypes.c_int, ctypes.c_double, ctypes.c_double]
+    lib.esm_free.argtypes = [ctypes.c_void_p]
+    lib.esm_param_names.restype = ctypes.c_char_p
+    lib.esm_n_outputs.restype = ctypes.c_int
+    lib.esm_grid_size.restype = ctypes.c_int
+    lib.esm_grid_size.argtypes = [ctypes.c_void_p]
+    lib.esm_cycle.argtypes = [ctypes.c_void_p, ctypes.c_int, _dp, _dp, _dp, _dp, _dp,
+                              ctypes.c_double, ctypes.c_double, _dp, _dp]
+    lib.esm_steady.argtypes = [ctypes.c_void_p, ctypes.c_int, _dp, _dp, _dp, _dp, _dp, _dp, _ip]
+    names = tuple(lib.esm_param_names().decode().split())
+    want = tuple(f.name for f in fields(EngineParams))
+    if names != want:
+        return None, (f"csrc/esm.c's parameters {names} are not EngineParams' fields {want}: "
+                      "rebuild from a consistent checkout")
+    return lib, ""
+
+
+def shared_object() -> Path:
+    """Build (where missing) and return the cached library (set-up calls this)."""
+    return cbuild.shared_object(SOURCE, "esm", cbuild.portable_flags(), ["-lm"],
+                                what="the compiled engine model")
+
+
+def available() -> str | None:
+    """None where the compiled ESM runs here, else why not."""
+    return _load()[1] or None
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(_dp)
+
+
+class CompiledPhysics:
+    """_Physics' cycle and steady for a parameter set, in C."""
+
+    def __init__(self, p: EngineParams, output_names: tuple[str, ...]):
+        lib, why = _load()
+        if lib is None:
+            raise RuntimeError(why)
+        if lib.esm_n_outputs() != len(output_names):
+            raise RuntimeError(f"csrc/esm.c writes {lib.esm_n_outputs()} outputs, the model has "
+                               f"{len(output_names)}")
+        self.lib, self.p, self.names = lib, p, output_names
+        vals = np.array([float(getattr(p, f.name)) for f in fields(EngineParams)])
+        self._h = lib.esm_new(_ptr(vals), len(vals), PILOT_FQ_MG, PILOT_ADVANCE_CAD)
+        if not self._h:
+            raise RuntimeError("the compiled engine model refused the parameters (grid size)")
+        # one engine's buffers and their pointers, made once: step1's call costs microseconds
+        self._u = np.zeros(4)
+        self._ns = np.zeros((1, N_STATE))
+        self._o = np.zeros((1, len(output_names)))
+        base = self._u.ctypes.data
+        self._up = [ctypes.cast(base + 8 * i, _dp) for i in range(4)]
+        self._nsp, self._op = _ptr(self._ns), _ptr(self._o)
+
+    def __del__(self):
+        if getattr(self, "_h", None):
+            self.lib.esm_free(self._h)
+            self._h = None
+
+    @staticmethod
+    def _col(a, n) -> np.ndarray:
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), (n,)))
+
+    def _outs(self, o: np.ndarray) -> dict:
+        return {k: o[:, i] for i, k in enumerate(self.names)}
+
+    def cycle(self, state, fq, soi, vgt, speed, j_turbo, v_im, trace=False):
+        """(new_state, outputs dict, {}) for n engines: _Physics.cycle without the closed-cycle
+        details (trace=True is the numpy form's)."""
+        if trace:
+            raise ValueError("the compiled ESM records no traces: use backend='numpy'")
+        state = np.ascontiguousarray(state, float)
+        n = state.shape[0]
+        cols = [self._col(a, n) for a in (fq, soi, vgt, speed)]
+        ns = np.empty((n, N_STATE))
+        o = np.empty((n, len(self.names)))
+        self.lib.esm_cycle(self._h, n, _ptr(state), *map(_ptr, cols), float(j_turbo),
+                           float(v_im), _ptr(ns), _ptr(o))
+        return ns, self._outs(o), {}
+
+    def step1(self, state: np.ndarray, fq: float, soi: float, vgt: float, speed: float,
+              j_turbo: float, v_im: float) -> list[float]:
+        """One engine's cycle: state (1 x 6, C-contiguous) advanced in place; the outputs as
+        floats in OUTPUT_NAMES' order (what cycle() gives for n = 1, without the arrays)."""
+        self._u[:] = (fq, soi, vgt, speed)
+        self.lib.esm_cycle(self._h, 1, state.ctypes.data_as(_dp), *self._up, j_turbo, v_im,
+                           self._nsp, self._op)
+        state[:] = self._ns
+        return self._o[0].tolist()
+
+    def steady(self, fq, soi, vgt, speed):
+        n = np.asarray(fq).shape[0]
+        cols = [self._col(a, n) for a in (fq, soi, vgt, speed)]
+        s = np.empty((n, N_STATE))
+        o = np.empty((n, len(self.names)))
+        done = np.zeros(n, np.intc)
+        self.lib.esm_steady(self._h, n, *map(_ptr, cols), _ptr(s), _ptr(o),
+                            done.ctypes.data_as(_ip))
+        return s, self._outs(o), done.astype(bool)
