@@ -15,6 +15,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 
 from . import topics as T
+from . import numerics
 from .bag import BagError, BagWriter
 from .bag.typesupport import message_class
 from .bag.yamlfmt import qos_to_dict
@@ -60,7 +61,10 @@ class BagRecorder(GraphNode):
         if not out or out.endswith("/"):   # a parent folder: a new bag named as rosbag2 names it
             out += time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         try:
-            self.writer = BagWriter(out)
+            # the numerics fingerprint of the machine recording: a replay that differs names
+            # what differs (engine_common.numerics)
+            self.writer = BagWriter(out, custom_data=numerics.to_custom_data(
+                numerics.fingerprint()))
         except BagError as exc:
             self.get_logger().error(str(exc))
             self.finish(2)

@@ -159,6 +159,25 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def numerics_of(bag: Path, replay_bag: Path) -> dict:
+    """The recorded bag's numerics fingerprint, the replay's (its own recorder's, else this
+    process's), what differs between them, and what that means for a difference."""
+    from engine_common import numerics
+    from engine_common.bag import BagError, BagReader
+    try:
+        recorded = numerics.from_custom_data(BagReader(bag).custom_data)
+    except BagError:
+        recorded = {}
+    try:
+        now = numerics.from_custom_data(BagReader(replay_bag).custom_data)
+    except BagError:
+        now = {}
+    now = now or numerics.fingerprint()
+    return {"recorded": recorded, "now": now,
+            "differences": numerics.differences(recorded, now) if recorded else [],
+            "explanation": numerics.explain(recorded, now)}
+
+
 def _replay(args) -> int:
     from engine_common import launch, loopgraph
     from engine_common.bag import BagError, BagReader
@@ -232,6 +251,9 @@ def _replay(args) -> int:
         raise BadInput(f"the controller answered no cycle of the replay: {_log_errors(log)} "
                        f"(log: {log})")
     report = compare_commands(inputs, replayed, args.tol)
+    report.numerics = numerics_of(bag, replay_bag)
+    if not report.ok and not report.unanswered:
+        report.notes.append(report.numerics["explanation"])
     report.changes = {f"{n}.{k}": v for n, kv in sets.items() for k, v in kv.items()}
     report.changes.update({f"--{k.replace('_', '-')}": v for k, v in options.items()})
     if rc != 0:

@@ -143,10 +143,26 @@ class BagReader:
         """rosbag2 metadata of what the file holds (counts from the file itself)."""
         name = self.files[0].name
         info = bag_metadata(name, [vars(t) for t in self.topics.values()], self.start_ns or 0,
-                            self.end_ns, self.message_count)
+                            self.end_ns, self.message_count, self.custom_data)
         if self.dir_metadata and self.dir_metadata.get("ros_distro"):
             info["ros_distro"] = self.dir_metadata["ros_distro"]
         return info
+
+    @property
+    def custom_data(self) -> dict[str, str]:
+        """rosbag2's custom_data: metadata.yaml's, else the MCAP file's rosbag2 record's (a bag
+        whose recorder was killed has no metadata.yaml); {} where neither has any."""
+        meta = self.dir_metadata
+        if meta is None:
+            text = self.mcap_metadata.get("rosbag2", {}).get("serialized_metadata", "")
+            try:
+                meta = yaml.safe_load(text) if text else None
+            except yaml.YAMLError:
+                meta = None
+        custom = meta.get("custom_data") if isinstance(meta, dict) else None
+        if not isinstance(custom, dict):
+            custom = self.mcap_metadata.get("engine_mpc.custom_data")
+        return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
 
     @property
     def size_bytes(self) -> int:

@@ -178,6 +178,8 @@ class ReplayReport:
     unrecorded: list[int]       # cycles with no recorded command
     notes: list[str] = field(default_factory=list)
     changes: dict = field(default_factory=dict)   # what was changed for the replay (--set ...)
+    # the numerics fingerprints (engine_common.numerics): recorded, now, what differs
+    numerics: dict = field(default_factory=dict)
 
     @property
     def first_differing(self) -> int | None:

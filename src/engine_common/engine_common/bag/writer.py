@@ -12,6 +12,7 @@ from .typesupport import SCHEMA_ENCODING, full_type, schema, type_hash
 from .yamlfmt import ROS_DISTRO, bag_metadata, dump, dump_metadata_file, dump_qos_profiles
 
 LIBRARY = "engine-mpc bag writer (rosbag2 Jazzy compatible)"
+CUSTOM_RECORD = "engine_mpc.custom_data"
 
 
 def mcap_name(bag_dir: Path) -> str:
@@ -19,11 +20,13 @@ def mcap_name(bag_dir: Path) -> str:
 
 
 class BagWriter:
-    """`BagWriter(dir)`; `add_topic(...)` once per topic, `write(topic, cdr_bytes, log_time_ns,
-    publish_time_ns)`, `close()` (writes the summary, the rosbag2 metadata record and
-    metadata.yaml). Refuses an existing directory, as `ros2 bag record` does."""
+    """`BagWriter(dir, custom_data=...)`; `add_topic(...)` once per topic, `write(topic,
+    cdr_bytes, log_time_ns, publish_time_ns)`, `close()` (writes the summary, the rosbag2
+    metadata record and metadata.yaml, both with `custom_data`). Refuses an existing directory,
+    as `ros2 bag record` does."""
 
-    def __init__(self, path: str | Path, chunk_size: int = 64 * 1024, flush_period_s: float = 1.0):
+    def __init__(self, path: str | Path, chunk_size: int = 64 * 1024, flush_period_s: float = 1.0,
+                 custom_data: dict[str, str] | None = None):
         self.dir = Path(path)
         if self.dir.exists():
             raise BagError(f"output folder '{self.dir}' already exists")
@@ -44,6 +47,11 @@ class BagWriter:
         self.start_ns: int | None = None
         self.end_ns = 0
         self.closed = False
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        if self.custom_data:
+            # at the start too, as a record of its own: a writer killed before close() leaves
+            # no rosbag2 record and no metadata.yaml, and the reader finds it here
+            self._mcap.add_metadata(CUSTOM_RECORD, self.custom_data)
 
     def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[dict] | None = None,
                   type_description_hash: str = "", serialization_format: str = "cdr",
@@ -92,7 +100,7 @@ class BagWriter:
 
     def metadata(self) -> dict:
         return bag_metadata(self.file.name, list(self.topics.values()), self.start_ns or 0,
-                            self.end_ns, self.count)
+                            self.end_ns, self.count, self.custom_data)
 
     def close(self) -> dict:
         if self.closed:

@@ -151,11 +151,12 @@ def profile_to_qos(profiles: list[dict], min_depth: int = 100):
 
 # -- metadata.yaml --------------------------------------------------------------------------
 def bag_metadata(file_name: str, topics: list[dict], start_ns: int, end_ns: int,
-                 count: int) -> dict:
+                 count: int, custom_data: dict | None = None) -> dict:
     """The `rosbag2_bagfile_information` mapping (BagMetadata, version 9).
 
     `topics`: dicts with name, type, serialization_format, offered_qos_profiles (list of dicts),
-    type_description_hash, message_count."""
+    type_description_hash, message_count. `custom_data`: rosbag2's string map (the project
+    writes its numerics fingerprint there)."""
     duration = max(0, end_ns - start_ns) if count else 0
     start = start_ns if count else 0
     return {
@@ -176,7 +177,7 @@ def bag_metadata(file_name: str, topics: list[dict], start_ns: int, end_ns: int,
         "relative_file_paths": [file_name],
         "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
                    "duration": {"nanoseconds": duration}, "message_count": count}],
-        "custom_data": None,
+        "custom_data": {str(k): str(v) for k, v in custom_data.items()} if custom_data else None,
         "ros_distro": ROS_DISTRO,
     }
 
