@@ -120,12 +120,16 @@ PYEOF
     say "acados could not be set up (see $AC/pip.log): its benchmark rows will say so"
   fi
 fi
-# 5. the compiled NMPC solver (docs/nmpc.md, sqp_compiled): built once per machine into the
-#    cache, so that no node compiles it at start-up (where it cannot be built, the NMPC says why
-#    and runs the Python SQP)
+# 5. the compiled parts of the decision path (docs/design.md, "Numerics"): the engine model, the
+#    LSTM step, the NMPC's SQP and the imitation policy, built once per machine into the cache
+#    so that no node compiles at start-up (where one cannot be built, its node says why and runs
+#    the numpy or Python form, whose last bits then depend on the CPU)
 mkdir -p "$ROOT/build"
-"$VPY" -m nmpc_node.csqp >/dev/null 2>"$ROOT/build/csqp.log" \
-  || say "the compiled NMPC solver could not be built ($(tail -1 "$ROOT/build/csqp.log")): the NMPC will use solver sqp"
+for part in engine_sim_node.esm.compiled engine_lstm.clstm nmpc_node.csqp imitation_node.cpolicy; do
+  "$VPY" -c "import sys; from $part import shared_object; shared_object()" \
+    >/dev/null 2>"$ROOT/build/compiled.log" \
+    || say "$part could not be built ($(tail -1 "$ROOT/build/compiled.log")): its node will say so"
+done
 "$VPY" -c 'import casadi, sys; sys.exit(casadi.__version__ != "3.8.2")' \
   || { say "CasADi is not the pinned 3.8.2: something replaced it"; exit 1; }
 say "ready: $VENV"
