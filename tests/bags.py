@@ -8,17 +8,6 @@ REF = Path(__file__).resolve().parents[1] / "bags" / "reference"
 NMPC, ECU = REF / "paper_1500_nmpc", REF / "paper_1500_ecu"
 
 
-def reference_numerics() -> bool:
-    """True on a CPU whose floating-point kernels are those the NMPC's reference bags were
-    recorded with: an AVX2-only x86-64 machine (an AMD EPYC without AVX-512, when the compiled
-    SQP became the default). Across kinds (AVX-512 / AVX2-only) numpy's and OpenBLAS's kernels
-    round differently in the last bit: the earlier bags, recorded on AVX-512 with the Python SQP,
-    had 50 of 1476 cycles answered differently on the AMD machine (at most 0.13 mg FQ, 0.26 CAD
-    SOI, 0.02 % VGT). The ECU and imitation bags replay exactly on both kinds (measured)."""
-    from numpy._core._multiarray_umath import __cpu_features__
-    return not __cpu_features__.get("AVX512F")
-
-
 def cut(src: Path, dst: Path, *, drop_topics=(), rename=None, drop=None, cycles=None) -> Path:
     """A copy of a bag: without some topics, with a topic renamed, without the messages for
     which drop(topic, msg) is true, or only the first `cycles` cycles."""

@@ -12,9 +12,10 @@ from engine_common import topics
 from engine_common.bag import BagReader
 from engine_common.procgraph import isolated_env
 
-from bags import ECU, NMPC, REF, cut, reference_numerics
+from bags import ECU, NMPC, REF, cut
 
 BIN = Path(sys.executable).parent
+DATA = Path(__file__).resolve().parents[1] / "fixtures"
 
 
 def replay(domain, *args, timeout=300):
@@ -31,24 +32,38 @@ def replay(domain, *args, timeout=300):
                                             ("paper_1200_nmpc_speed", "nmpc_speed")])
 def test_an_unchanged_controller_replays_its_reference_bag_exactly(bag, controller, tmp_path,
                                                                    domain_id):
+    """Every cycle, to the last bit (--tol 0), on any x86-64 machine: portable numerics
+    (docs/design.md, "Numerics"; other machines emulated: test_numerics_emulation.py)."""
     out = tmp_path / "out"
-    res = replay(domain_id, REF / bag, "--controller", controller, "--out", out)
+    res = replay(domain_id, REF / bag, "--controller", controller, "--out", out, "--tol", 0)
     report = json.loads((out / "report.json").read_text())
-    assert report["cycles"] == 1476 and report["tol"] == 1e-9
-    if controller.startswith("nmpc") and not reference_numerics():
-        # another CPU's last-bit rounding (tests/bags.py): the SQP may end a few cycles at
-        # another iterate, never far from the recorded one
-        assert res.returncode in (0, 1), res.stdout + res.stderr
-        assert report["differing_count"] <= 0.1 * 1476 and not report["unanswered"], report
-        assert all(a["max_abs"] <= 1.0 for a in report["actuators"]), report
-    else:
-        assert res.returncode == 0, res.stdout + res.stderr
-        assert report["ok"] and all(a["max_abs"] <= 1e-9 for a in report["actuators"])
-        assert "every command matches" in res.stdout
+    assert report["cycles"] == 1476 and report["tol"] == 0
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert report["ok"] and all(a["max_abs"] == 0.0 for a in report["actuators"])
+    assert "every command matches" in res.stdout
+    # both bags carry their numerics fingerprint: the same scheme and math
+    rec, now = report["numerics"]["recorded"], report["numerics"]["now"]
+    assert rec["scheme"] == now["scheme"] and rec["pmath"] == now["pmath"]
     # the replayed bag holds the controller's own answers and statuses, every cycle
     r = BagReader(out / "bag")
     assert sorted(r.by_cycle(topics.controller_command(controller))) == list(range(1, 1477))
     assert len(r.by_cycle(topics.controller_status(controller))) == 1476
+
+
+def test_a_bag_recorded_before_portable_numerics_still_replays_and_says_why_bits_differ(
+        tmp_path, domain_id):
+    """The first 60 cycles of the NMPC's reference bag as it was before portable numerics (no
+    fingerprint; numpy's and glibc's kernels of an AMD EPYC): within the default tolerance every
+    command matches; to the last bit not, and the report says why."""
+    bag = DATA / "paper_1500_nmpc_before_portable"
+    res = replay(domain_id, bag, "--controller", "nmpc", "--out", tmp_path / "a")
+    assert res.returncode == 0, res.stdout + res.stderr
+    res = replay(domain_id, bag, "--controller", "nmpc", "--out", tmp_path / "b", "--tol", 0)
+    assert res.returncode == 1, res.stdout + res.stderr
+    report = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert report["numerics"]["recorded"] == {} and report["numerics"]["now"]["scheme"] == "1"
+    assert any("predates portable numerics" in n for n in report["notes"]), report["notes"]
+    assert "predates portable numerics" in res.stdout
 
 
 def test_a_changed_setting_is_caught_and_located(tmp_path, domain_id):

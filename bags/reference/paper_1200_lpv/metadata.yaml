@@ -2,55 +2,11 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 51288580647
+    nanoseconds: 47180500958
   starting_time:
-    nanoseconds_since_epoch: 1797449654288135576
-  message_count: 13295
+    nanoseconds_since_epoch: 1797715574957708572
+  message_count: 13300
   topics_with_message_count:
-    - topic_metadata:
-        name: /clock
-        type: rosgraph_msgs/msg/Clock
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: best_effort
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-      message_count: 1477
-    - topic_metadata:
-        name: /controller/ecu/command
-        type: engine_interfaces/msg/ActuatorCommand
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 1
-              nsec: 0
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
-      message_count: 1476
     - topic_metadata:
         name: /controller/lpv/command
         type: engine_interfaces/msg/ActuatorCommand
@@ -159,7 +115,7 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_1b0aceb92957291f2b51d006be09038685a1602d40df8b50c9de7b55aac32d71
+        type_description_hash: RIHS01_860271e0e51640199563177ce1ccbaf87277d8645021b8e795a857f9bd0f80ee
       message_count: 3
     - topic_metadata:
         name: /lockstep/ready
@@ -211,23 +167,8 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 6
+      message_count: 11
     - topic_metadata:
         name: /lpv/status
         type: engine_interfaces/msg/ControllerStatus
@@ -270,7 +211,7 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_386150a2b7ada12a6df0312b66b1fc9c0fe371bc24ae32318737eb4fa6fa0c1e
+        type_description_hash: RIHS01_f20cb836ea5c813dd197cb4261aa585485eab2bc770f5d88b7b7e49f87f6162d
       message_count: 1476
     - topic_metadata:
         name: /supervisor/status
@@ -294,6 +235,50 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1fed53f1d14fac9f920f8da6fd0fb9f05cfacd4a072204f9d5404b2a045d2579
       message_count: 1476
+    - topic_metadata:
+        name: /clock
+        type: rosgraph_msgs/msg/Clock
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: best_effort
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
+      message_count: 1477
+    - topic_metadata:
+        name: /controller/ecu/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
+      message_count: 1476
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -301,9 +286,21 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1200_lpv_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797449654288135576
+        nanoseconds_since_epoch: 1797715574957708572
       duration:
-        nanoseconds: 51288580647
-      message_count: 13295
-  custom_data: ~
+        nanoseconds: 47180500958
+      message_count: 13300
+  custom_data:
+    numerics.scheme: "1"
+    numerics.pmath: 37fa634cfbf7
+    numerics.isa: x86-64-v3
+    numerics.flags: "-O3 -march=x86-64-v3 -ffp-contract=off -fno-fast-math"
+    numerics.compiler: "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
+    numerics.cpu: "Intel(R) Xeon(R) Processor @ 2.00GHz"
+    numerics.cpu_simd: sse4_2 avx fma avx2 avx512f avx512dq avx512bw avx512vl
+    numerics.machine: x86_64
+    numerics.glibc: glibc 2.36
+    numerics.python: "3.11.7"
+    numerics.numpy: "2.4.6"
+    numerics.casadi: "3.8.2"
   ros_distro: jazzy

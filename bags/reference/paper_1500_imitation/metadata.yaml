@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 9252590789
+    nanoseconds: 39273523605
   starting_time:
-    nanoseconds_since_epoch: 1797156304506728502
-  message_count: 7390
+    nanoseconds_since_epoch: 1797715520708253667
+  message_count: 13294
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -30,7 +30,7 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
       message_count: 1477
     - topic_metadata:
-        name: /engine/command
+        name: /controller/imitation/command
         type: engine_interfaces/msg/ActuatorCommand
         serialization_format: cdr
         offered_qos_profiles:
@@ -46,10 +46,10 @@ rosbag2_bagfile_information:
               nsec: 854775807
             liveliness: automatic
             liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
+              sec: 1
+              nsec: 0
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_ee488183d5d4861b72685d57f4f7417fd25407e9c16aab194618a05dc13e1826
+        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
       message_count: 1476
     - topic_metadata:
         name: /engine/measurement
@@ -93,7 +93,7 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_e19f34c2b878280f518d357321d03c552abfd2fd9c23a6ba58249ec324b27aa4
+        type_description_hash: RIHS01_860271e0e51640199563177ce1ccbaf87277d8645021b8e795a857f9bd0f80ee
       message_count: 3
     - topic_metadata:
         name: /imitation/status
@@ -137,6 +137,21 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
       message_count: 5
     - topic_metadata:
@@ -159,7 +174,95 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_386150a2b7ada12a6df0312b66b1fc9c0fe371bc24ae32318737eb4fa6fa0c1e
+        type_description_hash: RIHS01_f20cb836ea5c813dd197cb4261aa585485eab2bc770f5d88b7b7e49f87f6162d
+      message_count: 1476
+    - topic_metadata:
+        name: /controller/ecu/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
+      message_count: 1476
+    - topic_metadata:
+        name: /ecu/status
+        type: engine_interfaces/msg/ControllerStatus
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_f16b2a3063867b38363e0e3fd193f91bdca1968b0f3664c6c051c219ac987c94
+      message_count: 1476
+    - topic_metadata:
+        name: /engine/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
+      message_count: 1476
+    - topic_metadata:
+        name: /supervisor/status
+        type: engine_interfaces/msg/SupervisorStatus
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_1fed53f1d14fac9f920f8da6fd0fb9f05cfacd4a072204f9d5404b2a045d2579
       message_count: 1476
   compression_format: ""
   compression_mode: ""
@@ -168,9 +271,21 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_imitation_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797156304506728502
+        nanoseconds_since_epoch: 1797715520708253667
       duration:
-        nanoseconds: 9252590789
-      message_count: 7390
-  custom_data: ~
+        nanoseconds: 39273523605
+      message_count: 13294
+  custom_data:
+    numerics.scheme: "1"
+    numerics.pmath: 37fa634cfbf7
+    numerics.isa: x86-64-v3
+    numerics.flags: "-O3 -march=x86-64-v3 -ffp-contract=off -fno-fast-math"
+    numerics.compiler: "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
+    numerics.cpu: "Intel(R) Xeon(R) Processor @ 2.00GHz"
+    numerics.cpu_simd: sse4_2 avx fma avx2 avx512f avx512dq avx512bw avx512vl
+    numerics.machine: x86_64
+    numerics.glibc: glibc 2.36
+    numerics.python: "3.11.7"
+    numerics.numpy: "2.4.6"
+    numerics.casadi: "3.8.2"
   ros_distro: jazzy

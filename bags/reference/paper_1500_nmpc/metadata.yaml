@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 25310434860
+    nanoseconds: 50130725000
   starting_time:
-    nanoseconds_since_epoch: 1797489479791259757
-  message_count: 13298
+    nanoseconds_since_epoch: 1797715455648265141
+  message_count: 13301
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -30,28 +30,6 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
       message_count: 1477
     - topic_metadata:
-        name: /controller/ecu/command
-        type: engine_interfaces/msg/ActuatorCommand
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 1
-              nsec: 0
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
-      message_count: 1476
-    - topic_metadata:
         name: /ecu/status
         type: engine_interfaces/msg/ControllerStatus
         serialization_format: cdr
@@ -72,6 +50,28 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f16b2a3063867b38363e0e3fd193f91bdca1968b0f3664c6c051c219ac987c94
+      message_count: 1476
+    - topic_metadata:
+        name: /engine/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
       message_count: 1476
     - topic_metadata:
         name: /engine/measurement
@@ -153,7 +153,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 9
+      message_count: 12
     - topic_metadata:
         name: /nmpc/status
         type: engine_interfaces/msg/ControllerStatus
@@ -177,7 +177,51 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_f16b2a3063867b38363e0e3fd193f91bdca1968b0f3664c6c051c219ac987c94
       message_count: 1476
     - topic_metadata:
-        name: /engine/command
+        name: /reference
+        type: engine_interfaces/msg/TorqueReference
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_f20cb836ea5c813dd197cb4261aa585485eab2bc770f5d88b7b7e49f87f6162d
+      message_count: 1476
+    - topic_metadata:
+        name: /supervisor/status
+        type: engine_interfaces/msg/SupervisorStatus
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_1fed53f1d14fac9f920f8da6fd0fb9f05cfacd4a072204f9d5404b2a045d2579
+      message_count: 1476
+    - topic_metadata:
+        name: /controller/ecu/command
         type: engine_interfaces/msg/ActuatorCommand
         serialization_format: cdr
         offered_qos_profiles:
@@ -220,50 +264,6 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
       message_count: 1476
-    - topic_metadata:
-        name: /reference
-        type: engine_interfaces/msg/TorqueReference
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_386150a2b7ada12a6df0312b66b1fc9c0fe371bc24ae32318737eb4fa6fa0c1e
-      message_count: 1476
-    - topic_metadata:
-        name: /supervisor/status
-        type: engine_interfaces/msg/SupervisorStatus
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 1
-              nsec: 0
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_1fed53f1d14fac9f920f8da6fd0fb9f05cfacd4a072204f9d5404b2a045d2579
-      message_count: 1476
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -271,9 +271,21 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_nmpc_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797489479791259757
+        nanoseconds_since_epoch: 1797715455648265141
       duration:
-        nanoseconds: 25310434860
-      message_count: 13298
-  custom_data: ~
+        nanoseconds: 50130725000
+      message_count: 13301
+  custom_data:
+    numerics.scheme: "1"
+    numerics.pmath: 37fa634cfbf7
+    numerics.isa: x86-64-v3
+    numerics.flags: "-O3 -march=x86-64-v3 -ffp-contract=off -fno-fast-math"
+    numerics.compiler: "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
+    numerics.cpu: "Intel(R) Xeon(R) Processor @ 2.00GHz"
+    numerics.cpu_simd: sse4_2 avx fma avx2 avx512f avx512dq avx512bw avx512vl
+    numerics.machine: x86_64
+    numerics.glibc: glibc 2.36
+    numerics.python: "3.11.7"
+    numerics.numpy: "2.4.6"
+    numerics.casadi: "3.8.2"
   ros_distro: jazzy

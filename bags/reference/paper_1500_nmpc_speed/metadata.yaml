@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 105278040501
+    nanoseconds: 47637508818
   starting_time:
-    nanoseconds_since_epoch: 1797501401804908150
-  message_count: 13296
+    nanoseconds_since_epoch: 1797715482304441598
+  message_count: 13298
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -29,50 +29,6 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
       message_count: 1477
-    - topic_metadata:
-        name: /controller/ecu/command
-        type: engine_interfaces/msg/ActuatorCommand
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 1
-              nsec: 0
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
-      message_count: 1476
-    - topic_metadata:
-        name: /ecu/status
-        type: engine_interfaces/msg/ControllerStatus
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_f16b2a3063867b38363e0e3fd193f91bdca1968b0f3664c6c051c219ac987c94
-      message_count: 1476
     - topic_metadata:
         name: /engine/command
         type: engine_interfaces/msg/ActuatorCommand
@@ -189,23 +145,8 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 7
+      message_count: 9
     - topic_metadata:
         name: /nmpc_speed/status
         type: engine_interfaces/msg/ControllerStatus
@@ -294,6 +235,50 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
       message_count: 1476
+    - topic_metadata:
+        name: /controller/ecu/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
+      message_count: 1476
+    - topic_metadata:
+        name: /ecu/status
+        type: engine_interfaces/msg/ControllerStatus
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_f16b2a3063867b38363e0e3fd193f91bdca1968b0f3664c6c051c219ac987c94
+      message_count: 1476
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -301,9 +286,21 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_nmpc_speed_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797501401804908150
+        nanoseconds_since_epoch: 1797715482304441598
       duration:
-        nanoseconds: 105278040501
-      message_count: 13296
-  custom_data: ~
+        nanoseconds: 47637508818
+      message_count: 13298
+  custom_data:
+    numerics.scheme: "1"
+    numerics.pmath: 37fa634cfbf7
+    numerics.isa: x86-64-v3
+    numerics.flags: "-O3 -march=x86-64-v3 -ffp-contract=off -fno-fast-math"
+    numerics.compiler: "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
+    numerics.cpu: "Intel(R) Xeon(R) Processor @ 2.00GHz"
+    numerics.cpu_simd: sse4_2 avx fma avx2 avx512f avx512dq avx512bw avx512vl
+    numerics.machine: x86_64
+    numerics.glibc: glibc 2.36
+    numerics.python: "3.11.7"
+    numerics.numpy: "2.4.6"
+    numerics.casadi: "3.8.2"
   ros_distro: jazzy
