@@ -9,8 +9,9 @@ fast-math, and its transcendental functions from the project's csrc/pmath.h, nev
 library's (docs/design.md, "Numerics"). Its results are then the same bits on every CPU of the
 architecture, whatever instructions the build uses: the ISA only decides the speed. So the build
 targets the highest of the architecture's standard levels the CPU executes (x86-64, -v2, -v3:
-AVX2 halves the NMPC's solve), never `native`. ENGINE_MPC_MARCH=<level or native> overrides it:
-the emulation tests build for the host that way to show that the ISA does not change a bit.
+the NMPC's solve is up to 1.3 times faster with AVX2 than with SSE2), never `native`.
+ENGINE_MPC_MARCH=<level or native> overrides it: the emulation tests build for the host that way
+to show that the ISA does not change a bit.
 """
 from __future__ import annotations
 
