@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
 """ESM benchmark: cycles/s for one engine and for a batch of 64, and the wall time of the default
-100,000-cycle data generation.
+100,000-cycle data generation, for the compiled cycle (what runs) and the numpy form (its
+definition) side by side in one run.
 
     python bench/bench_esm.py [--json] [--skip-datagen] [--cycles-single N] [--cycles-batch N]
+                              [--backends compiled,numpy]
 """
 from __future__ import annotations
 
@@ -42,9 +44,9 @@ def _random_inputs(rng, n, k):
             rng.uniform(VGT_PCT.lo, VGT_PCT.hi, (k, n)))
 
 
-def bench_single(cycles: int, speed: float = 1500.0) -> float:
+def bench_single(cycles: int, speed: float = 1500.0, backend: str = "compiled") -> float:
     rng = np.random.default_rng(0)
-    m = EngineModel()
+    m = EngineModel(backend=backend)
     m.reset(46.0, 2.0, 85.0, speed)
     fq, soi, vgt = _random_inputs(rng, 1, cycles)
     t0 = time.perf_counter()
@@ -53,9 +55,9 @@ def bench_single(cycles: int, speed: float = 1500.0) -> float:
     return cycles / (time.perf_counter() - t0)
 
 
-def bench_batch(n: int, steps: int, speed: float = 1500.0) -> float:
+def bench_batch(n: int, steps: int, speed: float = 1500.0, backend: str = "compiled") -> float:
     rng = np.random.default_rng(0)
-    b = BatchEngineModel(n)
+    b = BatchEngineModel(n, backend=backend)
     b.reset(46.0, 2.0, 85.0, speed)
     fq, soi, vgt = _random_inputs(rng, n, steps)
     t0 = time.perf_counter()
@@ -64,9 +66,9 @@ def bench_batch(n: int, steps: int, speed: float = 1500.0) -> float:
     return n * steps / (time.perf_counter() - t0)
 
 
-def bench_steady(n: int) -> float:
+def bench_steady(n: int, backend: str = "compiled") -> float:
     rng = np.random.default_rng(1)
-    b = BatchEngineModel(n)
+    b = BatchEngineModel(n, backend=backend)
     fq, soi, vgt = _random_inputs(rng, n, 1)
     t0 = time.perf_counter()
     b.steady_state(fq[0], soi[0], vgt[0], 1500.0)
@@ -86,13 +88,20 @@ def main(argv=None) -> int:
     ap.add_argument("--cycles-single", type=int, default=300)
     ap.add_argument("--cycles-batch", type=int, default=60, help="batch steps (x64 engines)")
     ap.add_argument("--datagen-cycles", type=int, default=100_000)
+    ap.add_argument("--backends", default="compiled,numpy",
+                    help="ESM forms to time, side by side (the first is the one data generation "
+                         "runs: datagen times only it)")
     a = ap.parse_args(argv)
     res = dict(machine=_cpu_model(), cpus=os.cpu_count(), python=platform.python_version(),
                numpy=np.__version__, date=time.strftime("%Y-%m-%d"))
-    res["single_cycles_per_s"] = bench_single(a.cycles_single)
-    res["batch64_cycles_per_s"] = bench_batch(64, a.cycles_batch)
-    res["steady_state_single_s"] = bench_steady(1)
-    res["steady_state_batch64_s"] = bench_steady(64)
+    backends = [b for b in a.backends.split(",") if b]
+    for be in backends:
+        sfx = "" if be == backends[0] else f"_{be}"
+        res[f"single_cycles_per_s{sfx}"] = bench_single(a.cycles_single, backend=be)
+        res[f"batch64_cycles_per_s{sfx}"] = bench_batch(64, a.cycles_batch, backend=be)
+        res[f"steady_state_single_s{sfx}"] = bench_steady(1, backend=be)
+        res[f"steady_state_batch64_s{sfx}"] = bench_steady(64, backend=be)
+    res["backend"] = backends[0]
     if not a.skip_datagen:
         res["datagen_cycles"] = a.datagen_cycles
         res["datagen_wall_s"] = bench_datagen(a.datagen_cycles)

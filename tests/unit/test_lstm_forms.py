@@ -79,3 +79,38 @@ def test_steady_state_is_a_fixed_point():
     x, y = m.steady_state(u)
     x2, y2 = m.step(x, u)
     assert np.max(np.abs(x2 - x)) < 1e-9 and np.allclose(y, y2)
+
+
+@pytest.mark.parametrize("arch", [Architecture(), Architecture(speed_input=True),
+                                  Architecture(n_fc=8, n_lstm=5, relu_output=True)])
+def test_the_compiled_step_the_estimator_runs_equals_the_numpy_form(arch):
+    """engine_lstm.clstm (csrc/lstm_model.h, portable math): what the state estimator steps."""
+    from engine_lstm.clstm import CompiledLstm, available, model_form
+    if available() is not None:
+        pytest.skip(f"no compiled LSTM step here: {available()}")
+    art, _ = random_artifact(3, arch)
+    np_model, c_model = NumpyLstm(art), CompiledLstm(art)
+    assert model_form(art).backend == "compiled" and model_form(art, "numpy").backend == "numpy"
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        x = rng.uniform(-1, 1, arch.n_x)
+        xn, xc = x.copy(), x.copy()
+        for u in random_inputs(rng, 30, arch.n_u):
+            xn, yn = np_model.step(xn, u)
+            xc, yc = c_model.step(xc, u)
+            assert rel_err(yc, yn) < 1e-12 and rel_err(xc, xn) < 1e-12
+    with pytest.raises(ValueError, match="state of shape"):
+        c_model.step(np.zeros(3), random_inputs(rng, 1, arch.n_u)[0])
+
+
+def test_the_compiled_steady_state_is_the_numpy_forms_fixed_point():
+    from engine_lstm.clstm import CompiledLstm, available
+    if available() is not None:
+        pytest.skip(f"no compiled LSTM step here: {available()}")
+    art, _ = random_artifact(7, gain=0.8)
+    u = [46.0, 2.0, 85.0]
+    xa, ya = NumpyLstm(art).steady_state(u)
+    xb, yb = CompiledLstm(art).steady_state(u)
+    assert np.max(np.abs(xa - xb)) < 1e-9 and rel_err(yb, ya) < 1e-9
+    x2, _ = CompiledLstm(art).step(xb, u)
+    assert np.max(np.abs(x2 - xb)) < 1e-9

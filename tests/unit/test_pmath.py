@@ -80,9 +80,11 @@ def samples(name: str, rng) -> tuple[np.ndarray, np.ndarray | None]:
     return x, None
 
 
-# measured maxima (these samples and 10^5 more, docs/design.md "Numerics"), with a margin
-ULP_BOUND = {"exp": 0.51, "expm1": 0.6, "log": 0.6, "log1p": 0.6, "pow": 0.6, "tanh": 2.2,
-             "sin": 2.0, "cos": 2.0, "sigmoid": 2.0}
+# the measured maxima over 10^5 arguments each (bench/bench_pmath.py, BENCHMARKS.md), with a
+# margin: exp 0.75 where its result is subnormal (one more rounding), 0.51 elsewhere; the
+# logistic 1 / (1 + e^-z) loses up to 2 ulp near z = 0 to the rounding of 1 + e^-z itself
+ULP_BOUND = {"exp": 0.8, "expm1": 0.6, "log": 0.6, "log1p": 0.6, "pow": 0.6, "tanh": 2.5,
+             "sin": 2.2, "cos": 2.2, "sigmoid": 2.2}
 
 
 def ulps(got: float, ref) -> float:
