@@ -1,7 +1,10 @@
 """Messages and bags, one rule: bags recorded with an older message definition stay readable.
-The committed reference bags hold ActuatorCommand and RunStatus version 1 (before the command
-tag and the supervisor's counts) and TorqueReference version 1 (before the speed preview): `messages`, `bag info` and what `bag play` sends decode them by
-the bag's own schema into today's types."""
+tests/fixtures/paper_1500_ecu_v1 is the first 60 cycles of the ECU's reference bag as it was
+recorded before the reference bags were re-recorded with portable numerics: it holds
+ActuatorCommand and RunStatus version 1 (before the command tag and the supervisor's counts) and
+TorqueReference version 1 (before the speed preview). `messages`, `bag info` and what `bag play`
+sends decode them by the bag's own schema into today's types. The committed reference bags hold
+today's definitions."""
 from pathlib import Path
 
 from rclpy.serialization import deserialize_message
@@ -12,7 +15,8 @@ from engine_common.bag.tools import info_text
 from engine_common.bag.typesupport import message_definition
 from engine_interfaces.msg import ActuatorCommand, RunStatus
 
-REF = Path(__file__).resolve().parents[2] / "bags" / "reference" / "paper_1500_ecu"
+REF = Path(__file__).resolve().parents[1] / "fixtures" / "paper_1500_ecu_v1"
+TODAY = Path(__file__).resolve().parents[2] / "bags" / "reference" / "paper_1500_ecu"
 
 
 def test_reference_bags_hold_the_older_definitions():
@@ -22,6 +26,7 @@ def test_reference_bags_hold_the_older_definitions():
     assert "speed_preview_rpm" not in r.topics[topics.REFERENCE].definition
     assert "auth_tag" not in r.topics[topics.COMMAND].definition
     assert "auth_tag" in message_definition("engine_interfaces/msg/ActuatorCommand")
+    assert BagReader(TODAY).older_definitions() == []
 
 
 def test_older_messages_decode_into_todays_types_field_by_field():
