@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 
+from engine_common import cbuild
 from engine_common.procgraph import isolated_env
 
 import numerics_shim
@@ -33,16 +34,6 @@ PROBE = HERE / "numerics_probe.py"
 BIN = Path(sys.executable).parent
 
 
-def _cpu_flags() -> set[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
-
-
 def _glibc() -> tuple[int, int]:
     try:
         v = os.confstr("CS_GNU_LIBC_VERSION").split()[1]
@@ -51,7 +42,7 @@ def _glibc() -> tuple[int, int]:
         return (0, 0)
 
 
-FLAGS = _cpu_flags()
+FLAGS = cbuild.cpu_flags()
 # glibc renamed the hwcaps tunable's feature names in 2.33 (AVX2_Usable -> AVX2)
 HWCAPS = ("glibc.cpu.hwcaps=-AVX2,-FMA,-AVX512F" if _glibc() >= (2, 33)
           else "glibc.cpu.hwcaps=-AVX2_Usable,-FMA_Usable,-AVX512F_Usable")

@@ -145,6 +145,20 @@ def shared_object(source: Path, name: str, flags: tuple[str, ...], link: list[st
     return so
 
 
+def load(build, signatures: dict) -> tuple[object | None, str]:
+    """(the library `build()` makes, with its functions' ctypes types set from `signatures`
+    {name: (restype, argtypes)}, '') or (None, why it cannot be loaded here)."""
+    import ctypes
+    try:
+        lib = ctypes.CDLL(str(build()))
+    except (RuntimeError, OSError) as exc:
+        return None, str(exc)
+    for name, (restype, argtypes) in signatures.items():
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = restype, argtypes
+    return lib, ""
+
+
 def main(build) -> None:
     """`python -m <module>`: build one compiled part now (set-up does, so that no node builds
     it at start-up), print where; exit 1 with the reason where it cannot be built."""

@@ -39,32 +39,29 @@ def pack_model(art: Artifact) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(dims, np.intc), np.asarray(data, float)
 
 
+SIGNATURES = {
+    "clstm_new": (ctypes.c_void_p, [ctypes.POINTER(ctypes.c_int), _dp, ctypes.c_int]),
+    "clstm_free": (None, [ctypes.c_void_p]),
+    "clstm_step": (None, [ctypes.c_void_p, _dp, _dp, _dp, _dp]),
+    "clstm_fixed_point": (ctypes.c_int, [ctypes.c_void_p, _dp, _dp, ctypes.c_double,
+                                         ctypes.c_int, _dp]),
+}
+
+
+def shared_object() -> Path:
+    """Build (where missing) and return the cached library (set-up calls this)."""
+    return cbuild.shared_object(SOURCE, "clstm", cbuild.portable_flags(), includes=(CSRC,),
+                                what="the compiled LSTM step")
+
+
 @functools.cache
 def _load() -> tuple[ctypes.CDLL | None, str]:
-    try:
-        lib = ctypes.CDLL(str(cbuild.shared_object(
-            SOURCE, "clstm", cbuild.portable_flags(), includes=(CSRC,),
-            what="the compiled LSTM step")))
-    except (RuntimeError, OSError) as exc:
-        return None, str(exc)
-    lib.clstm_new.restype = ctypes.c_void_p
-    lib.clstm_new.argtypes = [ctypes.POINTER(ctypes.c_int), _dp, ctypes.c_int]
-    lib.clstm_free.argtypes = [ctypes.c_void_p]
-    lib.clstm_step.argtypes = [ctypes.c_void_p, _dp, _dp, _dp, _dp]
-    lib.clstm_fixed_point.restype = ctypes.c_int
-    lib.clstm_fixed_point.argtypes = [ctypes.c_void_p, _dp, _dp, ctypes.c_double, ctypes.c_int,
-                                      _dp]
-    return lib, ""
+    return cbuild.load(shared_object, SIGNATURES)
 
 
 def available() -> str | None:
     """None where the compiled step runs here, else why not."""
     return _load()[1] or None
-
-
-def shared_object() -> Path:
-    """Build (where missing) and return the cached library (set-up calls this)."""
-    return cbuild.shared_object(SOURCE, "clstm", cbuild.portable_flags(), includes=(CSRC,))
 
 
 class CompiledLstm:

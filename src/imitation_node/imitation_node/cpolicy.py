@@ -26,19 +26,18 @@ def shared_object() -> Path:
                                 what="the compiled imitation policy")
 
 
+SIGNATURES = {
+    "cpol_new": (ctypes.c_void_p, [ctypes.POINTER(ctypes.c_int), _dp]),
+    "cpol_free": (None, [ctypes.c_void_p]),
+    "cpol_step": (None, [ctypes.c_void_p, _dp, _dp]),
+    "cpol_state": (None, [ctypes.c_void_p, _dp, _dp, ctypes.c_int]),
+}
+
+
 @functools.cache
 def _load() -> tuple[ctypes.CDLL | None, str]:
     """(the library, '') or (None, why not): tried once per process."""
-    try:
-        lib = ctypes.CDLL(str(shared_object()))
-    except (RuntimeError, OSError) as exc:
-        return None, str(exc)
-    lib.cpol_new.restype = ctypes.c_void_p
-    lib.cpol_new.argtypes = [ctypes.POINTER(ctypes.c_int), _dp]
-    lib.cpol_free.argtypes = [ctypes.c_void_p]
-    lib.cpol_step.argtypes = [ctypes.c_void_p, _dp, _dp]
-    lib.cpol_state.argtypes = [ctypes.c_void_p, _dp, _dp, ctypes.c_int]
-    return lib, ""
+    return cbuild.load(shared_object, SIGNATURES)
 
 
 def library() -> ctypes.CDLL:

@@ -25,22 +25,24 @@ _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
 
 
+_c = ctypes
+SIGNATURES = {
+    "esm_new": (_c.c_void_p, [_dp, _c.c_int, _c.c_double, _c.c_double]),
+    "esm_free": (None, [_c.c_void_p]),
+    "esm_param_names": (_c.c_char_p, []),
+    "esm_n_outputs": (_c.c_int, []),
+    "esm_grid_size": (_c.c_int, [_c.c_void_p]),
+    "esm_cycle": (None, [_c.c_void_p, _c.c_int, _dp, _dp, _dp, _dp, _dp, _c.c_double,
+                         _c.c_double, _dp, _dp]),
+    "esm_steady": (None, [_c.c_void_p, _c.c_int, _dp, _dp, _dp, _dp, _dp, _dp, _ip]),
+}
+
+
 @functools.cache
 def _load() -> tuple[ctypes.CDLL | None, str]:
-    try:
-        lib = ctypes.CDLL(str(shared_object()))
-    except (RuntimeError, OSError) as exc:
-        return None, str(exc)
-    lib.esm_new.restype = ctypes.c_void_p
-    lib.esm_new.argtypes = [_dp, ctypes.c_int, ctypes.c_double, ctypes.c_double]
-    lib.esm_free.argtypes = [ctypes.c_void_p]
-    lib.esm_param_names.restype = ctypes.c_char_p
-    lib.esm_n_outputs.restype = ctypes.c_int
-    lib.esm_grid_size.restype = ctypes.c_int
-    lib.esm_grid_size.argtypes = [ctypes.c_void_p]
-    lib.esm_cycle.argtypes = [ctypes.c_void_p, ctypes.c_int, _dp, _dp, _dp, _dp, _dp,
-                              ctypes.c_double, ctypes.c_double, _dp, _dp]
-    lib.esm_steady.argtypes = [ctypes.c_void_p, ctypes.c_int, _dp, _dp, _dp, _dp, _dp, _dp, _ip]
+    lib, why = cbuild.load(shared_object, SIGNATURES)
+    if lib is None:
+        return None, why
     names = tuple(lib.esm_param_names().decode().split())
     want = tuple(f.name for f in fields(EngineParams))
     if names != want:
