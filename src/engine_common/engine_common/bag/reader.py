@@ -161,7 +161,7 @@ class BagReader:
                 meta = None
         custom = meta.get("custom_data") if isinstance(meta, dict) else None
         if not isinstance(custom, dict):
-            custom = self.mcap_metadata.get("engine_mpc.custom_data")
+            custom = self.mcap_metadata.get("rosbag2_custom_data")
         return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
 
     @property

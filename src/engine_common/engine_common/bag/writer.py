@@ -12,7 +12,7 @@ from .typesupport import SCHEMA_ENCODING, full_type, schema, type_hash
 from .yamlfmt import ROS_DISTRO, bag_metadata, dump, dump_metadata_file, dump_qos_profiles
 
 LIBRARY = "engine-mpc bag writer (rosbag2 Jazzy compatible)"
-CUSTOM_RECORD = "engine_mpc.custom_data"
+CUSTOM_RECORD = "rosbag2_custom_data"
 
 
 def mcap_name(bag_dir: Path) -> str:
