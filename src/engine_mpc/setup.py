@@ -35,6 +35,7 @@ setup(
         ],
         "engine-mpc.bench": [
             "sweep = engine_mpc.sweep:main",
+            "graph = engine_mpc.bench_graph:main",
         ],
     },
 )
