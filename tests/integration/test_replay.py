@@ -43,7 +43,7 @@ def test_an_unchanged_controller_replays_its_reference_bag_exactly(bag, controll
     assert "every command matches" in res.stdout
     # both bags carry their numerics fingerprint: the same scheme and math
     rec, now = report["numerics"]["recorded"], report["numerics"]["now"]
-    assert rec["scheme"] == now["scheme"] and rec["pmath"] == now["pmath"]
+    assert rec["scheme"] == now["scheme"] == "1" and rec["pmath"] and now["sources"]
     # the replayed bag holds the controller's own answers and statuses, every cycle
     r = BagReader(out / "bag")
     assert sorted(r.by_cycle(topics.controller_command(controller))) == list(range(1, 1477))

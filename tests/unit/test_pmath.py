@@ -65,7 +65,8 @@ def samples(name: str, rng) -> tuple[np.ndarray, np.ndarray | None]:
     if name == "exp":
         x = np.r_[u(-745, 709.7, n), u(-1, 1, n), rng.normal(0, 1e-6, n)]
     elif name == "expm1":
-        x = np.r_[u(-40, 709, n), u(-1, 1, n), u(-0.01, 0.01, n), rng.normal(0, 1e-9, n)]
+        x = np.r_[u(-40, 709, n), u(-1, 1, n), u(-0.01, 0.01, n), rng.normal(0, 1e-9, n),
+                  u(699.0, 709.7827, 60)]
     elif name == "log":
         x = np.r_[np.exp(u(-700, 700, n)), u(0.9, 1.1, n), 1 + rng.normal(0, 1e-7, n)]
     elif name == "log1p":
@@ -126,6 +127,8 @@ def test_special_values_follow_c99_annex_f(lib):
     assert np.isnan(run(lib, "log", [-1.0, nan])).all()
     assert run(lib, "log1p", [-1.0, 0.0]).tolist() == [-inf, 0.0]
     assert run(lib, "expm1", [-inf, 0.0, -50.0]).tolist() == [-1.0, 0.0, -1.0]
+    top = run(lib, "expm1", [709.781, 709.7827128933, 710.0])      # the top of its range
+    assert np.isfinite(top[:2]).all() and top[2] == inf
     assert run(lib, "tanh", [inf, -inf, 30.0, 0.0]).tolist() == [1.0, -1.0, 1.0, 0.0]
     pairs = [(0.0, -1.0, inf), (-0.0, -1.0, -inf), (-0.0, 3.0, -0.0), (-2.0, 3.0, -8.0),
              (-1.0, inf, 1.0), (0.5, inf, 0.0), (2.0, -inf, 0.0), (inf, -1.0, 0.0),

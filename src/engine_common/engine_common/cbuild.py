@@ -64,9 +64,36 @@ def cpu_flags() -> set[str]:
     return set()
 
 
+def _compiler_takes(level: str) -> bool:
+    """Whether the C compiler knows -march=<level> (gcc 11 and clang 12 were the first to know
+    x86-64-v2/-v3); the answer is kept in the cache per compiler binary."""
+    cc = compiler()
+    if cc is None:
+        return False
+    path = shutil.which(cc) or cc
+    try:
+        stamp = f"{path}:{os.stat(path).st_mtime_ns}:{level}"
+    except OSError:
+        stamp = f"{path}:{level}"
+    note = CACHE / f"march_{hashlib.sha256(stamp.encode()).hexdigest()[:16]}.txt"
+    try:
+        return note.read_text().strip() == "yes"
+    except OSError:
+        pass
+    r = subprocess.run([cc, f"-march={level}", "-x", "c", "-c", "-o", os.devnull, "-"],
+                       input="int x;\n", capture_output=True, text=True)
+    try:
+        CACHE.mkdir(parents=True, exist_ok=True)
+        note.write_text("yes\n" if r.returncode == 0 else "no\n")
+    except OSError:
+        pass
+    return r.returncode == 0
+
+
 def march() -> str:
     """The ISA the next portable build targets: ENGINE_MPC_MARCH's value, else the highest
-    standard level of the architecture this CPU executes (its baseline where none is known)."""
+    standard level of the architecture that this CPU executes and the compiler knows (the
+    baseline where none is known)."""
     env = os.environ.get(MARCH_ENV, "").strip()
     if env:
         return env
@@ -74,9 +101,17 @@ def march() -> str:
     if base == "x86-64":
         flags = cpu_flags()
         for level, need in X86_LEVELS:
-            if need <= flags:
+            if need <= flags and _compiler_takes(level):
                 return level
     return base
+
+
+def subnormals_flushed() -> bool:
+    """True when this process's floating-point unit flushes subnormals to zero (a library
+    loaded with -ffast-math's start-up code sets that for the whole process, and every result
+    near the bottom of the range would then differ from a run without it)."""
+    tiny = float("2.2250738585072014e-308")     # not a constant: the compiler would fold it
+    return tiny / 4.0 == 0.0 or float("5e-324") * 2.0 == 0.0
 
 
 def portable_flags(opt: str = "-O3") -> tuple[str, ...]:
@@ -153,6 +188,9 @@ def load(build, signatures: dict) -> tuple[object | None, str]:
         lib = ctypes.CDLL(str(build()))
     except (RuntimeError, OSError) as exc:
         return None, str(exc)
+    if subnormals_flushed():
+        return None, ("this process flushes subnormals to zero (a library loaded with "
+                      "-ffast-math?): its results would not be the portable ones")
     for name, (restype, argtypes) in signatures.items():
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = restype, argtypes

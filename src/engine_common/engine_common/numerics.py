@@ -70,6 +70,28 @@ def pmath_hash() -> str:
     return h.hexdigest()[:12]
 
 
+def sources_hash() -> str:
+    """The compiled parts' sources, by content: every csrc/ folder of the project's packages
+    (those that register engine-mpc entry points, found without importing them) and
+    engine_common's own. Another hash means other compiled code computed the numbers."""
+    import importlib.util
+    tops = {"engine_common"}
+    for group in ("engine-mpc.commands", "engine-mpc.bench", "engine-mpc.controllers"):
+        tops |= {ep.value.split(".")[0].split(":")[0] for ep in metadata.entry_points(group=group)}
+    h = hashlib.sha256()
+    for top in sorted(tops):
+        try:
+            spec = importlib.util.find_spec(top)
+        except (ImportError, ValueError):
+            continue
+        for loc in (spec.submodule_search_locations or []) if spec else []:
+            for f in sorted(Path(loc).rglob("csrc/*")):
+                if f.suffix in (".c", ".h"):
+                    h.update(f"{top}/{f.relative_to(loc)}\n".encode())
+                    h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def fingerprint() -> dict[str, str]:
     """What this process's numbers could depend on, as strings."""
     model, flags = _cpuinfo()
@@ -80,6 +102,7 @@ def fingerprint() -> dict[str, str]:
     fp = {
         "scheme": SCHEME,
         "pmath": pmath_hash(),
+        "sources": sources_hash(),
         "isa": cbuild.march() or "default",
         "flags": " ".join(f for f in cbuild.portable_flags() if f not in ("-fPIC", "-shared")),
         "compiler": _compiler(),
@@ -90,6 +113,7 @@ def fingerprint() -> dict[str, str]:
         "python": platform.python_version(),
         "numpy": _version("numpy"),
         "casadi": _version("casadi"),
+        "subnormals": "flushed" if cbuild.subnormals_flushed() else "kept",
     }
     for k in ENV:
         if os.environ.get(k):
@@ -108,7 +132,7 @@ def from_custom_data(custom: dict | None) -> dict[str, str]:
 
 
 # what can change a lockstep result's bits, before and after portable numerics
-RELEVANT = ("scheme", "pmath")
+RELEVANT = ("scheme", "pmath", "sources", "subnormals")
 MACHINE = ("cpu", "cpu_simd", "glibc", "numpy", "casadi", "isa")
 
 
@@ -134,8 +158,8 @@ def explain(recorded: dict[str, str], now: dict[str, str]) -> str:
     diff = differences(recorded, now)
     if not diff:
         return "the bag's numerics fingerprint equals this machine's"
-    if recorded.get("scheme") != now.get("scheme") or recorded.get("pmath") != now.get("pmath"):
-        return ("the bag was computed with other numerics than this code's ("
-                + "; ".join(diff) + ")")
+    if any(recorded.get(k) != now.get(k) for k in RELEVANT if k in recorded):
+        return ("the bag was computed with other numerics or other compiled code than this "
+                "replay's (" + "; ".join(diff) + ")")
     return ("the numerics are the same scheme and math; only the machine differs, which portable "
             "numerics does not depend on (" + "; ".join(diff) + ")")

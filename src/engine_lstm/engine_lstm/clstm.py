@@ -106,6 +106,8 @@ class CompiledLstm:
         """NumpyLstm.steady_state: the fixed-point iteration in C; where it does not converge,
         the same root solve finishes it."""
         x = self.zero_state() if x0 is None else np.array(x0, dtype=float)
+        if x.shape != (self.n_x,):
+            raise ValueError(f"state of shape {x.shape}, the model needs ({self.n_x},)")
         self._u[:self.n_u] = u
         y = np.empty(3)
         it = self.lib.clstm_fixed_point(self._h, x.ctypes.data_as(_dp),

@@ -82,6 +82,8 @@ class EngineSimNode(GraphNode):
             return
         noise = p["noise_seed"] >= 0
         model = EngineModel(noise=noise, seed=p["noise_seed"] if noise else None)
+        if model.backend_note:    # the numpy form: its last bits depend on this CPU
+            self.get_logger().warn(model.backend_note)
         self.core = PlantCore(model, (p["initial_fq_mg"], p["initial_soi_cad_atdc"],
                                       p["initial_vgt_pct"]), p["initial_speed_rpm"])
         self.refs: dict[int, TorqueReference] = {}

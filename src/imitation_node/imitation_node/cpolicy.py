@@ -67,6 +67,11 @@ class CompiledPolicy:
         # the raw arrays: cpol_new folds the normalisation in a fixed order itself
         data = np.concatenate([np.asarray(a, float).ravel() for a in (
             *(w[k] for k in WEIGHT_NAMES), art.x_mean, art.x_std, art.y_mean, art.y_std)])
+        F, H, n, m = arch.n_fc, arch.n_lstm, arch.n_in, arch.n_out
+        want = F * n + F + 4 * H * F + 4 * H * H + 4 * H + F * H + F + m * F + m + 2 * n + 2 * m
+        if data.size != want:        # cpol_new reads exactly this many
+            raise ValueError(f"policy arrays of {data.size} values, the compiled policy reads "
+                             f"{want}")
         dims = (ctypes.c_int * 5)(arch.n_in, arch.n_fc, arch.n_lstm, arch.n_fc, arch.n_out)
         self._h = self.lib.cpol_new(dims, np.ascontiguousarray(data).ctypes.data_as(_dp))
         if not self._h:

@@ -99,6 +99,8 @@ PM_INLINE double pm_exp(double x) {
 PM_INLINE double pm_expm1(double x) {
   if (!(x == x)) return x + x;
   if (x > 709.782712893383973096) return x * 0x1p1023;
+  /* e^x > 2^1009: e^x - 1 rounds to e^x, and the table path's 2^e would overflow near the top */
+  if (x > 700.0) return pm_exp_core(x, 0.0);
   if (x < -38.0) return -1.0;               /* e^x < 2^-54: -1 + e^x rounds to -1 */
   const double ax = pm_fabs(x);
   if (ax < 0x1p-54) return x;

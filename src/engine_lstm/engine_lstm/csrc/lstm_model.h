@@ -54,7 +54,8 @@ static int lstm_model_size(const int *dims) {
   const int n_um = dims[0];
   const int *da = dims + 3, *db = dims + 8;
   if (n_um < 3 || n_um > 4 || da[4] + db[4] != 3 || da[0] != n_um || db[0] != n_um + da[4] ||
-      da[2] != db[2] || da[2] < 1 || da[1] < 1 || da[3] < 1 || db[1] < 1 || db[3] < 1)
+      da[2] != db[2] || da[2] < 1 || da[1] < 1 || da[3] < 1 || db[1] < 1 || db[3] < 1 ||
+      da[4] < 1 || db[4] < 1)
     return -1;
   return 2 * n_um + 6 + lstm_cell_size(da) + lstm_cell_size(db);
 }
@@ -170,10 +171,10 @@ static void lstm_relu(double *x, int n, int nc, double beta) {
     if (beta > 0) {
       /* the derivative sigmoid(beta z) from the same exponential: e / (1 + e) or 1 / (1 + e) */
       const double e = pm_exp(-beta * pm_fabs(z));
-      v = (z > 0.0 ? z : 0.0) + pm_log1p(e) / beta;
+      v = (z > 0.0 || z != z ? z : 0.0) + pm_log1p(e) / beta;
       d = (z >= 0 ? 1.0 : e) / (1.0 + e);
     } else {
-      v = z > 0.0 ? z : 0.0;
+      v = z > 0.0 || z != z ? z : 0.0;     /* np.maximum(z, 0): a NaN stays NaN */
       d = z > 0 ? 1.0 : 0.0;
     }
     xi[0] = v;

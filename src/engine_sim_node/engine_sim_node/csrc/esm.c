@@ -198,12 +198,14 @@ static double zeldovich(Esm *e, double mfb, double m_max, double p_ivc, double t
   for (int j = 0; j < G; j++) {
     double dxb = e->xb[j] - (j ? e->xb[j - 1] : 0.0);
     dxb = npmax(dxb, 0.0);
-    if (dxb == 0.0 && !(e->xb[j] > 1e-6)) {
-      /* nothing burns here and the zone is not active: its sums gain 0, its T_b is unused */
+    const double pr = e->pres[j] / p_ivc;
+    if (dxb == 0.0 && !(e->xb[j] > 1e-6) && pr > 0.0 && pr < INFINITY) {
+      /* nothing burns here and the zone is not active: its sums gain exactly 0 (the numpy
+       * form's 0 * finite), its T_b is unused */
       e->t_b[j] = 0.0;
       continue;
     }
-    const double lpr = pm_log(e->pres[j] / p_ivc);
+    const double lpr = pm_log(pr);
     const double t_u = t_ivc * pm_exp(eu * lpr);
     const double s_is = pm_exp(kb * lpr);
     const double t_ad = t_u + p->nox_dt_ad_k;

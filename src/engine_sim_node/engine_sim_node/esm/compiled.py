@@ -107,6 +107,8 @@ class CompiledPhysics:
         if trace:
             raise ValueError("the compiled ESM records no traces: use backend='numpy'")
         state = np.ascontiguousarray(state, float)
+        if state.ndim != 2 or state.shape[1] != N_STATE:
+            raise ValueError(f"states of shape {state.shape}, the model needs (n, {N_STATE})")
         n = state.shape[0]
         cols = [self._col(a, n) for a in (fq, soi, vgt, speed)]
         ns = np.empty((n, N_STATE))
@@ -119,6 +121,10 @@ class CompiledPhysics:
               j_turbo: float, v_im: float) -> list[float]:
         """One engine's cycle: state (1 x 6, C-contiguous) advanced in place; the outputs as
         floats in OUTPUT_NAMES' order (what cycle() gives for n = 1, without the arrays)."""
+        if state.shape != (1, N_STATE) or state.dtype != np.float64 or \
+                not state.flags.c_contiguous:
+            raise ValueError(f"one engine's state must be a C-contiguous float64 (1, {N_STATE}) "
+                             f"array, got {state.shape} {state.dtype}")
         self._u[:] = (fq, soi, vgt, speed)
         self.lib.esm_cycle(self._h, 1, state.ctypes.data_as(_dp), *self._up, j_turbo, v_im,
                            self._nsp, self._op)

@@ -108,7 +108,7 @@ void cpol_step(void *hp, const double *x, double *y) {
     double s = 0.0;
     for (int j = 0; j < n_in; j++) s += p->W1[i * n_in + j] * x[j];
     s += p->b1[i];
-    z1[i] = s > 0.0 ? s : 0.0;
+    z1[i] = s > 0.0 || s != s ? s : 0.0;      /* np.maximum(s, 0): NaN stays */
   }
   /* the gates as a sum of columns (Wg stored transposed): each g[i] still adds its terms in j
    * order, as the row-wise dot product would, and the loop over i vectorises */
@@ -127,7 +127,7 @@ void cpol_step(void *hp, const double *x, double *y) {
     double s = 0.0;
     for (int j = 0; j < H; j++) s += p->W2[i * H + j] * h[j];
     s += p->b2[i];
-    z2[i] = s > 0.0 ? s : 0.0;
+    z2[i] = s > 0.0 || s != s ? s : 0.0;
   }
   for (int i = 0; i < n_out; i++) {
     double s = 0.0;
