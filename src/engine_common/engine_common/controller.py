@@ -104,6 +104,7 @@ class LockstepController(LockstepNode):
                                                 topics.controller_status(controller), qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
+        self.diag_rate = msgs.DiagnosticsRate()
 
     def start_lockstep(self) -> None:
         super().start_lockstep()
@@ -123,8 +124,10 @@ class LockstepController(LockstepNode):
         cmd = msgs.command(cycle, *c.u, self.source, t)
         status = msgs.controller_status(cycle, self.controller, c.level, c.reason, t,
                                         calibration=self.calibration, **c.status)
-        diag = msgs.diagnostics(f"{self.get_name()}: {self.what}", self.calibration, c.level,
-                                c.reason or "ok", {"cycle": cycle, **c.diagnostics}, t)
+        diag = None
+        if self.diag_rate.due(c.level):
+            diag = msgs.diagnostics(f"{self.get_name()}: {self.what}", self.calibration, c.level,
+                                    c.reason or "ok", {"cycle": cycle, **c.diagnostics}, t)
         self._log_on_change(cycle, c)
         return cmd, status, diag
 
@@ -132,7 +135,7 @@ class LockstepController(LockstepNode):
         cmd, status, diag = output
         self.pub_command.publish(cmd)
         self.pub_status.publish(status)
-        if not repeat:
+        if diag is not None and not repeat:
             self.pub_diag.publish(diag)
 
     def _log_on_change(self, cycle: int, c: Control) -> None:

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import math
-from typing import Mapping
+import time
+from typing import Callable, Hashable, Mapping
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -79,6 +80,26 @@ def controller_status(cycle: int, controller: str, status: int = ControllerStatu
 
 
 _LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
+
+
+class DiagnosticsRate:
+    """When a node publishes its /diagnostics status: as diagnostic_updater does, once a period
+    (1 s of wall time by default) and at once when `key` (the level, or what a node reports on
+    a change) differs from the last one published. Per cycle, a status costs a node more CPU to
+    build and send than the decision it reports; nothing records it (the bag's topics are the
+    per-cycle status topics), so a viewer sees each change as it happens and a heartbeat."""
+
+    def __init__(self, period_s: float = 1.0, clock: Callable[[], float] = time.monotonic):
+        self.period_s, self._clock = period_s, clock
+        self._key: Hashable = object()   # the first call is a change
+        self._next = -math.inf
+
+    def due(self, key: Hashable) -> bool:
+        now = self._clock()
+        if key == self._key and now < self._next:
+            return False
+        self._key, self._next = key, now + self.period_s
+        return True
 
 
 def diagnostics(name: str, hardware_id: str, level: int, message: str,

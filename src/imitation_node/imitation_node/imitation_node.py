@@ -1,7 +1,8 @@
 """`imitation_node`: the imitative LSTM-NMPC. Answers measurement k (/engine/measurement) and
 reference k+1 (/reference) with command k+1 on /engine/command (source "imitation"), and publishes
-/imitation/status and /diagnostics every cycle: the core's execution time, the policy's hash, and whether the
-output was clipped to the actuator bounds or held on a non-finite input.
+/imitation/status every cycle (and /diagnostics at 1 Hz and on a change of level): the core's
+execution time, the policy's hash, and whether the output was clipped to the actuator bounds or
+held on a non-finite input.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """`lpv_mpc_node`: the LPV-MPC. Answers measurement k (/engine/measurement) and reference k+1
 (/reference, with its preview) with command k+1 on /controller/lpv/command, and publishes
-/lpv/status and /diagnostics every cycle.
+/lpv/status every cycle and /diagnostics (msgs.DiagnosticsRate: 1 Hz and on a change).
 
 Each cycle it freezes the LPV model at the measured load, predicts the horizon from the measured
 history (with the filtered output bias, offset-free as the NMPC), and solves the NMPC's problem

@@ -42,6 +42,7 @@ class StateEstimatorNode(LockstepNode):
         self.pub = self.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP_WATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
+        self.diag_rate = msgs.DiagnosticsRate()
         self.start_lockstep()
         self.get_logger().info(f"LSTM model {self.model_id} ({art.arch.n_x} states)")
 
@@ -59,10 +60,12 @@ class StateEstimatorNode(LockstepNode):
             self.get_logger().warn(f"cycle {m.cycle}: {est.reason}")
         elif est.initialized:
             self.get_logger().info(f"cycle {m.cycle}: {est.reason}")
-        self.pub_diag.publish(msgs.diagnostics(
-            "state_estimator_node: LSTM", self.model_id, 1 if est.refused else 0,
-            est.reason or "ok", {"cycle": m.cycle, "initializations": self.core.initializations,
-                                 "refusals": self.core.refusals}, msgs.seconds(m.header.stamp)))
+        level = 1 if est.refused else 0
+        if self.diag_rate.due(level):
+            self.pub_diag.publish(msgs.diagnostics(
+                "state_estimator_node: LSTM", self.model_id, level, est.reason or "ok",
+                {"cycle": m.cycle, "initializations": self.core.initializations,
+                 "refusals": self.core.refusals}, msgs.seconds(m.header.stamp)))
         return out
 
     def publish(self, output: LstmState, repeat: bool) -> None:

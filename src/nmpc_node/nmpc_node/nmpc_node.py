@@ -1,7 +1,8 @@
 """`nmpc_node`: the LSTM-NMPC. Answers state k (/nmpc/state), measurement k and reference k+1
-(/reference) with command k+1 on /controller/nmpc/command, and publishes /nmpc/status and
-/diagnostics every cycle. The move penalty starts from the command the plant applied at k
-(the measurement says which), so taking over from the fallback ECU is bumpless.
+(/reference) with command k+1 on /controller/nmpc/command, and publishes /nmpc/status every
+cycle and /diagnostics at 1 Hz and on a change of level. The move penalty starts from the
+command the plant applied at k (the measurement says which), so taking over from the fallback
+ECU is bumpless.
 
 Weights, bounds and solver settings are parameters (params file or `param set` live); a bad value
 is refused with the reason. On a solver failure, a refused/NaN state or a blown budget the node

@@ -108,6 +108,7 @@ class SupervisorNode(GraphNode):
                                                 qos.LOCKSTEP_WATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
+        self.diag_rate = msgs.DiagnosticsRate()
         # liveliness: alive counts per watched topic; a topic counts alive until DDS first
         # reports on it (the plant only starts once every node announced itself)
         self._counts: dict[str, dict[str, int | None]] = {}
@@ -308,6 +309,7 @@ class SupervisorNode(GraphNode):
                 self.get_logger().warn(text)
             else:
                 self.get_logger().info(text)
+        if self.diag_rate.due(key):
             self.pub_diag.publish(msgs.diagnostics(
                 f"{NAME}: command authority", "supervisor", f.level, f.reason or "ok",
                 {"cycle": f.cycle, "active": st.active, "switch_count": core.switch_count,
