@@ -79,3 +79,18 @@ def test_watchdog_without_timeout_never_times_out():
 def test_missing_nodes_ignores_leading_slash_and_unready():
     ready = {"/reference_node": True, "/nmpc_node": False}
     assert missing_nodes(["reference_node", "/nmpc_node", "ecu"], ready) == ["/nmpc_node", "ecu"]
+
+
+def test_the_recorder_gate_holds_the_next_cycle_until_the_measurement_is_written():
+    from engine_common.lockstep import RecorderGate
+    gate = RecorderGate()
+    assert gate.open_for(1)                  # no recorder alive: nothing holds the loop
+    gate.alive = True
+    assert not gate.open_for(1)              # measurement 0 published, not yet written
+    gate.acknowledge(0)
+    assert gate.open_for(1) and not gate.open_for(2)
+    gate.acknowledge(5)
+    gate.acknowledge(3)                      # a late duplicate does not move it back
+    assert gate.recorded == 5 and gate.open_for(6) and not gate.open_for(7)
+    gate.alive = False                       # killed or stalled: the run goes on without it
+    assert gate.open_for(100)

@@ -1,6 +1,7 @@
 """rclpy side of the lockstep protocol: readiness handshake, end-of-run, and a node `main`."""
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from dataclasses import dataclass
@@ -10,6 +11,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -195,12 +197,30 @@ def _raise_interrupt(*_):
     raise KeyboardInterrupt
 
 
+#: ENGINE_MPC_EXECUTOR picks the executor of every node that does not need a particular one
+EXECUTOR_ENV = "ENGINE_MPC_EXECUTOR"
+EXECUTORS = {"events": EventsExecutor, "single": SingleThreadedExecutor}
+
+
+def default_executor() -> Callable[[], object]:
+    """rclpy's events executor, unless ENGINE_MPC_EXECUTOR=single asks for rclpy's default.
+
+    The events executor serves a message for a fraction of the single-threaded executor's CPU,
+    which rebuilds its wait set in Python on every wake (BENCHMARKS.md, "Graph"). It runs
+    callbacks in the order their events arrived (one queue: timers, subscriptions, services),
+    which is all the nodes rely on. It delivers no message info: a node that needs it (the
+    recorder's publish times) asks for the single-threaded executor."""
+    name = os.environ.get(EXECUTOR_ENV, "events") or "events"
+    if name not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={name!r}: expected one of {', '.join(EXECUTORS)}")
+    return EXECUTORS[name]
+
+
 def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
              prog: str = "", description: str = "", params: Sequence[Param] = (),
-             executor_class: Callable[[], object] = SingleThreadedExecutor) -> int:
+             executor_class: Callable[[], object] | None = None) -> int:
     """`main` of every node: --help, init, spin until the node finishes or Ctrl-C, clean shutdown.
-    executor_class: makes the node's executor (rclpy's events executor serves many messages for a
-    fraction of the default's CPU)."""
+    executor_class: makes the node's executor (default: `default_executor()`)."""
     argv = list(sys.argv if args is None else args)
     user = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     if "-h" in user or "--help" in user:
@@ -215,8 +235,8 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
     signal.signal(signal.SIGINT, signal.default_int_handler)
     node = executor = None
     try:
+        executor = (executor_class or default_executor())()
         node = factory()
-        executor = executor_class()
         executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
             executor.spin_once(timeout_sec=0.1)

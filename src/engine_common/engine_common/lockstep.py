@@ -135,6 +135,25 @@ class SilenceWatchdog:
         return ev
 
 
+class RecorderGate:
+    """In lockstep the recorder is a participant: the plant steps cycle k+1 only once the
+    recorder has written measurement k, so it never falls behind a faster graph (its readers
+    would overflow and the bag lose cycles). A recorder that is not alive (none in the graph, or
+    one that was killed or stalled: its acknowledgement writer lost liveliness) holds nothing
+    up, and the bag then misses what it missed before."""
+
+    def __init__(self):
+        self.recorded = -1          # last measurement cycle acknowledged
+        self.alive = False
+
+    def acknowledge(self, cycle: int) -> None:
+        self.recorded = max(self.recorded, int(cycle))
+
+    def open_for(self, next_cycle: int) -> bool:
+        """May the plant step `next_cycle` (its measurement `next_cycle - 1` was published)?"""
+        return not self.alive or self.recorded >= next_cycle - 1
+
+
 def missing_nodes(expected: list[str], ready: Mapping[str, bool]) -> list[str]:
     """Expected node names (with or without a leading '/') not yet announced ready."""
     have = {n.lstrip("/") for n, ok in ready.items() if ok}

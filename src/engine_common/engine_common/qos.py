@@ -1,9 +1,12 @@
 """QoS profiles of the graph (docs/design.md, "Lockstep protocol", item 5)."""
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-# Lockstep topics: nothing may be dropped while a slow node catches up.
+# Lockstep topics: nothing may be dropped while a slow node catches up. A writer keeps a sample
+# for repair until it leaves the history, and a reader starved of CPU (the recorder, beside a
+# graph that cycles in a few ms) asks for a lost one only at the writer's next heartbeat
+# (Fast DDS: every 3 s): the history holds several seconds of cycles.
 LOCKSTEP = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=100,
+    history=HistoryPolicy.KEEP_LAST, depth=2000,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 # /clock as ROS tools expect it.

@@ -11,9 +11,14 @@ import signal
 import sys
 import time
 
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
+from std_msgs.msg import Int64
+
+from . import qos
 from . import topics as T
 from . import numerics
 from .bag import BagError, BagWriter
@@ -51,6 +56,8 @@ class BagRecorder(GraphNode):
     def __init__(self):
         super().__init__("bag_recorder")
         self.writer = None
+        self.lost: dict[str, int] = {}   # topic -> samples DDS reported lost
+        self.pub_ack = None
         p = self.p = declare_params(self, PARAMS)
         self.wanted = [self.resolve_topic_name(t) for t in p["topics"]]
         if not self.wanted and not p["all"]:
@@ -111,10 +118,24 @@ class BagRecorder(GraphNode):
             self.get_logger().warn(f"not recording {name}: {exc}")
             self.subs[name] = None
             return
+        if name == T.MEASUREMENT and self.pub_ack is None:
+            # a recorder of the measurements is a lockstep participant: it acknowledges each
+            # one it wrote, and the plant waits for that (one that records other topics only
+            # must not hold the loop up)
+            self.pub_ack = self.create_publisher(Int64, T.RECORDED, qos.LOCKSTEP_WATCHED)
         self.subs[name] = self.create_subscription(
             cls, name, lambda data, info, n=name: self.on_message(n, data, info),
-            request_qos(infos, self.p["depth"]), raw=True)
+            request_qos(infos, self.p["depth"]), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(
+                message_lost=lambda ev, n=name: self.on_lost(n, ev)))
         self.get_logger().info(f"subscribed to {name} [{type_name}]")
+
+    def on_lost(self, topic: str, ev) -> None:
+        """DDS says samples never reached this reader (gone from the writer's history before a
+        repair): the bag misses them, and says so in the log."""
+        self.lost[topic] = self.lost.get(topic, 0) + int(ev.total_count_change)
+        self.get_logger().warn(f"{topic}: {ev.total_count_change} message(s) lost before they "
+                               f"reached the recorder ({self.lost[topic]} so far)")
 
     # -- recording -------------------------------------------------------------------------
     def on_message(self, topic: str, data: bytes, info) -> None:
@@ -124,13 +145,20 @@ class BagRecorder(GraphNode):
         src = info.get("source_timestamp") if isinstance(info, dict) else None
         self.writer.write(topic, data, recv, src or recv)
         self.count += 1
-        if topic == self.p["final_topic"]:
+        final = topic == self.p["final_topic"]
+        if final or topic == T.MEASUREMENT:
             try:
-                cycle = deserialize_message(data, message_class(self.writer.topics[topic]["type"])).cycle
-                self.last_final_topic_cycle = max(self.last_final_topic_cycle, int(cycle))
-            except (AttributeError, BagError):
-                pass
-            self.check_done()
+                cycle = int(deserialize_message(
+                    data, message_class(self.writer.topics[topic]["type"])).cycle)
+            except (AttributeError, BagError, TypeError, ValueError):
+                cycle = None
+            if cycle is not None and topic == T.MEASUREMENT and self.pub_ack is not None:
+                # written: the lockstep plant may step the next cycle (lockstep.RecorderGate)
+                self.pub_ack.publish(Int64(data=cycle))
+            if final:
+                if cycle is not None:
+                    self.last_final_topic_cycle = max(self.last_final_topic_cycle, cycle)
+                self.check_done()
 
     def on_run_done(self, status) -> None:
         self.final_cycle = int(status.cycle)
@@ -166,6 +194,9 @@ class BagRecorder(GraphNode):
         if self.writer is not None and not self.writer.closed:
             info = self.writer.close()
             text = f"bag '{self.writer.dir}' closed ({why}): {info['message_count']} messages"
+            if self.lost:
+                text += ", lost before recording: " + ", ".join(
+                    f"{t} {n}" for t, n in sorted(self.lost.items()))
             if self.context.ok():
                 self.get_logger().info(text)
             else:   # after Ctrl-C the context is gone, and with it /rosout
@@ -184,5 +215,7 @@ def _term(*_):
 
 def main(args=None) -> int:
     signal.signal(signal.SIGTERM, _term)
+    # the single-threaded executor: rclpy's events executor delivers no message info, and the
+    # bag keeps each message's publish time (source timestamp) beside its receive time
     return run_node(BagRecorder, args, prog="bag_recorder", description=__doc__.strip(),
-                    params=PARAMS)
+                    params=PARAMS, executor_class=SingleThreadedExecutor)

@@ -8,6 +8,8 @@ RUN_STATUS = "/engine/run_status"
 NMPC_STATE = "/nmpc/state"
 DIAGNOSTICS = "/diagnostics"
 READY = "/lockstep/ready"
+# the recorder's acknowledgement: the last measurement cycle it wrote (std_msgs/Int64)
+RECORDED = "/lockstep/recorded"
 
 
 def controller_status(controller: str) -> str:

@@ -21,11 +21,13 @@ from engine_common import auth, msgs, outcome, qos, topics
 from engine_common.graph import (Alarm, GraphNode, Param, ReadinessMonitor, declare_params,
                                  run_node)
 from engine_common.limits import FQ_MG, SAFE_COMMAND, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
-from engine_common.lockstep import LogBudget, SilenceWatchdog, missing_nodes, missing_roles
+from engine_common.lockstep import (LogBudget, RecorderGate, SilenceWatchdog, missing_nodes,
+                                    missing_roles)
 from engine_common.units import cycle_period_s
 from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, RunStatus,
                                    SupervisorStatus, TorqueReference)
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Int64
 
 from .plant import PlantCore
 
@@ -104,8 +106,15 @@ class EngineSimNode(GraphNode):
         self.pub_status = self.create_publisher(RunStatus, topics.RUN_STATUS, qos.LATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
+        self.diag_rate = msgs.DiagnosticsRate()
         self.create_subscription(ActuatorCommand, topics.COMMAND, self.on_command, qos.LOCKSTEP)
         self.create_subscription(TorqueReference, topics.REFERENCE, self.on_reference, qos.LOCKSTEP)
+        self.recorder = RecorderGate()
+        if self.lockstep:   # real time waits for nobody
+            self.create_subscription(
+                Int64, topics.RECORDED, self.on_recorded, qos.LOCKSTEP_WATCHED,
+                event_callbacks=SubscriptionEventCallbacks(
+                    liveliness=lambda info: self.on_recorder_liveliness(info.alive_count)))
         if p["supervisor"]:
             self.create_subscription(
                 SupervisorStatus, topics.SUPERVISOR_STATUS, self.on_supervisor,
@@ -233,6 +242,20 @@ class EngineSimNode(GraphNode):
         elif self.running and not self.clock_started:
             self.start_clock()
 
+    # -- the recorder ----------------------------------------------------------------------
+    def on_recorded(self, msg: Int64) -> None:
+        self.recorder.acknowledge(msg.data)
+        if self.running and not self.done:
+            self.try_step()
+
+    def on_recorder_liveliness(self, alive_count: int) -> None:
+        was = self.recorder.alive
+        self.recorder.alive = alive_count > 0
+        if was and not self.recorder.alive and self.running and not self.done:
+            self.get_logger().warn(f"the recorder lost liveliness at cycle {self.core.cycle}: "
+                                   "the run goes on without waiting for it")
+            self.try_step()
+
     # -- the supervisor --------------------------------------------------------------------
     def on_supervisor(self, msg: SupervisorStatus) -> None:
         self.supervisor_status = msg
@@ -276,7 +299,7 @@ class EngineSimNode(GraphNode):
     # -- stepping ------------------------------------------------------------------------
     def try_step(self) -> None:
         k1 = self.core.expected_cycle
-        if self.core.has_command and k1 in self.refs:
+        if self.core.has_command and k1 in self.refs and self.recorder.open_for(k1):
             self.step(self.refs[k1].speed_rpm)
 
     def step(self, speed_rpm: float) -> None:
@@ -302,6 +325,8 @@ class EngineSimNode(GraphNode):
         self.last_measurement = m
         self.pub_meas.publish(m)
         level = 1 if (r.flags["clamped"] or r.flags["held"] or r.flags["rejected"]) else 0
+        if not self.diag_rate.due(level):
+            return
         self.pub_diag.publish(msgs.diagnostics(
             "engine_sim_node: plant", "esm", level, r.flags["reason"] or "ok",
             {"cycle": r.cycle, "speed_rpm": r.speed_rpm, "rejected_count": self.core.rejected_count,
@@ -320,6 +345,9 @@ class EngineSimNode(GraphNode):
         if k1 not in self.refs:
             pubs = sorted({i.node_name for i in self.get_publishers_info_by_topic(topics.REFERENCE)})
             parts.append(f"reference {k1} from {', '.join(pubs) or 'no publisher'}")
+        if not self.recorder.open_for(k1):
+            parts.append(f"the recorder's acknowledgement of measurement {k1 - 1} "
+                         f"(last: {self.recorder.recorded})")
         return " and ".join(parts)
 
     def on_watchdog(self) -> None:
@@ -359,8 +387,10 @@ class EngineSimNode(GraphNode):
             self.alarm.at(self.next_deadline)
             return
         if not self.core.has_command and not self.drained:
-            # rclpy runs a ready timer before ready subscriptions: give a command that arrived
-            # in time (queued while this process waited for the CPU) one pass of the executor
+            # a command that arrived in time may still be queued (this process waited for the
+            # CPU): the single-threaded executor runs a ready timer before ready subscriptions,
+            # and the events executor runs events in arrival order, so the alarm re-armed for
+            # now fires behind the queued command in both: one pass of the executor for it
             self.drained = True
             self.alarm.at(now)
             return
