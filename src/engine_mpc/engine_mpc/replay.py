@@ -241,15 +241,16 @@ def _replay(args) -> int:
         finally:
             watchdog.cancel()
     replayed = {}
+    unreadable = ""
     if replay_bag.exists():
         try:
             replayed = {c: command_values(m)
                         for c, m in BagReader(replay_bag).by_cycle(spec.command_topic).items()}
-        except BagError as exc:
-            print(f"{PROG}: warning: the replayed bag: {exc}", file=sys.stderr)
+        except BagError as exc:   # nothing replayed then: said in the one error line
+            unreadable = f"; the replayed bag: {exc}"
     if not replayed:
         raise BadInput(f"the controller answered no cycle of the replay: {_log_errors(log)} "
-                       f"(log: {log})")
+                       f"(log: {log}){unreadable}")
     report = compare_commands(inputs, replayed, args.tol)
     report.numerics = numerics_of(bag, replay_bag)
     if not report.ok and not report.unanswered:

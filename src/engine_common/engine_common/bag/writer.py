@@ -52,6 +52,9 @@ class BagWriter:
             # at the start too, as a record of its own: a writer killed before close() leaves
             # no rosbag2 record and no metadata.yaml, and the reader finds it here
             self._mcap.add_metadata(CUSTOM_RECORD, self.custom_data)
+        # the header (and the fingerprint) reach the OS at once: a writer killed within its
+        # first flush period leaves a bag that says it was cut off, not an empty file
+        self._stream.flush()
 
     def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[dict] | None = None,
                   type_description_hash: str = "", serialization_format: str = "cdr",
