@@ -119,3 +119,32 @@ def test_clamp_command_names_every_actuator():
     vals, reason = clamp_command((5.0, 20.0, 101.0))
     assert vals == (10.0, 11.0, 100.0)
     assert all(n in reason for n in ("fq_mg", "soi_cad_atdc", "vgt_pct"))
+
+
+def test_the_realtime_schedule_steps_on_time_drains_once_before_a_miss_and_restarts_after_a_stall():
+    from engine_sim_node.plant import RealtimeSchedule
+    s, p = RealtimeSchedule(), 0.08
+    s.start(10.0, p)                                       # the first command: clock starts
+    assert s.tick(10.05, True, p) == s.tick(10.05, True, p)
+    assert s.tick(10.05, True, p).action == "wait" and s.tick(10.05, True, p).at == 10.08
+    t = s.tick(10.081, True, p)                            # on time, with its command
+    assert (t.action, t.miss, t.overrun) == ("step", False, False)
+    assert s.after_step(t, 10.082, p) == 10.16             # the schedule, not now + period
+    # due without a command: one executor pass first, then a counted miss
+    d = s.tick(10.161, False, p)
+    assert d.action == "drain" and d.at == 10.161
+    m = s.tick(10.1612, False, p)
+    assert (m.action, m.miss) == ("step", True) and s.next_deadline == 10.24
+    # the command came in the drain pass: a step, no miss, and the next due cycle drains again
+    s.tick(10.2401, False, p)
+    ok = s.tick(10.2402, True, p)
+    assert (ok.action, ok.miss) == ("step", False)
+    # the plant stalled 0.3 s: no back-to-back catch-up; with the command it steps now and the
+    # schedule restarts from after the step
+    st = s.tick(10.62, True, p)
+    assert st.action == "step" and st.overrun and abs(st.behind_s - 0.3) < 1e-9 and not st.miss
+    assert s.after_step(st, 10.63, p) == 10.63 + p
+    # stalled without the command: the cycle gets a full period from now before it is a miss
+    s.tick(11.5, False, p)                                 # the drain pass
+    w = s.tick(11.5, False, p)
+    assert w.action == "wait" and w.overrun and w.at == 11.5 + p and not w.miss

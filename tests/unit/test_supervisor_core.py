@@ -214,3 +214,24 @@ def test_the_tag_binds_cycle_values_and_source_under_the_run_key():
         auth.key_from_env({auth.KEY_ENV: "zz"})
     with pytest.raises(auth.BadKey):
         auth.key_from_env({auth.KEY_ENV: "00ff"})
+
+
+def test_the_deadline_estimate_follows_the_earliest_arrival_and_a_restarted_schedule():
+    from engine_common.units import cycle_period_s
+    from supervisor_node.core import DeadlineEstimate
+    est = DeadlineEstimate(real_time_factor=0.5, margin=0.3, window=4)
+    period = cycle_period_s(1500.0) / 0.5            # 160 ms of wall time per cycle at 0.5x
+    sim = cycle_period_s(1500.0)
+    # measurement k stamped k * sim, published at 100 s + k * period + the step's compute
+    compute = [0.004, 0.001, 0.006, 0.002]
+    cut = [est.cutoff(100.0 + k * period + compute[k], k * sim, 1500.0) for k in range(4)]
+    # t0 is the earliest offset seen so far: 4 ms, then 1 ms (cycle 1), kept after
+    assert abs(est.t0 - 100.001) < 1e-9
+    assert abs(cut[0] - (100.004 + period - 0.3 * period)) < 1e-9
+    assert abs(cut[3] - (100.001 + 3 * period + period - 0.3 * period)) < 1e-9
+    # a stall: the plant restarts its schedule 1 s later; once a whole window of arrivals lies
+    # more than half a period after t0, t0 moves there (not before)
+    late = [est.cutoff(101.0 + k * period + 0.002, k * sim, 1500.0) for k in range(4, 8)]
+    assert abs(est.t0 - (101.002 - 0.0)) < 1e-9 and late[-1] > late[0]
+    assert abs(late[-1] - (101.002 + 7 * period + 0.7 * period)) < 1e-9
+    assert late[2] < 101.002 + 6 * period             # window not yet full: still the old t0

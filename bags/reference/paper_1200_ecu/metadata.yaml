@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 31482120559
+    nanoseconds: 16446413993
   starting_time:
-    nanoseconds_since_epoch: 1797715543652227218
+    nanoseconds_since_epoch: 1797728673952998596
   message_count: 10342
   topics_with_message_count:
     - topic_metadata:
@@ -30,6 +30,28 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
       message_count: 1477
     - topic_metadata:
+        name: /controller/ecu/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_6e48a3f54fb0f09cadf089a671bcf84bf39f726fc0a12ba21d96ca629916da4a
+      message_count: 1476
+    - topic_metadata:
         name: /ecu/status
         type: engine_interfaces/msg/ControllerStatus
         serialization_format: cdr
@@ -50,28 +72,6 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f16b2a3063867b38363e0e3fd193f91bdca1968b0f3664c6c051c219ac987c94
-      message_count: 1476
-    - topic_metadata:
-        name: /engine/command
-        type: engine_interfaces/msg/ActuatorCommand
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 1
-              nsec: 0
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
       message_count: 1476
     - topic_metadata:
         name: /engine/measurement
@@ -177,6 +177,28 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_f20cb836ea5c813dd197cb4261aa585485eab2bc770f5d88b7b7e49f87f6162d
       message_count: 1476
     - topic_metadata:
+        name: /engine/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_6e48a3f54fb0f09cadf089a671bcf84bf39f726fc0a12ba21d96ca629916da4a
+      message_count: 1476
+    - topic_metadata:
         name: /supervisor/status
         type: engine_interfaces/msg/SupervisorStatus
         serialization_format: cdr
@@ -198,28 +220,6 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1fed53f1d14fac9f920f8da6fd0fb9f05cfacd4a072204f9d5404b2a045d2579
       message_count: 1476
-    - topic_metadata:
-        name: /controller/ecu/command
-        type: engine_interfaces/msg/ActuatorCommand
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 1
-              nsec: 0
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_2dd56ad9decc04ecdfff9981937b78f017b6b3128ef7ff655101c0d64e0defe6
-      message_count: 1476
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -227,13 +227,14 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1200_ecu_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797715543652227218
+        nanoseconds_since_epoch: 1797728673952998596
       duration:
-        nanoseconds: 31482120559
+        nanoseconds: 16446413993
       message_count: 10342
   custom_data:
     numerics.scheme: "1"
-    numerics.pmath: 37fa634cfbf7
+    numerics.pmath: 05231368ecd6
+    numerics.sources: 98ebd4ca1d96
     numerics.isa: x86-64-v3
     numerics.flags: "-O3 -march=x86-64-v3 -ffp-contract=off -fno-fast-math"
     numerics.compiler: "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
@@ -244,4 +245,5 @@ rosbag2_bagfile_information:
     numerics.python: "3.11.7"
     numerics.numpy: "2.4.6"
     numerics.casadi: "3.8.2"
+    numerics.subnormals: kept
   ros_distro: jazzy

@@ -121,7 +121,9 @@ class LockstepController(LockstepNode):
     def answer(self, cycle: int, inputs: dict[str, Any]):
         t = msgs.seconds(inputs[self._clock_stream].header.stamp)
         c = self.compute(cycle, inputs)
-        cmd = msgs.command(cycle, *c.u, self.source, t)
+        # the command carries its verdict: the supervisor decides on it alone
+        cmd = msgs.command(cycle, *c.u, self.source, t, status=c.level,
+                           held=bool(c.status.get("held", False)), reason=c.reason)
         status = msgs.controller_status(cycle, self.controller, c.level, c.reason, t,
                                         calibration=self.calibration, **c.status)
         diag = None

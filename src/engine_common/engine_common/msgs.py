@@ -36,9 +36,13 @@ def finite(x: float) -> float:
 
 
 def command(cycle: int, fq_mg: float, soi_cad_atdc: float, vgt_pct: float, source: str,
-            t_s: float = 0.0) -> ActuatorCommand:
+            t_s: float = 0.0, status: int = 0, held: bool = False,
+            reason: str = "") -> ActuatorCommand:
+    """status, held, reason: the sender's verdict on the command (ActuatorCommand version 3;
+    status is a ControllerStatus level)."""
     msg = ActuatorCommand(cycle=int(cycle), fq_mg=float(fq_mg), soi_cad_atdc=float(soi_cad_atdc),
-                          vgt_pct=float(vgt_pct), source=source)
+                          vgt_pct=float(vgt_pct), source=source, status=int(status),
+                          held=bool(held), reason=reason)
     msg.header.stamp = stamp(t_s)
     return msg
 

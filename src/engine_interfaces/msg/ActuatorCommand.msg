@@ -9,3 +9,9 @@ string source                   # controller that produced it (ecu, nmpc, imitat
 # Version 2 adds the tag below (version 1 bags decode by their own schema, docs/design.md).
 string auth_tag                 # HMAC-SHA256 (hex, 32 digits) of cycle, values and source under
                                 # the run's command key; the plant applies only what verifies
+# Version 3 adds the controller's own verdict on this command, so that the supervisor decides on
+# the command alone (ControllerStatus keeps the detail: solve time, iterations, cost, ...). The
+# supervisor's /engine/command carries its own decision's level and reason.
+uint8 status                    # ControllerStatus.OK / WARN / ERROR (one definition of levels)
+bool held                       # the last good (or safe) command, sent instead of a fresh answer
+string reason                   # why the status is not OK ('' when it is)

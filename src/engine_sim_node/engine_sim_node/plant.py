@@ -167,3 +167,60 @@ class PlantCore:
             command_source=source)
         self._notes, self._clamped, self._rejected = [], False, False
         return flags
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What the real-time plant does when its alarm fires (RealtimeSchedule.tick).
+
+    action: "wait" (re-arm the alarm at `at`), "drain" (re-arm it for now: one pass of the
+    executor for a command already queued) or "step" (step the cycle due now; with the held
+    command, a deadline miss, when `miss`). overrun: the plant itself fell `behind_s` behind
+    its schedule (a stall of its process or the machine), and the schedule restarts."""
+
+    action: str
+    at: float = 0.0
+    miss: bool = False
+    overrun: bool = False
+    behind_s: float = 0.0
+
+
+class RealtimeSchedule:
+    """The real-time plant's schedule, drain and overrun rules, without a clock of its own.
+
+    The clock starts with the first command (`start`). Each cycle is due one period (at the
+    speed of the cycle due) after the one before. A command that arrived in time counts even
+    when the plant's process got the CPU late: before a miss, the executor gets one pass to
+    run a command already queued. When the plant falls more than half a period behind, it does
+    not step the lost cycles back to back (that would leave the controllers no time for them):
+    the schedule restarts from now, as at the first command, and a cycle without its command
+    gets a full period first."""
+
+    def __init__(self):
+        self.next_deadline = math.inf
+        self.drained = False
+
+    def start(self, now: float, period: float) -> None:
+        self.next_deadline = now + period
+
+    def tick(self, now: float, has_command: bool, period: float) -> Tick:
+        if now < self.next_deadline:
+            return Tick("wait", self.next_deadline)
+        if not has_command and not self.drained:
+            self.drained = True
+            return Tick("drain", now)
+        self.drained = False
+        behind = now - self.next_deadline
+        if behind > 0.5 * period:
+            if not has_command:
+                self.next_deadline = now + period
+                return Tick("wait", self.next_deadline, overrun=True, behind_s=behind)
+            return Tick("step", overrun=True, behind_s=behind)
+        self.next_deadline += period
+        return Tick("step", miss=not has_command)
+
+    def after_step(self, tick: Tick, now: float, period: float) -> float:
+        """The next alarm time once `tick`'s step is out (`period`: the next cycle's)."""
+        if tick.overrun:
+            self.next_deadline = now + period
+        return self.next_deadline

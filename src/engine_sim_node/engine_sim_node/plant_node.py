@@ -29,7 +29,7 @@ from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, RunStatus
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Int64
 
-from .plant import PlantCore
+from .plant import PlantCore, RealtimeSchedule
 
 PARAMS = (
     Param("mode", "lockstep", "lockstep (reproducible co-simulation) or realtime", read_only=True),
@@ -189,8 +189,7 @@ class EngineSimNode(GraphNode):
             # state until the controllers have answered once (their first answer costs more
             # than any later one: nothing is warm yet)
             self.clock_started = False
-            self.drained = False
-            self.next_deadline = float("inf")
+            self.schedule = RealtimeSchedule()
             self.alarm = Alarm(self, self.on_realtime_tick)
 
     # -- inputs --------------------------------------------------------------------------
@@ -227,9 +226,9 @@ class EngineSimNode(GraphNode):
         if self.core.has_command and self.core.expected_cycle in self.refs:
             self.clock_started = True
             self.step(self.refs[self.core.expected_cycle].speed_rpm)
-            self.next_deadline = time.monotonic() + self._period()
+            self.schedule.start(time.monotonic(), self._period())
             if not self.done:
-                self.alarm.at(self.next_deadline)
+                self.alarm.at(self.schedule.next_deadline)
 
     def on_reference(self, msg: TorqueReference) -> None:
         if self.done:
@@ -380,51 +379,30 @@ class EngineSimNode(GraphNode):
         return cycle_period_s(SPEED_RPM.clamp(speed)) / self.p["real_time_factor"]
 
     def on_realtime_tick(self) -> None:
-        now = time.monotonic()
         if self.done:
             return
-        if now < self.next_deadline:
-            self.alarm.at(self.next_deadline)
-            return
-        if not self.core.has_command and not self.drained:
-            # a command that arrived in time may still be queued (this process waited for the
-            # CPU): the single-threaded executor runs a ready timer before ready subscriptions,
-            # and the events executor runs events in arrival order, so the alarm re-armed for
-            # now fires behind the queued command in both: one pass of the executor for it
-            self.drained = True
-            self.alarm.at(now)
-            return
-        self.drained = False
-        period = self._period()
-        # the plant itself fell behind (a stall of this process or the machine): stepping the
-        # lost cycles back to back would leave the controllers no time for them; the schedule
-        # starts again once this cycle is out, as at the first command, and it says so
-        restart = now - self.next_deadline > 0.5 * period
-        if restart:
+        tick = self.schedule.tick(time.monotonic(), self.core.has_command, self._period())
+        if tick.overrun:
             self.overruns += 1
-            self.get_logger().warn(f"plant {1e3 * (now - self.next_deadline):.0f} ms behind "
-                                   f"its schedule at cycle {self.core.expected_cycle}: "
-                                   "schedule restarted")
-            if not self.core.has_command:
-                # the command may be queued behind this process's own stall: the cycle due
-                # gets a full period from now, as at the first command, before it is a miss
-                self.next_deadline = now + period
-                self.alarm.at(self.next_deadline)
-                return
-        else:
-            self.next_deadline += period
+            self.get_logger().warn(f"plant {1e3 * tick.behind_s:.0f} ms behind its schedule at "
+                                   f"cycle {self.core.expected_cycle}: schedule restarted")
+        if tick.action != "step":
+            # "drain": a command that arrived in time may still be queued (this process waited
+            # for the CPU): the single-threaded executor runs a ready timer before ready
+            # subscriptions, and the events executor runs events in arrival order, so the
+            # alarm re-armed for now fires behind the queued command in both
+            self.alarm.at(tick.at)
+            return
         k1 = self.core.expected_cycle
-        if not self.core.has_command:
+        if tick.miss:
             self.core.count_miss(f"deadline miss: command {k1} late")
             if self.miss_log.hit():   # counted apart from the plant's own overruns above
                 self.get_logger().warn(f"deadline miss at cycle {k1}: no command in time, "
                                        f"holding the last one ({self.core.miss_count} so far)")
         ref = self.refs.get(k1) or (self.refs[max(self.refs)] if self.refs else None)
         self.step(ref.speed_rpm if ref else self.last_measurement.speed_rpm)
-        if restart:
-            self.next_deadline = time.monotonic() + self._period()
         if not self.done:
-            self.alarm.at(self.next_deadline)
+            self.alarm.at(self.schedule.after_step(tick, time.monotonic(), self._period()))
 
     # -- end of run ----------------------------------------------------------------------
     def counts(self) -> outcome.Counts:

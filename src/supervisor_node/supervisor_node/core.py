@@ -18,9 +18,11 @@ never delays the command that keeps the engine running.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
-from engine_common.limits import ACTUATORS
+from engine_common.limits import ACTUATORS, SPEED_RPM
+from engine_common.units import cycle_period_s
 
 Command = tuple[float, float, float]
 # default bound on the move per cycle after a switch: FQ [mg], SOI [CAD], VGT [%]
@@ -338,3 +340,32 @@ class SupervisorCore:
             del self.refs[c]
         for c in [c for c in self.late_primary if c < cycle - 64]:
             del self.late_primary[c]
+
+
+class DeadlineEstimate:
+    """Real time: when the supervisor must decide cycle c, from the plant's measurements alone.
+
+    The plant's deadline for cycle c is t0 + (sim time of c) / rtf + one period on its clock,
+    its schedule set just after it published the first measurement (and again after a stall of
+    its own). Every later measurement goes out after the step's compute, so the earliest arrival
+    tells t0 best: a later one is compute or the supervisor's own delay. When the last `window`
+    arrivals all lie more than half a period after t0, the plant restarted its schedule later,
+    and t0 follows. The supervisor decides `margin` of a period before the deadline."""
+
+    def __init__(self, real_time_factor: float, margin: float, window: int = 8):
+        self.rtf, self.margin = real_time_factor, margin
+        self.t0 = math.inf
+        self.recent: deque[float] = deque(maxlen=window)
+
+    def cutoff(self, arrived: float, stamp_s: float, speed_rpm: float) -> float:
+        """The decision time of the cycle after the measurement stamped `stamp_s` (sim time)
+        that arrived at monotonic time `arrived`; `speed_rpm` is that cycle's speed."""
+        period = cycle_period_s(SPEED_RPM.clamp(speed_rpm)) / self.rtf
+        offset = arrived - stamp_s / self.rtf
+        self.recent.append(offset)
+        if offset < self.t0:
+            self.t0 = offset
+        elif len(self.recent) == self.recent.maxlen and min(self.recent) > self.t0 + 0.5 * period:
+            self.t0 = min(self.recent)     # the plant restarted its schedule later
+        deadline = self.t0 + stamp_s / self.rtf + period
+        return deadline - period * self.margin

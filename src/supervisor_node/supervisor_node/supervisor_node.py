@@ -1,8 +1,9 @@
 """`command_supervisor`: the one publisher of /engine/command.
 
 Listens to the primary controller and the fallback (the benchmark ECU) on their own topics
-(/controller/<name>/command, /<name>/status) and forwards, per cycle, the primary's command when
-it is valid and its nodes are alive, else the fallback's for the same cycle (supervisor_node.core).
+(/controller/<name>/command, each command with its controller's verdict: status level, held,
+reason) and forwards, per cycle, the primary's command when it is valid and its nodes are alive,
+else the fallback's for the same cycle (supervisor_node.core).
 Liveliness is DDS's: the controllers' command writers, and any further topic named in
 `primary_topics` / `fallback_topics` (the NMPC's estimator state), assert it; a killed or
 stopped process loses it within the lease. Lockstep: waits for the live sources' answers, never
@@ -13,18 +14,15 @@ publishes /supervisor/status per cycle, logging every change of the active sourc
 from __future__ import annotations
 
 import time
-from collections import deque
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 
 from engine_common import auth, msgs, qos, topics
 from engine_common.graph import Alarm, GraphNode, Param, ReadyAnnouncer, declare_params, run_node
-from engine_common.limits import SPEED_RPM
-from engine_common.units import cycle_period_s
-from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
+from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement,
                                    SupervisorStatus, TorqueReference)
 
-from .core import DEFAULT_RATE, Config, SupervisorCore
+from .core import DEFAULT_RATE, Config, DeadlineEstimate, SupervisorCore
 
 NAME = "command_supervisor"
 PARAMS = (
@@ -125,10 +123,9 @@ class SupervisorNode(GraphNode):
                                      lambda m, s=src: self.on_command(s, m), qos.LOCKSTEP_WATCHED,
                                      event_callbacks=self._events(src, cmd_topic))
             for t, typ in extra_types:
+                # watched for liveliness only: raw, so that nothing is decoded
                 self.create_subscription(typ, t, lambda m: None, qos.LOCKSTEP_WATCHED,
-                                         event_callbacks=self._events(src, t))
-            self.create_subscription(ControllerStatus, topics.controller_status(src),
-                                     lambda m, s=src: self.on_status(s, m), qos.LOCKSTEP)
+                                         event_callbacks=self._events(src, t), raw=True)
             needs += watch
         self.create_subscription(EngineMeasurement, topics.MEASUREMENT, self.on_measurement,
                                  qos.LOCKSTEP)
@@ -138,8 +135,7 @@ class SupervisorNode(GraphNode):
         self.cutoffs: dict[int, float] = {}
         self.past_cutoff: set[int] = set()
         self.judge_at: dict[int, float] = {}     # fallback-forwarded cycles: the primary's cutoff
-        self.t0 = float("inf")
-        self.recent: deque[float] = deque(maxlen=8)
+        self.deadlines = DeadlineEstimate(p["real_time_factor"], p["deadline_margin"])
         self.arrived: dict[int, float] = {}
         self.last_key: tuple | None = None
         self.published: dict[int, ActuatorCommand] = {}
@@ -176,10 +172,9 @@ class SupervisorNode(GraphNode):
             self.try_decide()
 
     def on_command(self, source: str, msg: ActuatorCommand) -> None:
+        # the command carries its controller's verdict (ActuatorCommand version 3): one
+        # message decides, without waiting for the controller's status
         self.core.offer_command(source, msg.cycle, msgs.command_values(msg), msg.source)
-        self._answered(source, msg.cycle)
-
-    def on_status(self, source: str, msg: ControllerStatus) -> None:
         self.core.offer_status(source, msg.cycle, msg.status, msg.held, msg.reason)
         self._answered(source, msg.cycle)
 
@@ -207,23 +202,9 @@ class SupervisorNode(GraphNode):
                                     msg.torque_nm, msg.nox_ppm)
         # real time: the plant's clock starts with the first command (it waits for it)
         if self.realtime and c not in self.cutoffs and msg.cycle > 0:
-            # The plant's deadline for cycle c is t0 + (sim time of c) / rtf on its clock, its
-            # schedule set just after it published the first measurement (and again after a
-            # stall of its own); every later measurement goes out after the step's compute. So
-            # the earliest arrival tells t0 best (a later one is compute or our own delay).
-            rtf = self.p["real_time_factor"]
-            stamp = msgs.seconds(msg.header.stamp)
-            speed = self.speeds.get(c, msg.speed_rpm)
-            period = cycle_period_s(SPEED_RPM.clamp(speed)) / rtf
-            offset = time.monotonic() - stamp / rtf
-            self.recent.append(offset)
-            if offset < self.t0:
-                self.t0 = offset
-            elif len(self.recent) == self.recent.maxlen and \
-                    min(self.recent) > self.t0 + 0.5 * period:
-                self.t0 = min(self.recent)     # the plant restarted its schedule later
-            deadline = self.t0 + stamp / rtf + period
-            self.cutoffs[c] = deadline - period * self.p["deadline_margin"]
+            self.cutoffs[c] = self.deadlines.cutoff(time.monotonic(),
+                                                    msgs.seconds(msg.header.stamp),
+                                                    self.speeds.get(c, msg.speed_rpm))
             self._rearm()
         self._arrived(c)
         self.try_decide(c)
@@ -282,7 +263,7 @@ class SupervisorNode(GraphNode):
         self.past_cutoff = {c for c in self.past_cutoff if c > f.cycle}
         self.speeds = {c: v for c, v in self.speeds.items() if c > f.cycle}
         if f.u is not None:
-            cmd = msgs.command(f.cycle, *f.u, f.source)
+            cmd = msgs.command(f.cycle, *f.u, f.source, status=f.level, reason=f.reason)
             if self.key is not None:
                 auth.sign(self.key, cmd)
             self.pub_cmd.publish(cmd)
