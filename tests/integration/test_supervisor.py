@@ -214,11 +214,21 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
     meas = BagReader(bag).by_cycle(topics.MEASUREMENT)
     assert sorted(meas) == list(range(121))
     assert all(meas[c].fq_mg != 70.0 and meas[c].command_source == "ecu" for c in range(1, 121))
-    status = run_status(BagReader(bag))
+    r = BagReader(bag)
+    status = run_status(r)
     assert announcer.ready and len(sent) >= 200
-    assert status.rejected >= len([c for c in sent if c <= 120]) - 2
+    # Every rogue command that reached the plant during the run was rejected and counted. The
+    # rogue is no lockstep participant, so on a fast graph its last answers may come after the
+    # run's end: those the recorder heard before the final measurement (less 20 ms for the
+    # two readers' skew) reached the plant in time. The recorder also records /engine/command.
+    final_ns = max(m.log_time_ns for m in r.messages([topics.MEASUREMENT]))
+    rogue = [m for m in r.messages([topics.COMMAND]) if m.msg.fq_mg == 70.0 and m.msg.cycle <= 120]
+    in_time = [m for m in rogue if m.log_time_ns < final_ns - 20_000_000]
+    assert len(in_time) >= 40, (len(in_time), len(rogue))   # 20 cycles or more of it, at least
+    assert status.rejected >= len(in_time)
     assert "unauthenticated command for cycle" in out
-    assert "foreign publisher on /engine/command: node /rogue" in out
+    assert "foreign publisher on /engine/command: node /rogue" in out, \
+        [line for line in out.splitlines() if "foreign" in line or "engine_sim_node" in line][-12:]
 
 
 def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_state(

@@ -202,6 +202,17 @@ class BagRecorder(GraphNode):
             else:   # after Ctrl-C the context is gone, and with it /rosout
                 print(f"[bag_recorder] {text}", file=sys.stderr, flush=True)
 
+    def interrupted(self, executor) -> None:
+        """Ctrl-C / SIGTERM (a launch stops the recorder after every other node): what DDS
+        delivered before is still queued here (the plant's aborted run status among it): take
+        it before the bag closes, until nothing came for 0.1 s (1 s at most)."""
+        now = time.monotonic()
+        end, idle_since, seen = now + 1.0, now, self.count
+        while time.monotonic() < end and time.monotonic() - idle_since < 0.1:
+            executor.spin_once(timeout_sec=0.02)
+            if self.count != seen:
+                seen, idle_since = self.count, time.monotonic()
+
     def destroy_node(self):
         try:
             self.close_bag("shutdown")

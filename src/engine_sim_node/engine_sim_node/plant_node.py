@@ -268,13 +268,17 @@ class EngineSimNode(GraphNode):
         elif self.supervisor_seen and self.running and not self.done:
             self.safe_abort("the command supervisor lost liveliness (killed or stalled)")
 
-    def check_endpoints(self) -> None:
+    def check_endpoints(self, final: bool = False) -> None:
         """Report publishers of /engine/command that are not the supervisor (their commands
-        are rejected unless signed with the run's key)."""
+        are rejected unless signed with the run's key). DDS may know an endpoint before the
+        ROS graph names its node: such a one waits for a later check, and the final check
+        (the run's end) reports it as it is."""
         sup = self.p["supervisor"].lstrip("/")
         for info in self.get_publishers_info_by_topic(topics.COMMAND):
             gid = bytes(info.endpoint_gid).hex()
             if info.node_name.lstrip("/") == sup or gid in self.foreign_endpoints:
+                continue
+            if not final and (not info.node_name or "_UNKNOWN_" in info.node_name):
                 continue
             who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
             self.foreign_endpoints[gid] = who
@@ -466,6 +470,8 @@ class EngineSimNode(GraphNode):
         timer = self.create_timer(0.01, when_heard)
 
     def _finish_run(self) -> None:
+        if self.p["supervisor"]:
+            self.check_endpoints(final=True)
         counts = self.counts()
         result = outcome.final_outcome(True, counts)
         self._publish_status(done=True, reason=outcome.FINAL_REASON, result=result)
