@@ -5,7 +5,8 @@ primary controller's own command (/controller/<name>/command) to the supervisor'
     python bench/bench_supervisor.py --controller imitation --cycles 600
 
 That difference is what the supervisor adds to the plant's wait for its command: one more DDS
-hop, the wait for the controller's status (part of its answer), the decision and the HMAC.
+hop, the decision and the HMAC (the command carries the controller's verdict: no wait for its
+status).
 Also reported: the supervisor's own decision time (`latency_ms` of /supervisor/status, from the
 last input it needed to the publish).
 """

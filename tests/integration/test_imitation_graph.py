@@ -72,8 +72,11 @@ def test_node_holds_on_a_nan_measurement_answers_duplicates_and_stays_up(domain_
         n = mon.node
         pub_m = n.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
         pub_r = n.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
-        assert mon.spin_until(lambda: n.count_subscribers(topics.MEASUREMENT) > 0
-                              and n.count_publishers(CMD) > 0, 30.0)
+        # matched both ways (a volatile sample sent before a match is lost)
+        theirs = [s for s in n.subscriptions if s.topic_name in (CMD, topics.IMITATION_STATUS)]
+        assert mon.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (pub_m, pub_r))
+                              and len(theirs) == 2
+                              and all(s.get_publisher_count() > 0 for s in theirs), 30.0)
 
         def send(k, torque=250.0):
             out = dict(torque_nm=torque, p_man_pa=1.8e5, nox_ppm=300.0, p_exh_pa=0, t_man_k=0,

@@ -96,6 +96,14 @@ class FakeUpstream:
         self.meas = n.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
         self.mon = mon
 
+    def matched(self) -> bool:
+        """Every one of our writers matched to the NMPC's reader, and our readers of its command
+        and status to its writers: a volatile sample sent before a match is lost (seeing the
+        node's endpoints in the graph is not enough)."""
+        theirs = [s for s in self.mon.node.subscriptions if s.topic_name in (CMD, topics.NMPC_STATUS)]
+        return len(theirs) == 2 and all(s.get_publisher_count() > 0 for s in theirs) and \
+            all(p.get_subscription_count() > 0 for p in (self.state, self.ref, self.meas))
+
     def send(self, k: int, x, refused=False):
         s = LstmState(cycle=k, x=list(map(float, x)), refused=refused,
                       reason="NaN in measurement" if refused else "")
@@ -135,8 +143,7 @@ def test_nmpc_faults_keep_the_node_up_and_say_why(domain_id):
     with Collector(domain_id, "mon", listen, needs=[]) as mon, ProcessGraph(
             [NodeSpec("nmpc_node", "nmpc_node", dict(fail_cycles=["3"]))], domain_id) as g:
         up = FakeUpstream(mon)
-        assert mon.spin_until(lambda: mon.node.count_subscribers(topics.NMPC_STATE) > 0
-                              and mon.node.count_publishers(CMD) > 0, 30.0)
+        assert mon.spin_until(lambda: up.matched(), 30.0)
         up.send(0, x0)
         s = up.status(1)
         assert s.status == ControllerStatus.OK and not s.held and s.iterations >= 1
