@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 import time
 
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -25,6 +25,7 @@ from .bag import BagError, BagWriter
 from .bag.typesupport import message_class
 from .bag.yamlfmt import qos_to_dict
 from .graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
+from .tap import RawTap
 
 PARAMS = (
     Param("output", "", "bag folder to create; empty or ending in '/': a new "
@@ -77,6 +78,10 @@ class BagRecorder(GraphNode):
             self.finish(2)
             return
         self.subs: dict[str, object] = {}
+        # every message is taken on the tap's thread (tap.py: the executor costs about 0.5 ms
+        # of CPU per message); the lock orders it with the timers and the close
+        self.lock = threading.RLock()
+        self.tap = RawTap(self, self.on_message)
         self.final_cycle: int | None = None
         self.last_final_topic_cycle = -1
         self.done_at: float | None = None
@@ -104,8 +109,10 @@ class BagRecorder(GraphNode):
             if not infos:
                 continue
             self.subscribe(name, types[0], infos)
+        # a topic refused (its type unknown here) was warned about and does not hold the run up
         if self.announcer is None and all(
-                t in self.subs and self.subs[t].get_publisher_count() > 0 for t in self.wanted):
+                t in self.subs and (self.subs[t] is None or self.subs[t].get_publisher_count() > 0)
+                for t in self.wanted):
             self.announcer = ReadyAnnouncer(self, "recorder", [])
 
     def subscribe(self, name: str, type_name: str, infos) -> None:
@@ -123,22 +130,24 @@ class BagRecorder(GraphNode):
             # one it wrote, and the plant waits for that (one that records other topics only
             # must not hold the loop up)
             self.pub_ack = self.create_publisher(Int64, T.RECORDED, qos.LOCKSTEP_WATCHED)
-        self.subs[name] = self.create_subscription(
-            cls, name, lambda data, info, n=name: self.on_message(n, data, info),
-            request_qos(infos, self.p["depth"]), raw=True,
-            event_callbacks=SubscriptionEventCallbacks(
-                message_lost=lambda ev, n=name: self.on_lost(n, ev)))
+        self.subs[name] = self.tap.subscribe(
+            name, cls, request_qos(infos, self.p["depth"]), on_lost=self.on_lost)
         self.get_logger().info(f"subscribed to {name} [{type_name}]")
 
     def on_lost(self, topic: str, ev) -> None:
         """DDS says samples never reached this reader (gone from the writer's history before a
         repair): the bag misses them, and says so in the log."""
-        self.lost[topic] = self.lost.get(topic, 0) + int(ev.total_count_change)
-        self.get_logger().warn(f"{topic}: {ev.total_count_change} message(s) lost before they "
+        with self.lock:
+            self.lost[topic] = self.lost.get(topic, 0) + int(ev.total_count_change)
+            self.get_logger().warn(f"{topic}: {ev.total_count_change} message(s) lost before they "
                                f"reached the recorder ({self.lost[topic]} so far)")
 
     # -- recording -------------------------------------------------------------------------
     def on_message(self, topic: str, data: bytes, info) -> None:
+        with self.lock:
+            self._record(topic, data, info)
+
+    def _record(self, topic: str, data: bytes, info) -> None:
         if self.closing:
             return
         recv = time.time_ns()
@@ -161,9 +170,10 @@ class BagRecorder(GraphNode):
                 self.check_done()
 
     def on_run_done(self, status) -> None:
-        self.final_cycle = int(status.cycle)
-        self.done_at = time.monotonic()
-        self.check_done()
+        with self.lock:
+            self.final_cycle = int(status.cycle)
+            self.done_at = time.monotonic()
+            self.check_done()
 
     def check_done(self) -> None:
         if not self.p["stop_on_run_done"] or self.final_cycle is None or self.closing is not False:
@@ -174,6 +184,16 @@ class BagRecorder(GraphNode):
         self.closing = None   # lingering: keep recording until closing_at
 
     def tick(self) -> None:
+        if self.tap.error is not None:
+            self.get_logger().error(f"recording stopped: {type(self.tap.error).__name__}: "
+                                    f"{self.tap.error}")
+            self.close_bag("recording failed")
+            self.finish(1)
+            return
+        with self.lock:
+            self._tick()
+
+    def _tick(self) -> None:
         if self.writer is None or self.writer.closed:
             return
         self.writer.flush_if_due()
@@ -190,6 +210,10 @@ class BagRecorder(GraphNode):
             self.finish(1)
 
     def close_bag(self, why: str) -> None:
+        with self.lock:
+            self._close_bag(why)
+
+    def _close_bag(self, why: str) -> None:
         self.closing = True
         if self.writer is not None and not self.writer.closed:
             info = self.writer.close()
@@ -209,12 +233,14 @@ class BagRecorder(GraphNode):
         now = time.monotonic()
         end, idle_since, seen = now + 1.0, now, self.count
         while time.monotonic() < end and time.monotonic() - idle_since < 0.1:
-            executor.spin_once(timeout_sec=0.02)
+            executor.spin_once(timeout_sec=0.02)   # the tap takes the messages meanwhile
             if self.count != seen:
                 seen, idle_since = self.count, time.monotonic()
 
     def destroy_node(self):
         try:
+            if getattr(self, "tap", None) is not None:
+                self.tap.close()
             self.close_bag("shutdown")
         finally:
             return super().destroy_node()
@@ -226,7 +252,7 @@ def _term(*_):
 
 def main(args=None) -> int:
     signal.signal(signal.SIGTERM, _term)
-    # the single-threaded executor: rclpy's events executor delivers no message info, and the
-    # bag keeps each message's publish time (source timestamp) beside its receive time
+    # the recorded messages go through the tap (tap.py); the executor serves the node's timers,
+    # its run-status watcher and the subscriptions' QoS events, a few wakes a second
     return run_node(BagRecorder, args, prog="bag_recorder", description=__doc__.strip(),
                     params=PARAMS, executor_class=SingleThreadedExecutor)

@@ -1,0 +1,140 @@
+"""Raw subscriptions taken on a thread of their own, outside the node's executor.
+
+The recorder receives every message of the graph, and rclpy's single-threaded executor costs
+about half a millisecond of CPU per message on these machines: each wake rebuilds its wait set
+from every entity of the node in Python, and runs one callback per wake. The events executor is
+cheaper but delivers no message info, and the bag keeps each message's publish time. A tap keeps
+one wait set of its subscriptions only (plus a guard condition to wake it), waits in C with the
+GIL released, and takes everything queued on a ready subscription before it waits again.
+
+Each subscription's QoS events (message lost, incompatible QoS) are waited on by the tap too:
+as waitables of the node they would wake its executor at every message (Fast DDS signals a
+reader's events and its data on one condition), and that executor's Python scan of a wake cost
+more than the message itself.
+"""
+from __future__ import annotations
+
+import threading
+from typing import Callable
+
+from rclpy.event_handler import QoSSubscriptionEventType, UnsupportedEventTypeError
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_policy_name_from_kind
+from rclpy.type_support import check_is_valid_msg_type
+
+# on_message(topic, cdr bytes, message info: a dict with source_timestamp / received_timestamp [ns])
+OnMessage = Callable[[str, bytes, dict], None]
+# on_lost(topic, rmw_message_lost_status_t: total_count, total_count_change)
+OnLost = Callable[[str, object], None]
+
+
+class RawTap:
+    """Subscriptions (raw CDR, with message info) served by a thread; `on_message` runs on it."""
+
+    def __init__(self, node: Node, on_message: OnMessage):
+        self._node = node
+        self._on_message = on_message
+        # (topic, message class, rcl handle, [(rcl event, callback(status))])
+        self._subs: list[tuple[str, type, object, list]] = []
+        self._changed = threading.Lock()
+        self._wake = _rclpy.GuardCondition(node.context.handle)
+        self._stop = False
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=f"{node.get_name()}-tap",
+                                        daemon=True)
+        self._thread.start()
+
+    def subscribe(self, topic: str, msg_type: type, qos: QoSProfile,
+                  on_lost: OnLost | None = None):
+        """Subscribe to `topic` (raw). Returns the rcl subscription (`get_publisher_count()`).
+        `on_lost` hears of samples DDS lost before they reached this reader; a publisher whose
+        QoS cannot match is warned about, as rclpy's default handler does."""
+        check_is_valid_msg_type(msg_type)   # also loads its type support
+        with self._node.handle:
+            handle = _rclpy.Subscription(self._node.handle, msg_type, topic,
+                                         qos.get_c_qos_profile())
+        logger = self._node.get_logger()
+
+        def incompatible(status) -> None:
+            logger.warn(f"New publisher discovered on topic '{topic}', offering incompatible "
+                        f"QoS. No messages will be received from it. Last incompatible policy: "
+                        f"{qos_policy_name_from_kind(status.last_policy_kind)}")
+
+        events = []
+        wanted = [(QoSSubscriptionEventType.RCL_SUBSCRIPTION_REQUESTED_INCOMPATIBLE_QOS,
+                   incompatible)]
+        if on_lost is not None:
+            wanted.append((QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST,
+                           lambda status: on_lost(topic, status)))
+        for kind, callback in wanted:
+            try:
+                with handle:
+                    events.append((_rclpy.EventHandle(handle, kind), callback))
+            except UnsupportedEventTypeError:
+                pass
+        with self._changed:
+            self._subs = self._subs + [(topic, msg_type, handle, events)]
+        self._wake.trigger_guard_condition()
+        return handle
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread (after the message it is handling) and destroy the subscriptions."""
+        self._stop = True
+        self._wake.trigger_guard_condition()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+        with self._changed:
+            subs, self._subs = self._subs, []
+        for _, _, handle, events in subs:
+            for ev, _ in events:
+                ev.destroy_when_not_in_use()
+            handle.destroy_when_not_in_use()
+
+    def _run(self) -> None:
+        ctx = self._node.context.handle
+        subs: list = []
+        ws = None
+        wakes = 0
+        try:
+            while not self._stop:
+                if ws is None or subs is not self._subs:
+                    with self._changed:
+                        subs = self._subs
+                    ws = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, sum(len(s[3]) for s in subs), ctx)
+                ws.clear_entities()
+                slots = []
+                for _, _, handle, events in subs:
+                    ws.add_subscription(handle)
+                    for ev, callback in events:
+                        slots.append((ws.add_event(ev), ev, callback))
+                ws.add_guard_condition(self._wake)
+                ws.wait(-1)   # rcl_wait, GIL released
+                if self._stop:
+                    return
+                ready = set(ws.get_ready_entities("subscription"))
+                wakes += 1
+                if not ready or wakes % 64 == 0:
+                    # events are rare and stay pending until taken: look at them on a wake
+                    # without data, and every 64th, not at every message
+                    for index, ev, callback in slots:
+                        if ws.is_ready("event", index):
+                            with ev:
+                                status = ev.take_event()
+                            if status is not None:
+                                callback(status)
+                for topic, cls, handle, _ in subs:
+                    if handle.pointer not in ready:
+                        continue
+                    while not self._stop:
+                        with handle:
+                            got = handle.take_message(cls, True)
+                        if got is None:
+                            break
+                        self._on_message(topic, got[0], got[1])
+        except BaseException as exc:   # noqa: BLE001 (kept for the node to report)
+            self.error = exc
