@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from engine_common import topics
 from engine_common.bag import BagReader
 from procs import child_pid
@@ -105,3 +107,66 @@ def test_a_run_with_a_miss_ends_the_launch_non_zero(domain_id, tmp_path):
     assert proc.returncode == 1, out[-2000:] + err
     assert "the run ended with 1 miss(es), not reproducible" in err
     assert "[launch] run status: 21 measurements, 1 misses" in out
+
+
+def _stall_recorder_in_real_time(domain, bag, depth):
+    """A real-time run at 1x (80 ms cycles) whose recorder is stopped (SIGSTOP) for 2 s from
+    cycle 20. Returns (launch rc, stdout, stderr, the plant's last run status)."""
+    from engine_common.monitor import Collector
+    from engine_interfaces.msg import EngineMeasurement
+    proc = launch(domain, "cycles:=100", f"bag:={bag}",
+                  "--set", "engine_sim_node.mode=realtime",
+                  "--set", "engine_sim_node.real_time_factor=1.0",
+                  "--set", f"bag_recorder.depth={depth}")
+    col = Collector(domain, "mon", {topics.MEASUREMENT: EngineMeasurement})
+    try:
+        pid = child_pid(proc.pid, "bag_recorder")
+        assert col.spin_until(lambda: len(col.messages[topics.MEASUREMENT]) >= 20, 60), \
+            "the run never reached cycle 20"
+        os.kill(pid, signal.SIGSTOP)
+        stopped_at = time.monotonic()
+        col.spin_until(lambda: False, 2.0)
+        os.kill(pid, signal.SIGCONT)
+        status = col.wait_done(30.0)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        col.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    meas = col.messages[topics.MEASUREMENT]
+    during = [m for m, t in zip(meas, col.arrival[topics.MEASUREMENT])
+              if stopped_at <= t <= stopped_at + 2.0]
+    return proc.returncode, out, err, status, during
+
+
+@pytest.mark.wallclock
+def test_a_stalled_recorder_never_slows_a_real_time_run_and_what_it_missed_is_said(domain_id,
+                                                                                  tmp_path):
+    # the recorder's queue holds 3 measurements: a 2 s stall (25 cycles) overflows it, the loop
+    # does not wait, and the recorder says which cycles its bag misses
+    bag = tmp_path / "stalled"
+    rc, out, err, status, during = _stall_recorder_in_real_time(domain_id, bag, depth=3)
+    assert rc == 0, out[-2000:] + err
+    assert status is not None and status.done and status.misses == 0, status
+    assert len(during) >= 20          # the plant went on at its pace while the recorder slept
+    r = BagReader(bag)
+    assert r.complete
+    got = sorted(r.by_cycle(topics.MEASUREMENT))
+    assert got[0] == 0 and got[-1] == 100
+    missing = sorted(set(range(101)) - set(got))
+    if missing:
+        assert f"{topics.MEASUREMENT} missed: {len(missing)} cycle(s)" in out, out[-2000:]
+    else:
+        assert "missed:" not in out
+
+
+@pytest.mark.wallclock
+def test_a_stalled_recorder_with_its_default_queue_loses_nothing_in_real_time(domain_id,
+                                                                               tmp_path):
+    bag = tmp_path / "stalled"
+    rc, out, err, status, during = _stall_recorder_in_real_time(domain_id, bag, depth=1000)
+    assert rc == 0, out[-2000:] + err
+    assert status.done and status.misses == 0 and len(during) >= 20
+    assert sorted(BagReader(bag).by_cycle(topics.MEASUREMENT)) == list(range(101))
+    assert "missed:" not in out

@@ -81,6 +81,17 @@ def test_missing_nodes_ignores_leading_slash_and_unready():
     assert missing_nodes(["reference_node", "/nmpc_node", "ecu"], ready) == ["/nmpc_node", "ecu"]
 
 
+def test_cycle_gaps_count_what_a_listener_missed_after_its_first_cycle():
+    from engine_common.lockstep import CycleGaps
+    g = CycleGaps()
+    for c in [7, 8, 9, 9, 12, 11, 13, 20]:    # joined at 7, a repeat, a late one
+        g.heard(c)
+    assert g.missed == 2 + 6 and g.ranges == [(10, 11), (14, 19)]
+    assert g.describe() == "10-11, 14-19" and g.last == 20
+    g.heard(22)
+    assert g.describe(most=2) == "10-11, 14-19, ..." and g.missed == 9
+
+
 def test_the_recorder_gate_holds_the_next_cycle_until_the_measurement_is_written():
     from engine_common.lockstep import RecorderGate
     gate = RecorderGate()

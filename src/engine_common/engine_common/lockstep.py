@@ -154,6 +154,29 @@ class RecorderGate:
         return not self.alive or self.recorded >= next_cycle - 1
 
 
+class CycleGaps:
+    """Cycles a listener missed: the gaps in the cycle numbers it heard, after the first one
+    (a recorder started mid-run misses nothing before it). In real time nothing waits for the
+    recorder, so what a stalled one misses beyond its queue is counted here and said."""
+
+    def __init__(self):
+        self.last: int | None = None
+        self.missed = 0
+        self.ranges: list[tuple[int, int]] = []   # (first, last) cycle of each gap
+
+    def heard(self, cycle: int) -> None:
+        cycle = int(cycle)
+        if self.last is not None and cycle > self.last + 1:
+            self.missed += cycle - self.last - 1
+            self.ranges.append((self.last + 1, cycle - 1))
+        if self.last is None or cycle > self.last:
+            self.last = cycle
+
+    def describe(self, most: int = 5) -> str:
+        text = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in self.ranges[:most])
+        return text + (", ..." if len(self.ranges) > most else "")
+
+
 def missing_nodes(expected: list[str], ready: Mapping[str, bool]) -> list[str]:
     """Expected node names (with or without a leading '/') not yet announced ready."""
     have = {n.lstrip("/") for n, ok in ready.items() if ok}

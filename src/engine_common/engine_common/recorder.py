@@ -25,6 +25,7 @@ from .bag import BagError, BagWriter
 from .bag.typesupport import message_class
 from .bag.yamlfmt import qos_to_dict
 from .graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
+from .lockstep import CycleGaps
 from .tap import RawTap
 
 PARAMS = (
@@ -58,6 +59,7 @@ class BagRecorder(GraphNode):
         super().__init__("bag_recorder")
         self.writer = None
         self.lost: dict[str, int] = {}   # topic -> samples DDS reported lost
+        self.gaps = CycleGaps()          # measurements the bag misses (real time waits for nobody)
         self.pub_ack = None
         p = self.p = declare_params(self, PARAMS)
         self.wanted = [self.resolve_topic_name(t) for t in p["topics"]]
@@ -161,9 +163,11 @@ class BagRecorder(GraphNode):
                     data, message_class(self.writer.topics[topic]["type"])).cycle)
             except (AttributeError, BagError, TypeError, ValueError):
                 cycle = None
-            if cycle is not None and topic == T.MEASUREMENT and self.pub_ack is not None:
-                # written: the lockstep plant may step the next cycle (lockstep.RecorderGate)
-                self.pub_ack.publish(Int64(data=cycle))
+            if cycle is not None and topic == T.MEASUREMENT:
+                self.gaps.heard(cycle)
+                if self.pub_ack is not None:
+                    # written: the lockstep plant may step the next cycle (lockstep.RecorderGate)
+                    self.pub_ack.publish(Int64(data=cycle))
             if final:
                 if cycle is not None:
                     self.last_final_topic_cycle = max(self.last_final_topic_cycle, cycle)
@@ -221,6 +225,9 @@ class BagRecorder(GraphNode):
             if self.lost:
                 text += ", lost before recording: " + ", ".join(
                     f"{t} {n}" for t, n in sorted(self.lost.items()))
+            if self.gaps.missed:
+                text += (f", {T.MEASUREMENT} missed: {self.gaps.missed} cycle(s) "
+                         f"({self.gaps.describe()})")
             if self.context.ok():
                 self.get_logger().info(text)
             else:   # after Ctrl-C the context is gone, and with it /rosout
@@ -228,14 +235,20 @@ class BagRecorder(GraphNode):
 
     def interrupted(self, executor) -> None:
         """Ctrl-C / SIGTERM (a launch stops the recorder after every other node): what DDS
-        delivered before is still queued here (the plant's aborted run status among it): take
-        it before the bag closes, until nothing came for 0.1 s (1 s at most)."""
+        delivered before is still on its way here (the plant's aborted run status among it):
+        take it before the bag closes, until the run's final status is in (when the run
+        started) and nothing came for 0.1 s, 2 s at most (on a busy machine the recorder may be
+        the last process to get the CPU)."""
         now = time.monotonic()
-        end, idle_since, seen = now + 1.0, now, self.count
-        while time.monotonic() < end and time.monotonic() - idle_since < 0.1:
+        end, idle_since, seen = now + 2.0, now, self.count
+        while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)   # the tap takes the messages meanwhile
             if self.count != seen:
                 seen, idle_since = self.count, time.monotonic()
+            watcher = getattr(self, "watcher", None)
+            ended = watcher is None or watcher.status is not None or T.MEASUREMENT not in self.subs
+            if ended and time.monotonic() - idle_since >= 0.1:
+                break
 
     def destroy_node(self):
         try:

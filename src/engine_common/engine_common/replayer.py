@@ -5,12 +5,17 @@ waits, as the plant does, until every role of the replay graph has announced its
 each recorded cycle c publishes /clock and measurement c-1 (/engine/measurement) and reference
 c (/reference) exactly as recorded, and waits for the controller's command c on its own command
 topic before feeding the next cycle. A lost message is re-sent after `resend_period_s` of
-silence (lockstep nodes answer a repeat from their cache). At the end it publishes the latched
+silence (lockstep nodes answer a repeat from their cache). A recorder of the replay is a
+participant as in a run (lockstep.RecorderGate): the next cycle goes out once it acknowledged the
+last measurement sent, so the replay's bag holds every cycle. At the end it publishes the latched
 /engine/run_status (done), which ends the controller's nodes and the recorder.
 """
 from __future__ import annotations
 
 import time
+
+from rclpy.event_handler import SubscriptionEventCallbacks
+from std_msgs.msg import Int64
 
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, RunStatus, TorqueReference
 from rosgraph_msgs.msg import Clock
@@ -19,7 +24,7 @@ from . import msgs, outcome, qos, topics
 from .bag import BagError
 from .bag.replay import Feed, load_inputs
 from .graph import GraphNode, Param, ReadinessMonitor, declare_params, run_node, steady_timer
-from .lockstep import SilenceWatchdog, missing_roles
+from .lockstep import RecorderGate, SilenceWatchdog, missing_roles
 
 PARAMS = (
     Param("bag", "", "the recorded run to replay (bag folder)", read_only=True),
@@ -59,6 +64,13 @@ class BagReplayer(GraphNode):
         self.pub_ref = self.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
         self.pub_status = self.create_publisher(RunStatus, topics.RUN_STATUS, qos.LATCHED)
         self.create_subscription(ActuatorCommand, self.command_topic, self.on_command, qos.LOCKSTEP)
+        self.recorder = RecorderGate()
+        self.sent_meas = -1          # cycle of the last measurement sent
+        self.held = False            # answered, the next cycle waits for the recorder
+        self.create_subscription(
+            Int64, topics.RECORDED, self.on_recorded, qos.LOCKSTEP_WATCHED,
+            event_callbacks=SubscriptionEventCallbacks(
+                liveliness=lambda info: self.on_recorder_liveliness(info.alive_count)))
         self.readiness = ReadinessMonitor(self)
         self.watchdog = SilenceWatchdog(p["resend_period_s"], 5.0, p["answer_timeout_s"])
         self.t_start, self.t_ready = time.monotonic(), None
@@ -106,6 +118,7 @@ class BagReplayer(GraphNode):
         self.pub_clock.publish(clock)
         self.pub_meas.publish(meas)
         self.pub_ref.publish(ref)
+        self.sent_meas = int(meas.cycle)
         self.watchdog.arm(time.monotonic())
 
     def on_command(self, msg: ActuatorCommand) -> None:
@@ -113,10 +126,32 @@ class BagReplayer(GraphNode):
             return
         if not self.feed.answered(msg.cycle, msgs.command_values(msg)):
             return
+        self.advance()
+
+    def advance(self) -> None:
+        """The current cycle is answered: end, or feed the next one once the recorder (if one
+        is alive) has the last measurement sent."""
+        self.held = False
         if self.feed.done:
             self.end("replay done", 0)
-        else:
+        elif self.recorder.open_for(self.sent_meas + 1):
             self.send()
+        else:
+            self.held = True
+
+    def on_recorded(self, msg: Int64) -> None:
+        self.recorder.acknowledge(msg.data)
+        if self.running and not self.done and self.held:
+            self.advance()
+
+    def on_recorder_liveliness(self, alive_count: int) -> None:
+        was = self.recorder.alive
+        self.recorder.alive = alive_count > 0
+        if was and not self.recorder.alive and self.running and not self.done:
+            self.get_logger().warn("the recorder lost liveliness: the replay goes on without "
+                                   "waiting for it")
+            if self.held:
+                self.advance()
 
     def on_watchdog(self) -> None:
         if self.done or not self.watchdog.armed:
