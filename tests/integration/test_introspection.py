@@ -10,6 +10,9 @@ import yaml
 
 from engine_common.procgraph import NodeSpec, ProcessGraph, isolated_env
 
+# topic hz asserts the rate of a real-time graph
+pytestmark = pytest.mark.wallclock
+
 BIN = Path(sys.executable).parent
 
 

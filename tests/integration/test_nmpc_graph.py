@@ -176,12 +176,12 @@ def test_nmpc_faults_keep_the_node_up_and_say_why(domain_id):
 
 
 def _real_time_run(domain_id, prof):
-    # half real time (133 ms of wall clock per 66.7 ms cycle) and a budget under it: the test
-    # holds the real-time machinery (timer, hold, budget, miss count) to account, not this
-    # machine's speed; the solver's own times are BENCHMARKS.md's (engine-mpc bench nmpc)
+    # real time (66.7 ms per cycle), supervised, with the budget of BENCHMARKS.md's real-time
+    # rows (30 ms): the test holds the real-time machinery (timer, hold, budget, miss count) to
+    # account; the solver's own times are BENCHMARKS.md's (engine-mpc bench nmpc)
     specs = closed_loop_graph("nmpc", str(prof), (1800.0, *START), monitors=["mon"],
-                              plant=dict(mode="realtime", real_time_factor=0.5),
-                              node_params={"nmpc_node": dict(budget_ms=100.0)}).nodes
+                              plant=dict(mode="realtime", real_time_factor=1.0),
+                              node_params={"nmpc_node": dict(budget_ms=30.0)}).nodes
     listen = {topics.MEASUREMENT: EngineMeasurement, topics.NMPC_STATUS: ControllerStatus}
     with Collector(domain_id, "mon", listen) as mon, ProcessGraph(specs, domain_id) as g:
         status = mon.wait_done(120.0, alive(g))
@@ -192,7 +192,8 @@ def _real_time_run(domain_id, prof):
     return status.misses, missed, held
 
 
-def test_nmpc_in_real_time_mode_at_1800_rpm_half_speed_misses_no_deadline(domain_id, tmp_path):
+@pytest.mark.wallclock
+def test_nmpc_in_real_time_mode_at_1800_rpm_misses_no_deadline(domain_id, new_domain, tmp_path):
     # 250 cycles of 66.7 ms, torque steps as in the paper's profiles
     prof = tmp_path / "steps_1800.csv"
     rows = ["cycle,torque_ref_nm,speed_rpm"]
@@ -201,7 +202,8 @@ def test_nmpc_in_real_time_mode_at_1800_rpm_half_speed_misses_no_deadline(domain
     # wall-clock behaviour on a shared 2-core machine: a second run is allowed when another
     # process stole the CPU for a whole cycle; two runs with misses fail
     for attempt in (0, 1):
-        misses, missed, held = _real_time_run((domain_id + 50 * attempt - 1) % 200 + 1, prof)
+        misses, missed, held = _real_time_run(domain_id if attempt == 0 else new_domain(),
+                                              prof)
         if misses == 0 and not held:
             return
     assert misses == 0, f"{misses} deadline misses at cycles {missed}"

@@ -35,9 +35,9 @@ def assert_complete(mon, cycles):
     return meas
 
 
-def test_lockstep_run_is_complete_and_reproducible(domain_id):
+def test_lockstep_run_is_complete_and_reproducible(domain_id, new_domain):
     runs = []
-    for d in (domain_id, domain_id + 1):
+    for d in (domain_id, new_domain()):
         mon, status, codes, _ = run_graph(d)
         assert status.done and status.misses == 0 and status.rejected == 0 and status.reproducible
         assert status.cycles == CYCLES + 1
@@ -87,6 +87,7 @@ def test_bad_commands_are_handled_and_the_graph_stays_up(domain_id):
     assert not any(meas[k].rejected for k in set(meas) - {20, 30, 50, 60, *late})
 
 
+@pytest.mark.wallclock
 def test_realtime_mode_runs_at_the_configured_rate(domain_id):
     # 1500 rpm: 80 ms per cycle; at a real-time factor of 2 the plant steps every 40 ms
     mon, status, _, out = run_graph(domain_id, cycles=75,
@@ -100,6 +101,7 @@ def test_realtime_mode_runs_at_the_configured_rate(domain_id):
                                 f"at once; plant: {[l for l in out['engine_sim_node'] if 'WARN' in l][:12]}")
 
 
+@pytest.mark.wallclock
 def test_realtime_start_survives_a_lost_first_answer(domain_id):
     # the clock starts with the first command: if that answer is lost (or measurement 0 reached
     # a listener whose match lagged), the plant re-sends measurement 0 as lockstep does
@@ -133,6 +135,7 @@ def test_reference_node_refuses_a_malformed_profile(domain_id, tmp_path):
     assert "bad.csv:3" in out
 
 
+@pytest.mark.wallclock
 def test_realtime_plant_stall_is_an_overrun_not_a_burst_of_catch_up_steps(domain_id):
     """SIGSTOP of the plant itself for 0.4 s (5 cycles at 80 ms): it counts one overrun, apart
     from the controller's misses, and restarts its schedule rather than stepping the lost cycles

@@ -66,8 +66,9 @@ def main_job(tmp_path_factory, new_domain):
     out = tmp_path_factory.mktemp("main_job")
     controllers = [c for c in CONTROLLERS if not unavailable(c)]
     domain = new_domain()
+    # two runs at a time, as the README's main job: domains `domain` and `domain + 1`
     res = engine_mpc(domain, "run", "--profiles", ",".join(PROFILES), "--cycles", str(CYCLES),
-                     "--out", str(out))
+                     "--out", str(out), "--jobs", "2")
     return out, controllers, res, domain
 
 

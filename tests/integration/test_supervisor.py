@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from engine_common import msgs, qos, topics
 from engine_common.bag import BagReader
 from engine_common.monitor import Collector
@@ -118,11 +120,11 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
 
 
 def _stop_then_kill(domain, bag):
-    """A real-time run at half speed: SIGSTOP of the NMPC for 2 s, back in control, kill -9.
+    """A real-time run at 1x (80 ms cycles): SIGSTOP of the NMPC for 2 s, back in control, kill -9.
     Returns the launcher's (rc, stderr), or None when the machine starved the graph (the NMPC
     never got back in control within a minute)."""
     proc = launch(domain, "controller:=nmpc", "cycles:=150", f"bag:={bag}", "mode:=realtime",
-                  "real_time_factor:=0.5")
+                  "real_time_factor:=1.0")
     watch = Watch(domain)
     try:
         watch.until(25, 120)
@@ -141,13 +143,14 @@ def _stop_then_kill(domain, bag):
     return (proc.returncode, err) if back else None
 
 
-def test_realtime_stop_is_bridged_and_a_kill_ends_on_the_ecu_missing_no_deadline(domain_id,
-                                                                                 tmp_path):
+@pytest.mark.wallclock
+def test_realtime_stop_is_bridged_and_a_kill_ends_on_the_ecu_missing_no_deadline(
+        domain_id, new_domain, tmp_path):
     # wall-clock behaviour on a shared 2-core machine: as the NMPC's own real-time test, a
     # second run is allowed when the host took the CPU away (misses, or the NMPC starved)
     for attempt in (0, 1):
         bag = tmp_path / f"rt{attempt}"
-        res = _stop_then_kill((domain_id + 50 * attempt - 1) % 200 + 1, bag)
+        res = _stop_then_kill(domain_id if attempt == 0 else new_domain(), bag)
         if res is not None and run_status(BagReader(bag)).misses == 0:
             break
     assert res is not None, "the NMPC never took over again after SIGCONT"
@@ -161,7 +164,7 @@ def test_realtime_stop_is_bridged_and_a_kill_ends_on_the_ecu_missing_no_deadline
     assert status.done and status.reason == "final reference reached"
     src = {c: meas[c].command_source for c in range(1, 151)}
     # the supervisor's view: the stop (liveliness lost within its 1 s lease, so >= 5 cycles of
-    # 160 ms of the 2 s), alive again, then the kill, dead to the end
+    # 80 ms of the 2 s), alive again, then the kill, dead to the end
     sup = r.by_cycle(topics.SUPERVISOR_STATUS)
     dead = [c for c in range(1, 151) if not sup[c].primary_alive]
     stop = [c for c in dead if c < min(dead) + 20]
@@ -174,6 +177,7 @@ def test_realtime_stop_is_bridged_and_a_kill_ends_on_the_ecu_missing_no_deadline
     assert status.fallback_cycles == sum(1 for c in src if src[c] == "ecu") > 0
 
 
+@pytest.mark.wallclock
 def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
     import rclpy
     from rclpy.context import Context
@@ -232,7 +236,7 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
 
 
 def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_state(
-        domain_id, tmp_path):
+        domain_id, new_domain, tmp_path):
     from engine_common.limits import SAFE_COMMAND
     # the fallback ECU dies while the primary (imitation) is healthy: the run goes on
     # (its death is seen within the 1 s liveliness lease: the run must outlast that on the
@@ -250,7 +254,7 @@ def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_
     assert rc == 1 and "benchmark_ecu_node" in err
     # the supervisor dies: one cycle in the safe state, on the record, and an error status
     bag = tmp_path / "nosup"
-    rc, out, err = kill_at(domain_id + 1, 30, "command_supervisor", "controller:=ecu",
+    rc, out, err = kill_at(new_domain(), 30, "command_supervisor", "controller:=ecu",
                            "cycles:=400", f"bag:={bag}")
     assert rc == 1 and "engine_sim_node" in err
     r = BagReader(bag)

@@ -24,7 +24,8 @@ def graph(bag):
                              cycles=CYCLES, bag=str(bag))
 
 
-def test_the_closed_loop_across_two_hosts_equals_the_one_host_run(tmp_path, domain_id):
+def test_the_closed_loop_across_two_hosts_equals_the_one_host_run(tmp_path, domain_id,
+                                                                  new_domain):
     one = graph(tmp_path / "one_host")
     with ProcessGraph(one.nodes, domain_id) as g:
         deadline = time.monotonic() + 240
@@ -32,7 +33,7 @@ def test_the_closed_loop_across_two_hosts_equals_the_one_host_run(tmp_path, doma
             time.sleep(0.1)
     two = graph(tmp_path / "two_hosts")
     with netns.Link() as link:
-        codes = netns.run_split(link, two.nodes, ON_B, (domain_id + 100) % 200 + 1,
+        codes = netns.run_split(link, two.nodes, ON_B, new_domain(),
                                 log_dir=tmp_path / "logs")
         crossed = link.bytes_received("b")
     assert codes[PLANT] == 0, codes

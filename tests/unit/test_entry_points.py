@@ -50,8 +50,8 @@ def test_bad_plant_parameter_is_refused_with_the_reason(param, needle):
     (["-p", "primary:=nmpc", "-p", "primary_topics:=['/x']"], "give its type as /x=pkg/msg/Type"),
     (["-p", "primary:=nmpc", "-p", "max_rate:=[1.0, 0.0, 1.0]"], "max_rate must be"),
 ])
-def test_bad_supervisor_configuration_is_refused_with_the_reason(args, needle):
+def test_bad_supervisor_configuration_is_refused_with_the_reason(args, needle, domain_id):
     out = subprocess.run([str(BIN / "command_supervisor"), "--ros-args", *args],
                          capture_output=True, text=True, timeout=60,
-                         env={**__import__("os").environ, "ROS_DOMAIN_ID": "198"})
+                         env={**__import__("os").environ, "ROS_DOMAIN_ID": str(domain_id)})
     assert out.returncode == 2 and needle in out.stdout + out.stderr, out.stderr

@@ -2,7 +2,6 @@
 which is silent before the run starts and after it ends. Every executor a node may spin on
 (engine_common.graph.EXECUTORS) runs the wall-clock timers and re-arms an Alarm as asked: the
 supervisor's confirmation and the plant's real-time schedule are Alarms."""
-import os
 import time
 
 import pytest
@@ -13,12 +12,15 @@ from rclpy.parameter import Parameter
 from engine_common import graph
 from engine_common.graph import Alarm, GraphNode, steady_timer
 
+# timers fire within wall-clock windows
+pytestmark = pytest.mark.wallclock
+
 
 @pytest.fixture(params=sorted(graph.EXECUTORS))
-def spun(request):
+def spun(request, domain_id):
     """(node, spin(seconds)) on a context of its own, spun by one of the node executors."""
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=1 + os.getpid() % 200)
+    rclpy.init(context=ctx, domain_id=domain_id)
     node = GraphNode("timer_probe", context=ctx,
                      parameter_overrides=[Parameter("use_sim_time", value=True)])
     ex = graph.EXECUTORS[request.param](context=ctx)

@@ -146,7 +146,7 @@ def test_respawn_delay_and_env_are_parsed_and_refused_when_bad(tmp_path):
 
 
 def test_a_dying_node_is_respawned_or_reported_and_only_shutdown_nodes_end_the_launch(
-        tmp_path, monkeypatch):
+        tmp_path, monkeypatch, domain_id):
     """As `ros2 launch`: the plant (on_exit: shutdown) ends the launch; a respawned node comes
     back; another node's death is reported and makes the exit code non-zero at the end; the
     command key reaches only the nodes whose `env` passes it."""
@@ -175,7 +175,7 @@ def test_a_dying_node_is_respawned_or_reported_and_only_shutdown_nodes_end_the_l
     - {name: ENGINE_MPC_COMMAND_KEY, value: $(env ENGINE_MPC_COMMAND_KEY)}
 - node: {pkg: x, exec: mortal}
 """)
-    out = subprocess.run([str(BIN / "engine-mpc"), "launch", str(p), "--domain-id", "199"],
+    out = subprocess.run([str(BIN / "engine-mpc"), "launch", str(p), "--domain-id", str(domain_id)],
                          capture_output=True, text=True, timeout=60,
                          env={**__import__("os").environ, "ENGINE_MPC_COMMAND_KEY": "k" * 64})
     assert "[launch] node 'mortal' died: killed by SIGKILL" in out.stdout

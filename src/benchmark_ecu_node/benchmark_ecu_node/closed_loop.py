@@ -6,14 +6,13 @@ closed-loop metrics (average NOx, load error, FQ, execution time). Tests use `ec
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from dataclasses import dataclass
 
 from engine_common import metrics, topics
 from engine_common.loopgraph import closed_loop_graph
 from engine_common.monitor import Collector
-from engine_common.procgraph import NodeSpec, ProcessGraph
+from engine_common.procgraph import NodeSpec, ProcessGraph, default_domain
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                    TorqueReference)
 
@@ -93,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--maps-file", default="")
     ap.add_argument("--domain-id", type=int, default=None)
     args = ap.parse_args(argv)
-    domain = args.domain_id if args.domain_id is not None else 100 + os.getpid() % 100
+    domain = args.domain_id if args.domain_id is not None else default_domain()
     res = run(domain, args.profile, args.cycles,
               dict(maps_file=args.maps_file) if args.maps_file else None)
     if res.status is None:

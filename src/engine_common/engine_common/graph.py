@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 
 from engine_interfaces.msg import NodeReady, RunStatus
 
-from . import qos, topics
+from . import dds, qos, topics
 
 
 _STEADY = Clock(clock_type=ClockType.STEADY_TIME)
@@ -228,6 +228,7 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         return 0
     # rclpy's own handler would shut the context down at once; ours lets a node still publish
     # why it stops (the plant's aborted run status). SIGTERM (a launch's second step) alike.
+    dds.configure()   # the project's Fast DDS profile (dds.py)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     # Python leaves SIGINT ignored in a process started so (a background job's child), where

@@ -13,7 +13,7 @@ import sys
 import time
 from contextlib import contextmanager
 
-from . import topics
+from . import dds, topics
 
 @contextmanager
 def graph_node():
@@ -21,6 +21,7 @@ def graph_node():
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     ctx = Context()
+    dds.configure()   # the project's Fast DDS profile (dds.py)
     rclpy.init(args=[], context=ctx)
     node = rclpy.create_node(f"_engine_mpc_cli_{os.getpid()}", context=ctx,
                              start_parameter_services=False)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import yaml
 
-from . import auth, outcome
+from . import auth, dds, outcome
 from .ament import PackageNotFound, package_share
 from .procgraph import NodeSpec, ProcessGraph, resolve_executable
 
@@ -395,6 +395,7 @@ class RunStatusWatch:
         self.status = None
         self.context = Context()
         kwargs = {} if domain_id is None else {"domain_id": domain_id}
+        dds.configure()   # the project's Fast DDS profile (dds.py)
         rclpy.init(args=[], context=self.context, **kwargs)
         self.node = rclpy.create_node(f"_launch_{os.getpid()}", context=self.context,
                                       start_parameter_services=False)

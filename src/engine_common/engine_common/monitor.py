@@ -16,7 +16,7 @@ from rclpy.executors import SingleThreadedExecutor
 from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, RunStatus,
                                    TorqueReference)
 
-from . import qos, topics
+from . import dds, qos, topics
 from .graph import GraphNode, ReadyAnnouncer, RunDoneWatcher
 
 DEFAULT_TOPICS = {
@@ -32,6 +32,7 @@ class Collector:
     def __init__(self, domain_id: int, name: str = "monitor", listen: dict | None = None,
                  needs: list[str] | None = None):
         self.context = Context()
+        dds.configure()   # the project's Fast DDS profile (dds.py)
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = GraphNode(name, context=self.context)
         self.listen = dict(DEFAULT_TOPICS if listen is None else listen)

@@ -52,6 +52,14 @@ def param_value(v) -> str:
     return "'" + str(v).replace("'", "''") + "'"
 
 
+def default_domain(base: int = 100, spread: int = 100) -> int:
+    """The ROS domain a command runs its graph in when not told: ROS_DOMAIN_ID, as every ROS
+    tool takes it, else one picked from the process id (base .. base + spread - 1), so that two
+    commands started side by side without one are unlikely to share a domain."""
+    env = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    return int(env) if env else base + os.getpid() % spread
+
+
 def isolated_env(domain_id: int, base: dict | None = None) -> dict:
     env = dict(os.environ if base is None else base)
     env.pop(KEY_ENV, None)   # the run's command key goes to the nodes that hold it, no other

@@ -31,6 +31,8 @@ import threading
 import time
 from pathlib import Path
 
+from engine_common.procgraph import default_domain
+
 WARMUP = 100
 
 
@@ -185,8 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    domain = a.domain_id if a.domain_id is not None else int(
-        os.environ.get("ROS_DOMAIN_ID") or 100 + os.getpid() % 100)
+    domain = a.domain_id if a.domain_id is not None else default_domain()
     with tempfile.TemporaryDirectory() as tmp:
         res = run(a.controller, a.profile, a.cycles, domain, Path(tmp))
     if a.json:

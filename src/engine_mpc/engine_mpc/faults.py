@@ -19,6 +19,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from engine_common.procgraph import default_domain
+
 PROFILE = "paper_1500"
 CYCLES = 180
 # the fault at cycle 125, the torque deviation taken over cycles 120..170: paper_1500 holds its
@@ -326,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     chosen = [known[n] for n in args.scenario] or SCENARIOS
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    domain = args.domain_id if args.domain_id is not None else 100 + os.getpid() % 100
+    domain = args.domain_id if args.domain_id is not None else default_domain()
     work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="engine_mpc_faults_"))
     work.mkdir(parents=True, exist_ok=True)
     results = []

@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+from engine_common.procgraph import default_domain
+
 
 PROG = "engine-mpc replay"
 
@@ -221,8 +223,7 @@ def _replay(args) -> int:
     for n in graph.nodes:
         n.params.update(sets.get(n.name, {}))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    domain = args.domain_id if args.domain_id is not None else int(
-        os.environ.get("ROS_DOMAIN_ID") or 100 + os.getpid() % 100)
+    domain = args.domain_id if args.domain_id is not None else default_domain()
     desc = launch.from_specs(graph.nodes, f"replay:{spec.name}",
                              shutdown_on=(loopgraph.REPLAYER,))
     log = out / "replay.log"

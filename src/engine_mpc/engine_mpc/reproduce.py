@@ -92,7 +92,7 @@ def plan(quick: bool, out: Path) -> list[Step]:
                  "--no-progress"]
         calib = ["calibrate-ecu", "--coarse", "--out", str(maps), "--no-png"]
         run = ["run", "--cycles", "60", "--out", str(bags), "--artifact", str(art),
-               "--maps-file", str(maps)]
+               "--maps-file", str(maps), "--jobs", "2"]
         lpv_model = out / "lpv"
         identify = ["identify-lpv", "--data", str(data), "--out", str(lpv_model),
                     "--lstm-artifact", str(art)]
@@ -153,7 +153,7 @@ def plan(quick: bool, out: Path) -> list[Step]:
         table = idir / "imitation_table.npz"
         if quick:
             policy = out / "policy"
-            collect = ["collect-imitation", "--seconds", "40", "--segment-seconds", "10",
+            collect = ["collect-imitation", "--seconds", "20", "--segment-seconds", "10",
                        "--out", str(idir), "--artifact", str(art), "--no-progress"]
             train_i = ["train-imitation", "--data", str(table), "--out", str(policy),
                        "--epochs", "3", "--window", "40", "--stride", "10", "--warmup", "10",
@@ -174,7 +174,7 @@ def plan(quick: bool, out: Path) -> list[Step]:
         sdir = out / "imitation_speed" if quick else REPO / "bags" / "imitation_speed"
         if quick:
             spolicy = out / "policy_speed"
-            dag = ["--seconds", "40", "--segment-seconds", "10", "--dagger", "1",
+            dag = ["--seconds", "20", "--segment-seconds", "10", "--dagger", "1",
                    "--train-epochs", "3", "--train-window", "40", "--train-stride", "10",
                    "--train-warmup", "10", "--no-progress"]
         else:

@@ -15,10 +15,11 @@ import threading
 import time
 from pathlib import Path
 
-from engine_common import auth, launch, outcome
+from engine_common import auth, dds, launch, outcome
 from engine_common.ament import package_share
 from engine_common import loopgraph
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
+from engine_common.procgraph import default_domain
 
 DEFAULT_PROFILES = ("paper_1500", "paper_1200")
 # set in the runs --jobs starts: they leave the job's count lines to the parent
@@ -89,6 +90,7 @@ class _Progress:
 
         from engine_common import qos, topics
         ctx = Context()
+        dds.configure()   # the project's Fast DDS profile (dds.py)
         rclpy.init(context=ctx, domain_id=domain_id)
         node = rclpy.create_node("run_progress", context=ctx)
         node.create_subscription(EngineMeasurement, topics.MEASUREMENT, self._on, qos.LOCKSTEP)
@@ -235,8 +237,10 @@ def bag_outcome(bag: Path) -> tuple[str, str]:
 def _run_parallel(args, profiles: list[str], chosen: list[str], domain: int,
                   out: Path) -> tuple[list[Path], list[str]]:
     """Every (profile, controller) run as its own `engine-mpc run` process, args.jobs at a time,
-    each in a domain of its own (domain + i); returns (bags in the sequential order, failed
-    runs). launch.run owns the process's signals, so a run is a process, not a thread."""
+    each in a domain of its own: a run takes a free slot j < jobs and runs in domain + j, so the
+    job uses `jobs` domains, whatever its number of runs (a caller can reserve them). Returns
+    (bags in the sequential order, failed runs). launch.run owns the process's signals, so a
+    run is a process, not a thread."""
     import subprocess
     exe = str(Path(sys.executable).parent / "engine-mpc")
     passed = []
@@ -248,27 +252,28 @@ def _run_parallel(args, profiles: list[str], chosen: list[str], domain: int,
     if args.allow_degraded:
         passed.append("--allow-degraded")
     todo = [(p, c) for p in profiles for c in chosen]
-    running: dict = {}
+    running: dict = {}       # (profile, controller) -> (process, slot)
     rcs: dict = {}
     nxt = 0
     try:
         while nxt < len(todo) or running:
             while nxt < len(todo) and len(running) < args.jobs:
                 p, c = todo[nxt]
-                print(f"[run] run {nxt + 1}/{len(todo)}: {c} on {p} (domain {domain + nxt})",
+                slot = min(set(range(args.jobs)) - {s for _, s in running.values()})
+                print(f"[run] run {nxt + 1}/{len(todo)}: {c} on {p} (domain {domain + slot})",
                       file=sys.stderr, flush=True)
-                running[(p, c)] = subprocess.Popen(
+                running[(p, c)] = (subprocess.Popen(
                     [exe, "run", "--profiles", p, "--controllers", c, "--out", str(out),
-                     "--no-compare", "--domain-id", str(domain + nxt), *passed],
-                    env=dict(os.environ, **{CHILD_ENV: "1"}))
+                     "--no-compare", "--domain-id", str(domain + slot), *passed],
+                    env=dict(os.environ, **{CHILD_ENV: "1"})), slot)
                 nxt += 1
             time.sleep(0.2)
-            for key, proc in list(running.items()):
+            for key, (proc, _) in list(running.items()):
                 if proc.poll() is not None:
                     rcs[key] = proc.returncode
                     del running[key]
     except KeyboardInterrupt:
-        for proc in running.values():
+        for proc, _ in running.values():
             proc.wait(30)
         raise
     bags = [out / run_name(p, c) for p, c in todo if rcs.get((p, c)) == 0]
@@ -320,8 +325,7 @@ def main(argv: list[str] | None = None) -> int:
                          "without it they are left out and the job exits 1")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    domain = args.domain_id if args.domain_id is not None else int(
-        os.environ.get("ROS_DOMAIN_ID") or 100 + os.getpid() % 100)
+    domain = args.domain_id if args.domain_id is not None else default_domain()
     def model(v):   # a committed model's name stays a name; a folder becomes absolute
         from engine_lstm.artifact import resolve_artifact
         return "" if not v else v if resolve_artifact(v) != Path(v) else str(Path(v).resolve())

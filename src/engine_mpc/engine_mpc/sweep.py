@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from engine_common.limits import NOX_LIMIT_PPM
+from engine_common.procgraph import default_domain
 
 
 
@@ -165,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {p}")
         return 0
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    domain = int(os.environ.get("ROS_DOMAIN_ID") or 100 + os.getpid() % 100)
+    domain = default_domain()
     try:
         speeds = [int(v) for v in a.speeds.split(",") if v]
     except ValueError:

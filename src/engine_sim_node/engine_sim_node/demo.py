@@ -3,13 +3,12 @@ fixed-command controller, each its own process in an isolated ROS domain."""
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 from engine_common import topics
 from engine_common.loopgraph import closed_loop_graph, live_port_problem
 from engine_common.monitor import Collector
-from engine_common.procgraph import NodeSpec, ProcessGraph
+from engine_common.procgraph import NodeSpec, ProcessGraph, default_domain
 
 from .spec import FIXED
 
@@ -53,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     except ProfileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    domain = args.domain_id if args.domain_id is not None else 100 + os.getpid() % 100
+    domain = args.domain_id if args.domain_id is not None else default_domain()
     cmd = (args.fq_mg, args.soi_cad_atdc, args.vgt_pct)
     print(f"plant demo: fixed command FQ {cmd[0]:g} mg, SOI {cmd[1]:g} CAD aTDC, VGT {cmd[2]:g} %"
           f" against '{prof.name}' for {prof.cycles} cycles (ROS domain {domain}, "

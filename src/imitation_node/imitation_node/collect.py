@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import sys
 import time
@@ -23,6 +22,7 @@ import numpy as np
 
 from engine_common import topics
 from engine_common.bag import BagError, BagReader
+from engine_common.procgraph import default_domain
 from engine_common.units import cycle_period_s
 
 from .features import FEATURE_NAMES, OUTPUT_NAMES, features
@@ -274,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     n_seg = int(np.ceil(a.seconds / a.segment_seconds - 1e-9))
-    domain = a.domain_id if a.domain_id is not None else 150 + os.getpid() % 50
+    domain = a.domain_id if a.domain_id is not None else default_domain(150, 50)
     teacher = teacher_identity(a.artifact, a.teacher)
     log = {"seconds": a.seconds, "segment_seconds": a.segment_seconds, "seed": a.seed,
            "preview": a.preview, "teacher": teacher, "segments": []}

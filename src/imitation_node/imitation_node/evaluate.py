@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
+
+from engine_common.procgraph import default_domain
 
 from .policy import DEFAULT_POLICY, PolicyError, load_policy
 from .train import DEFAULT_TABLE, load_table, split_nrmse
@@ -74,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     out = dict(res, policy=art.identity, rows={"train": int((~tab.validation).sum()),
                                                "validation": int(tab.validation.sum())})
     if a.closed_loop:
-        domain = a.domain_id if a.domain_id is not None else 60 + os.getpid() % 40
+        domain = a.domain_id if a.domain_id is not None else default_domain(60, 40)
         try:
             out["closed_loop"] = closed_loop(a.closed_loop, a.cycles or None, domain, a.policy)
         except RuntimeError as exc:

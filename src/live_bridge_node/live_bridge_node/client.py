@@ -84,8 +84,10 @@ def bridge_takes(domain: int, wanted, timeout: float = 30.0, node_name: str = "l
     """Wait until the bridge subscribes in ROS to every topic of `wanted` (it does once a client
     watches them); TimeoutError after `timeout`."""
     import rclpy
+    from engine_common import dds
     from rclpy.context import Context
     ctx = Context()
+    dds.configure()   # the project's Fast DDS profile (dds.py)
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("live_probe", context=ctx)
     try:

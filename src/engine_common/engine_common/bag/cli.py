@@ -6,6 +6,7 @@ import os
 import sys
 import time
 
+from .. import dds
 from .errors import BagError
 
 
@@ -146,6 +147,7 @@ def play(args) -> int:
 
     from .. import qos as project_qos
     ctx = Context()
+    dds.configure()   # the project's Fast DDS profile (dds.py)
     rclpy.init(args=[], context=ctx)
     node = rclpy.create_node("rosbag2_player", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
