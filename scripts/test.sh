@@ -1,18 +1,19 @@
 #!/usr/bin/env bash
 # Set up if needed, then run the whole test suite, in two passes:
-#   1. every test not marked `wallclock`, two at a time (pytest-xdist): most of a graph test is
-#      start-up, discovery and waiting, and each test has ROS domains of its own (conftest.py);
-#   2. the `wallclock` tests (real time, rates, deadlines) alone, so that no other graph takes
-#      the CPU they measure.
-# Arguments go to both passes (-q, -k EXPR, a path, ...). ENGINE_MPC_TEST_JOBS=1 runs pass 1
-# one test at a time. Exit: 0 when every test passed, 5 when neither pass collected a test,
-# else pytest's code.
+#   1. every test not marked `wallclock`;
+#   2. the `wallclock` tests (real time, rates, deadlines) alone.
+# ENGINE_MPC_TEST_JOBS=2 runs pass 1 two tests at a time (pytest-xdist; each test has ROS
+# domains of its own, conftest.py): about 10 min instead of 15 on a 2-core machine, but under
+# that load a node starved for a second can lose its 1 s liveliness lease, and a supervised
+# graph then falls back or stops in the safe state: the default, and CI, run one at a time.
+# Arguments go to both passes (-q, -k EXPR, a path, ...). Exit: 0 when every test passed, 5 when
+# neither pass collected a test, else pytest's code.
 set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh" || exit $?
 cd "$ROOT"
 PY="$ROOT/.venv/bin/python"
-JOBS="${ENGINE_MPC_TEST_JOBS:-2}"
+JOBS="${ENGINE_MPC_TEST_JOBS:-1}"
 if [ "$JOBS" -gt 1 ]; then
   par=(-n "$JOBS" --dist load)
 else
