@@ -14,14 +14,21 @@ bash "$ROOT/scripts/setup.sh" || exit $?
 cd "$ROOT"
 PY="$ROOT/.venv/bin/python"
 JOBS="${ENGINE_MPC_TEST_JOBS:-1}"
+case "$JOBS" in ''|*[!0-9]*) echo "ENGINE_MPC_TEST_JOBS must be a number, not '$JOBS'" >&2; exit 2 ;; esac
 if [ "$JOBS" -gt 1 ]; then
   par=(-n "$JOBS" --dist load)
 else
   par=()
 fi
-"$PY" -m pytest tests -m "not wallclock" "${par[@]}" "$@"
+# the whole suite, unless the arguments name test files or folders (path or path::test)
+where=(tests)
+for arg in "$@"; do
+  case "$arg" in -*) ;; *) if [ -e "${arg%%::*}" ]; then where=(); fi ;; esac
+done
+"$PY" -m pytest "${where[@]}" -m "not wallclock" "${par[@]}" "$@"
 rc1=$?
-"$PY" -m pytest tests -m wallclock "$@"
+case "$rc1" in 2|130) exit "$rc1" ;; esac   # interrupted (Ctrl-C) or a usage error: stop here
+"$PY" -m pytest "${where[@]}" -m wallclock "$@"
 rc2=$?
 if [ "$rc1" -eq 5 ] && [ "$rc2" -eq 5 ]; then
   exit 5                                  # nothing collected at all

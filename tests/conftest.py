@@ -25,7 +25,10 @@ def domain_range() -> tuple[int, int]:
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
     if worker.startswith("gw") and workers > 1:
         size = (hi - lo + 1) // workers
-        lo += int(worker[2:]) * size
+        if size < 2:
+            raise pytest.UsageError(f"{workers} workers need at least {2 * workers} ROS domains")
+        # a worker xdist restarts after a crash gets the next id (gw2 of 2): the same share
+        lo += (int(worker[2:]) % workers) * size
         hi = lo + size - 1
     return lo, hi
 

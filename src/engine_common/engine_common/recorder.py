@@ -100,6 +100,11 @@ class BagRecorder(GraphNode):
 
     # -- discovery -------------------------------------------------------------------------
     def discover(self) -> None:
+        # a topic registered while the tap writes would share the MCAP writer's chunk with it
+        with self.lock:
+            self._discover()
+
+    def _discover(self) -> None:
         if self.closing:
             return
         for name, types in self.get_topic_names_and_types():

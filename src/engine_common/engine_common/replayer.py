@@ -157,6 +157,15 @@ class BagReplayer(GraphNode):
         if self.done or not self.watchdog.armed:
             return
         ev = self.watchdog.poll(time.monotonic())
+        if self.held:
+            # answered; the recorder has not acknowledged the last measurement sent: send that
+            # one again (never the next cycle past the gate); its liveliness ends the wait
+            if ev.resend:
+                self.pub_meas.publish(self.inputs.measurements[self.sent_meas])
+            elif ev.stall:
+                self.get_logger().warn(f"waiting {ev.waited_s:.1f} s for the recorder to "
+                                       f"acknowledge measurement {self.sent_meas}")
+            return
         if ev.timeout:
             self.end(f"cycle {self.feed.current} not answered after {ev.waited_s:.1f} s", 1)
         elif ev.stall:

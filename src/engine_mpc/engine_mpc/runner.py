@@ -326,6 +326,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = args.domain_id if args.domain_id is not None else default_domain()
+    if domain < 0 or domain + max(args.jobs, 1) - 1 > 232:
+        print(f"engine-mpc run: error: domain {domain} with --jobs {args.jobs} leaves ROS' "
+              "domains 0..232", file=sys.stderr)
+        return 2
     def model(v):   # a committed model's name stays a name; a folder becomes absolute
         from engine_lstm.artifact import resolve_artifact
         return "" if not v else v if resolve_artifact(v) != Path(v) else str(Path(v).resolve())
