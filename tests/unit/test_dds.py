@@ -19,6 +19,13 @@ def test_fast_dds_loads_the_profile_without_complaint(domain_id):
     root = ET.parse(dds.PROFILE).getroot()
     hb = root.find("p:data_writer/p:times/p:heartbeatPeriod", ns)
     assert int(hb.find("p:sec", ns).text) == 0 and int(hb.find("p:nanosec", ns).text) <= 10**8
+    # UDP only: a SIGKILLed process's shared-memory port is not inherited by its respawn
+    rtps = root.find("p:participant/p:rtps", ns)
+    assert rtps.find("p:useBuiltinTransports", ns).text == "false"
+    used = rtps.find("p:userTransports/p:transport_id", ns).text
+    kinds = {d.find("p:transport_id", ns).text: d.find("p:type", ns).text
+             for d in root.findall("p:transport_descriptors/p:transport_descriptor", ns)}
+    assert kinds[used] == "UDPv4"
     code = ("import rclpy\nfrom engine_common import dds\ndds.configure()\n"
             f"rclpy.init(domain_id={domain_id})\nn = rclpy.create_node('profile_probe')\n"
             "from std_msgs.msg import Int64\nn.create_publisher(Int64, '/x', 10)\nprint('up')\n")

@@ -1,7 +1,9 @@
 """The middleware's configuration, one definition: `configure()` before every `rclpy.init` of
 the project (nodes, tools, monitors), so that each participant loads the project's Fast DDS
 profile (fastdds.xml beside this file: short heartbeats, so that a reliable writer repairs a
-lost sample within tens of milliseconds). A user's own FASTRTPS_DEFAULT_PROFILES_FILE wins."""
+lost sample within tens of milliseconds; UDP only, without the shared-memory transport, whose
+ports a SIGKILLed process leaves to its respawn in a broken state). A user's own
+FASTRTPS_DEFAULT_PROFILES_FILE wins."""
 from __future__ import annotations
 
 import os

@@ -9,8 +9,27 @@
   order, so one sample dropped for a CPU-starved reader (its shared-memory queue full) held
   every later sample of that topic back for up to 3 s, often past the end of the run. A writer
   sends heartbeats only while it has samples not yet acknowledged: without loss they cost nothing.
+
+  Transport: UDP only, no shared memory. A process killed with SIGKILL can leave its shared-memory
+  port (and the buffers it held of other processes' segments) in a state its respawned successor
+  inherits: in the fault tests a respawned controller then stayed alive to the supervisor but
+  heard nothing for the rest of the run, and a killed supervisor cut the plant off from the
+  recorder. Over the loopback interface UDP costs the lockstep graph no more per cycle
+  (BENCHMARKS.md, "Graph").
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>engine_mpc_udp</transport_id>
+      <type>UDPv4</type>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="engine_mpc_participant" is_default_profile="true">
+    <rtps>
+      <userTransports><transport_id>engine_mpc_udp</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
   <data_writer profile_name="engine_mpc_writer" is_default_profile="true">
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
