@@ -8,7 +8,8 @@ That difference is what the supervisor adds to the plant's wait for its command:
 hop, the decision and the HMAC (the command carries the controller's verdict: no wait for its
 status).
 Also reported: the supervisor's own decision time (`latency_ms` of /supervisor/status, from the
-last input it needed to the publish).
+last input it needed to the publish), over the statuses it sends (on a change, once a second and
+on the final cycle: a sample, not every cycle).
 """
 from __future__ import annotations
 
@@ -58,13 +59,14 @@ def main() -> int:
         print("error: the run did not finish")
         return 1
     own, fwd = first_arrivals(mon, spec.command_topic), first_arrivals(mon, topics.COMMAND)
-    sup = {m.cycle: m for m in mon.messages[topics.SUPERVISOR_STATUS]}
-    cycles = [c for c in fwd if c in own and c in sup and sup[c].active == spec.name]
+    source = {m.cycle: m.source for m in mon.messages[topics.COMMAND]}
+    cycles = [c for c in fwd if c in own and source[c] == spec.name]
     added = [1e3 * (fwd[c] - own[c]) for c in cycles]
+    sampled = [m for m in mon.messages[topics.SUPERVISOR_STATUS] if m.active == spec.name]
     out = {"controller": a.controller, "profile": a.profile, "cycles": a.cycles,
            "forwarded_from_primary": len(cycles), "fallback_cycles": int(status.fallback_cycles),
            "added_latency_ms": stats_ms(added),
-           "decision_ms": stats_ms([sup[c].latency_ms for c in cycles])}
+           "decision_ms": stats_ms([m.latency_ms for m in sampled])}
     print(json.dumps(out, indent=1))
     return 0
 

@@ -63,7 +63,7 @@ def test_a_failed_qp_holds_and_the_ecu_covers_the_cycle(tmp_path, domain_id):
     own = r.by_cycle(topics.controller_command("lpv"))
     assert [own[40].fq_mg, own[40].soi_cad_atdc, own[40].vgt_pct] == \
         [own[39].fq_mg, own[39].soi_cad_atdc, own[39].vgt_pct]      # the last good one, held
-    sup = r.by_cycle(topics.SUPERVISOR_STATUS)
+    sup = r.in_effect(topics.SUPERVISOR_STATUS, [40])
     ecu = r.by_cycle(topics.controller_command("ecu"))
     applied = r.by_cycle(topics.COMMAND)
     assert sup[40].active == "ecu"

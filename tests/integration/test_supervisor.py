@@ -85,19 +85,22 @@ def run_status(r: BagReader):
 def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns(domain_id,
                                                                                  tmp_path):
     bag = tmp_path / "killed"
-    rc, out, err = kill_at(domain_id, 40, "nmpc_node", "controller:=nmpc", "cycles:=400",
+    # long enough for the respawned process to start and be discovered (a second or two of
+    # wall time) while the ECU runs the loop at a few milliseconds a cycle
+    n = 1000
+    rc, out, err = kill_at(domain_id, 40, "nmpc_node", "controller:=nmpc", f"cycles:={n}",
                            f"bag:={bag}", "respawn:=true")
     assert "[launch] node 'nmpc_node' died: killed by SIGKILL" in out
     assert "node 'nmpc_node' respawned" in out
     assert rc == 0, err                            # respawned as asked: the run is whole
     r = BagReader(bag)
     meas = r.by_cycle(topics.MEASUREMENT)
-    assert sorted(meas) == list(range(401))                  # every cycle, none lost
-    src = {c: meas[c].command_source for c in range(1, 401)}
+    assert sorted(meas) == list(range(n + 1))                  # every cycle, none lost
+    src = {c: meas[c].command_source for c in range(1, n + 1)}
     first_ecu = min(c for c in src if src[c] == "ecu")
     assert first_ecu > 40 and {src[c] for c in range(1, first_ecu)} == {"nmpc"}
-    assert not any(meas[c].held for c in range(1, 401))
-    sup = r.by_cycle(topics.SUPERVISOR_STATUS)
+    assert not any(meas[c].held for c in range(1, n + 1))
+    sup = r.in_effect(topics.SUPERVISOR_STATUS, range(1, n + 1))
     assert "not alive" in sup[first_ecu].reason
     # bumpless: from the applied command at a bounded rate (4 mg, 1 CAD, 5 % per cycle)
     for c in range(first_ecu, first_ecu + 5):
@@ -106,17 +109,23 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
     # the restarted NMPC answers again and takes over within 50 cycles of its first answer
     nmpc = r.by_cycle(topics.NMPC_STATUS)
     first_answer = min(c for c in nmpc if c > first_ecu)
-    back = min(c for c in src if c > first_answer and src[c] == "nmpc")
+    # the hand-back, from the applied commands: the recorder may match the respawned node's
+    # writers a little later than the supervisor does (DDS discovery is per pair of processes),
+    # so its first recorded answer may come after the hand-back
+    back = min(c for c in src if c > first_ecu and src[c] == "nmpc")
     # the hand-back waits for 20 good cycles and for the DDS liveliness of the new process, the
     # latter in wall time: so within 50 cycles, or 2 s on a machine that runs more in that time
     when = {m.msg.cycle: m.log_time_ns for m in r.messages([topics.MEASUREMENT])}
     assert back - first_answer <= 50 or when[back] - when[first_answer] <= 2e9, \
         (first_answer, back, (when[back] - when[first_answer]) / 1e9)
-    assert {src[c] for c in range(back, 401)} == {"nmpc"}
+    assert {src[c] for c in range(back, n + 1)} == {"nmpc"}
     status = run_status(r)
     assert status.done and status.misses == 0 and status.reason == "final reference reached"
     assert status.fallback_cycles == back - first_ecu and status.switches == 2
-    assert sup[400].active == "nmpc" and sup[400].fallback_cycles == back - first_ecu
+    assert sup[n].active == "nmpc" and sup[n].fallback_cycles == back - first_ecu
+    # the status goes out on each change, once a second and on the final cycle, not per cycle
+    sent = r.by_cycle(topics.SUPERVISOR_STATUS)
+    assert max(sent) == n and first_ecu in sent and back in sent and len(sent) < 100, sorted(sent)
 
 
 def _stop_then_kill(domain, bag):
@@ -165,7 +174,7 @@ def test_realtime_stop_is_bridged_and_a_kill_ends_on_the_ecu_missing_no_deadline
     src = {c: meas[c].command_source for c in range(1, 151)}
     # the supervisor's view: the stop (liveliness lost within its 1 s lease, so >= 5 cycles of
     # 80 ms of the 2 s), alive again, then the kill, dead to the end
-    sup = r.by_cycle(topics.SUPERVISOR_STATUS)
+    sup = r.in_effect(topics.SUPERVISOR_STATUS, range(1, 151))
     dead = [c for c in range(1, 151) if not sup[c].primary_alive]
     stop = [c for c in dead if c < min(dead) + 20]
     kill = [c for c in dead if c not in stop]
@@ -248,7 +257,7 @@ def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_
     meas = r.by_cycle(topics.MEASUREMENT)
     assert sorted(meas) == list(range(901))
     assert {meas[c].command_source for c in range(1, 901)} == {"imitation"}
-    sup = r.by_cycle(topics.SUPERVISOR_STATUS)
+    sup = r.by_cycle(topics.SUPERVISOR_STATUS)             # the final cycle's is always sent
     assert sup[900].primary_alive and not sup[900].fallback_alive and sup[900].fallback_cycles == 0
     assert "ecu lost liveliness" in out and run_status(r).done
     assert rc == 1 and "benchmark_ecu_node" in err

@@ -240,3 +240,35 @@ def test_bag_info_prints_like_ros2_bag_info(tmp_path):
                    "Type: engine_interfaces/msg/EngineMeasurement | Count: 50 | "
                    "Serialization Format: cdr"):
         assert needle in text, text
+
+
+@pytest.mark.parametrize("frame_id", ["", "a", "ab", "abc", "abcd", "engine"])
+def test_the_recorders_cycle_reader_agrees_with_deserialising(frame_id):
+    """The recorder reads the cycle of every lockstep message straight from its CDR bytes:
+    the same number a full deserialisation gives, whatever the header's frame_id pads to."""
+    from engine_common.bag.typesupport import cycle_reader
+    from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, LstmState,
+                                       RunStatus, TorqueReference)
+    for cls, name in ((EngineMeasurement, "engine_interfaces/msg/EngineMeasurement"),
+                      (ActuatorCommand, "engine_interfaces/msg/ActuatorCommand"),
+                      (TorqueReference, "engine_interfaces/msg/TorqueReference"),
+                      (LstmState, "engine_interfaces/msg/LstmState"),
+                      (RunStatus, "engine_interfaces/msg/RunStatus")):
+        m = cls(cycle=4_000_000_007 % 2**32)
+        m.header.frame_id = frame_id
+        m.header.stamp = msgs.stamp(123.456)
+        assert cycle_reader(name)(serialize_message(m)) == m.cycle, (name, frame_id)
+    from engine_common.bag import BagError
+    with pytest.raises(BagError):
+        cycle_reader("std_msgs/msg/Int64")
+    with pytest.raises(ValueError):
+        cycle_reader("engine_interfaces/msg/EngineMeasurement")(b"\x00\x01\x00\x00")
+
+
+def test_a_status_sent_on_change_reads_cycle_by_cycle():
+    from engine_common.bag.reader import in_effect
+    sent = {3: "a", 7: "b", 8: "c"}
+    assert in_effect(sent, range(1, 11)) == {3: "a", 4: "a", 5: "a", 6: "a", 7: "b",
+                                              8: "c", 9: "c", 10: "c"}
+    assert in_effect(sent, [10, 5]) == {5: "a", 10: "c"}
+    assert in_effect({}, range(3)) == {}

@@ -94,7 +94,7 @@ def test_cycle_gaps_count_what_a_listener_missed_after_its_first_cycle():
 
 def test_the_recorder_gate_holds_the_next_cycle_until_the_measurement_is_written():
     from engine_common.lockstep import RecorderGate
-    gate = RecorderGate()
+    gate = RecorderGate(window=0)
     assert gate.open_for(1)                  # no recorder alive: nothing holds the loop
     gate.alive = True
     assert not gate.open_for(1)              # measurement 0 published, not yet written
@@ -105,3 +105,36 @@ def test_the_recorder_gate_holds_the_next_cycle_until_the_measurement_is_written
     assert gate.recorded == 5 and gate.open_for(6) and not gate.open_for(7)
     gate.alive = False                       # killed or stalled: the run goes on without it
     assert gate.open_for(100)
+
+
+def test_the_plant_runs_at_most_the_window_ahead_of_the_recorder():
+    from engine_common.lockstep import RECORDER_WINDOW, RecorderGate
+    gate = RecorderGate()
+    gate.alive = True
+    assert gate.window == RECORDER_WINDOW
+    # nothing written yet: measurements 0..W may go out, W+1 waits
+    assert gate.open_for(RECORDER_WINDOW) and not gate.open_for(RECORDER_WINDOW + 1)
+    gate.acknowledge(4)
+    assert gate.open_for(5 + RECORDER_WINDOW) and not gate.open_for(6 + RECORDER_WINDOW)
+
+
+def test_acknowledging_every_few_cycles_never_stalls_the_window():
+    """The recorder acknowledges its first measurement and every 4th after; whatever cycle the
+    plant is at, once the recorder wrote every measurement published the plant may step."""
+    from engine_common.lockstep import AckCadence, RecorderGate
+    acks, gate = AckCadence(), RecorderGate()
+    gate.alive = True
+    sent = []
+    for k in range(200):
+        if acks.due(k):
+            gate.acknowledge(k)
+            sent.append(k)
+        assert gate.open_for(k + 1), k       # measurement k written: step k+1
+    assert sent[:3] == [0, 4, 8] and len(sent) == 50
+    # a gap (cycles missed in real time) does not shift the cadence off the window
+    acks2 = AckCadence(every=4)
+    assert acks2.due(10) and not acks2.due(11) and acks2.due(17) and not acks2.due(20)
+    with pytest.raises(ValueError):
+        AckCadence(every=0)
+    with pytest.raises(ValueError):
+        RecorderGate(window=-1)

@@ -108,3 +108,22 @@ def test_sweep_profiles_are_paper_1500_scaled_to_each_speeds_torque_range(tmp_pa
     # the committed CSVs are the generator's output
     for p in write_profiles(tmp_path):
         assert p.read_text() == builtin_path(p.stem).read_text()
+
+
+def test_references_run_one_cycle_ahead_of_the_measurements():
+    from engine_sim_node.reference import answer_cycles
+    # measurement 0 opens the run with references 1 and 2; measurement k then sends k+2
+    assert list(answer_cycles(0, 1, 100)) == [1, 2]
+    assert list(answer_cycles(5, 1, 100)) == [7]
+    # none past the profile's last cycle: measurement 99 of 100 sends nothing more
+    assert list(answer_cycles(98, 1, 100)) == [100]
+    assert list(answer_cycles(99, 1, 100)) == []
+    # ahead 0 is the plain protocol: reference k+1 on measurement k
+    assert [list(answer_cycles(k, 0, 3)) for k in range(4)] == [[1], [2], [3], []]
+    assert list(answer_cycles(0, 3, 2)) == [1, 2]
+    # every cycle 1..N is sent exactly once over a run, whatever the lead
+    for ahead in (0, 1, 2, 5):
+        sent = [c for k in range(50) for c in answer_cycles(k, ahead, 49)]
+        assert sent == list(range(1, 50))
+    with pytest.raises(ValueError):
+        answer_cycles(0, -1, 10)

@@ -18,6 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
 
 from engine_interfaces.msg import NodeReady, RunStatus
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from . import dds, qos, topics
 
@@ -29,6 +30,17 @@ def steady_timer(node: Node, period_s: float, callback):
     """A wall-clock timer: with use_sim_time a ROS-time timer stops with /clock (before the
     run starts, and after it ends)."""
     return node.create_timer(period_s, callback, clock=_STEADY)
+
+
+def publish_clock(pub, stamp) -> None:
+    """/clock (rosgraph_msgs/Clock) at `stamp`, only while something subscribes to it: no node
+    of the graph runs on sim time, and a message nobody reads still costs its publisher a
+    serialisation and every matched reader a wake-up, each cycle. A tool that sets
+    use_sim_time (or a recorder asked for /clock) subscribes, and then gets it."""
+    if pub.get_subscription_count():
+        msg = ClockMsg()
+        msg.clock = stamp
+        pub.publish(msg)
 
 
 class Alarm:

@@ -135,14 +135,27 @@ class SilenceWatchdog:
         return ev
 
 
+# The recorder acknowledges every RECORDER_ACK_EVERY-th measurement it wrote (and its first);
+# the plant runs at most RECORDER_WINDOW cycles ahead of the last acknowledgement. An
+# acknowledgement per cycle put the recorder on the loop's critical path in about a fifth of
+# the cycles and cost a message per cycle; a window of a few cycles keeps the recorder a
+# participant (it can never fall further behind than the window, far inside its queue) without
+# the loop waiting on it.
+RECORDER_ACK_EVERY = 4
+RECORDER_WINDOW = 2 * RECORDER_ACK_EVERY
+
+
 class RecorderGate:
     """In lockstep the recorder is a participant: the plant steps cycle k+1 only once the
-    recorder has written measurement k, so it never falls behind a faster graph (its readers
-    would overflow and the bag lose cycles). A recorder that is not alive (none in the graph, or
-    one that was killed or stalled: its acknowledgement writer lost liveliness) holds nothing
-    up, and the bag then misses what it missed before."""
+    recorder has written measurement k - `window`, so it never falls behind a faster graph by
+    more than the window (its readers would overflow and the bag lose cycles). A recorder that
+    is not alive (none in the graph, or one that was killed or stalled: its acknowledgement
+    writer lost liveliness) holds nothing up, and the bag then misses what it missed before."""
 
-    def __init__(self):
+    def __init__(self, window: int = RECORDER_WINDOW):
+        if window < 0:
+            raise ValueError("the recorder window must be >= 0")
+        self.window = window
         self.recorded = -1          # last measurement cycle acknowledged
         self.alive = False
 
@@ -151,7 +164,25 @@ class RecorderGate:
 
     def open_for(self, next_cycle: int) -> bool:
         """May the plant step `next_cycle` (its measurement `next_cycle - 1` was published)?"""
-        return not self.alive or self.recorded >= next_cycle - 1
+        return not self.alive or self.recorded >= next_cycle - 1 - self.window
+
+
+class AckCadence:
+    """When the recorder acknowledges a measurement it wrote: its first, then whenever
+    `every` cycles have passed since the last acknowledgement (RecorderGate's window must be
+    at least `every`, or the plant would wait for an acknowledgement that never comes)."""
+
+    def __init__(self, every: int = RECORDER_ACK_EVERY):
+        if every < 1:
+            raise ValueError("acknowledge at least every cycle")
+        self.every = every
+        self.last: int | None = None
+
+    def due(self, cycle: int) -> bool:
+        if self.last is None or cycle - self.last >= self.every:
+            self.last = int(cycle)
+            return True
+        return False
 
 
 class CycleGaps:

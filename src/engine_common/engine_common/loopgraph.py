@@ -27,8 +27,9 @@ LIVE = "live_bridge"            # the live view (package live_bridge_node): a pa
 SUPERVISOR_PACKAGE = "supervisor_node"
 FALLBACK = "ecu"
 # what every closed-loop bag holds besides the controllers' own commands and statuses
+# (not /clock: nothing in the graph runs on sim time; the plant publishes it while it is heard)
 RECORDED = (topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.RUN_STATUS,
-            topics.CLOCK, topics.READY)
+            topics.READY)
 
 
 @dataclass(frozen=True)

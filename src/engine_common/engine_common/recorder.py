@@ -8,13 +8,13 @@ Ctrl-C (or SIGTERM) also closes the bag cleanly.
 from __future__ import annotations
 
 import signal
+import struct
 import sys
 import threading
 import time
 
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 
 from std_msgs.msg import Int64
 
@@ -22,10 +22,10 @@ from . import qos
 from . import topics as T
 from . import numerics
 from .bag import BagError, BagWriter
-from .bag.typesupport import message_class
+from .bag.typesupport import cycle_reader, message_class
 from .bag.yamlfmt import qos_to_dict
 from .graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
-from .lockstep import CycleGaps
+from .lockstep import AckCadence, CycleGaps
 from .tap import RawTap
 
 PARAMS = (
@@ -61,6 +61,8 @@ class BagRecorder(GraphNode):
         self.lost: dict[str, int] = {}   # topic -> samples DDS reported lost
         self.gaps = CycleGaps()          # measurements the bag misses (real time waits for nobody)
         self.pub_ack = None
+        self.acks = AckCadence()
+        self.cycle_of: dict[str, object] = {}   # topic -> bytes -> cycle (lockstep topics)
         p = self.p = declare_params(self, PARAMS)
         self.wanted = [self.resolve_topic_name(t) for t in p["topics"]]
         if not self.wanted and not p["all"]:
@@ -133,9 +135,9 @@ class BagRecorder(GraphNode):
             self.subs[name] = None
             return
         if name == T.MEASUREMENT and self.pub_ack is None:
-            # a recorder of the measurements is a lockstep participant: it acknowledges each
-            # one it wrote, and the plant waits for that (one that records other topics only
-            # must not hold the loop up)
+            # a recorder of the measurements is a lockstep participant: it acknowledges what it
+            # wrote (every few cycles, lockstep.AckCadence), and the plant runs no more than a
+            # window ahead of that (one that records other topics only must not hold the loop up)
             self.pub_ack = self.create_publisher(Int64, T.RECORDED, qos.LOCKSTEP_WATCHED)
         self.subs[name] = self.tap.subscribe(
             name, cls, request_qos(infos, self.p["depth"]), on_lost=self.on_lost)
@@ -164,14 +166,16 @@ class BagRecorder(GraphNode):
         final = topic == self.p["final_topic"]
         if final or topic == T.MEASUREMENT:
             try:
-                cycle = int(deserialize_message(
-                    data, message_class(self.writer.topics[topic]["type"])).cycle)
-            except (AttributeError, BagError, TypeError, ValueError):
+                read = self.cycle_of.get(topic)
+                if read is None:
+                    read = self.cycle_of[topic] = cycle_reader(self.writer.topics[topic]["type"])
+                cycle = int(read(data))
+            except (AttributeError, BagError, TypeError, ValueError, struct.error):
                 cycle = None
             if cycle is not None and topic == T.MEASUREMENT:
                 self.gaps.heard(cycle)
-                if self.pub_ack is not None:
-                    # written: the lockstep plant may step the next cycle (lockstep.RecorderGate)
+                if self.pub_ack is not None and self.acks.due(cycle):
+                    # written: the lockstep plant may run on (lockstep.RecorderGate's window)
                     self.pub_ack.publish(Int64(data=cycle))
             if final:
                 if cycle is not None:

@@ -2,13 +2,14 @@
 
 It stands in for the plant and the reference player of the run (engine_common.bag.replay): it
 waits, as the plant does, until every role of the replay graph has announced itself, then for
-each recorded cycle c publishes /clock and measurement c-1 (/engine/measurement) and reference
+each recorded cycle c publishes /clock (while subscribed) and measurement c-1 (/engine/measurement) and reference
 c (/reference) exactly as recorded, and waits for the controller's command c on its own command
 topic before feeding the next cycle. A lost message is re-sent after `resend_period_s` of
 silence (lockstep nodes answer a repeat from their cache). A recorder of the replay is a
-participant as in a run (lockstep.RecorderGate): the next cycle goes out once it acknowledged the
-last measurement sent, so the replay's bag holds every cycle. At the end it publishes the latched
-/engine/run_status (done), which ends the controller's nodes and the recorder.
+participant as in a run (lockstep.RecorderGate): the replay runs at most the gate's window of
+cycles ahead of the recorder's last acknowledgement, so the replay's bag holds every cycle. At
+the end it publishes the latched /engine/run_status (done), which ends the controller's nodes
+and the recorder.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ from rosgraph_msgs.msg import Clock
 from . import msgs, outcome, qos, topics
 from .bag import BagError
 from .bag.replay import Feed, load_inputs
-from .graph import GraphNode, Param, ReadinessMonitor, declare_params, run_node, steady_timer
+from .graph import (GraphNode, Param, ReadinessMonitor, declare_params, publish_clock, run_node,
+                    steady_timer)
 from .lockstep import RecorderGate, SilenceWatchdog, missing_roles
 
 PARAMS = (
@@ -113,9 +115,7 @@ class BagReplayer(GraphNode):
     def send(self) -> None:
         c = self.feed.current
         meas, ref = self.inputs.measurements[c - 1], self.inputs.references[c]
-        clock = Clock()
-        clock.clock = meas.header.stamp
-        self.pub_clock.publish(clock)
+        publish_clock(self.pub_clock, meas.header.stamp)
         self.pub_meas.publish(meas)
         self.pub_ref.publish(ref)
         self.sent_meas = int(meas.cycle)
@@ -158,13 +158,14 @@ class BagReplayer(GraphNode):
             return
         ev = self.watchdog.poll(time.monotonic())
         if self.held:
-            # answered; the recorder has not acknowledged the last measurement sent: send that
+            # answered; the recorder is a window behind the last measurement sent: send that
             # one again (never the next cycle past the gate); its liveliness ends the wait
             if ev.resend:
                 self.pub_meas.publish(self.inputs.measurements[self.sent_meas])
             elif ev.stall:
                 self.get_logger().warn(f"waiting {ev.waited_s:.1f} s for the recorder to "
-                                       f"acknowledge measurement {self.sent_meas}")
+                                       "acknowledge measurement "
+                                       f"{self.sent_meas - self.recorder.window}")
             return
         if ev.timeout:
             self.end(f"cycle {self.feed.current} not answered after {ev.waited_s:.1f} s", 1)

@@ -182,7 +182,7 @@ launch:
     param:
     - {name: output, value: $(var bag)}
     - name: topics
-      value: "$(eval \"['/engine/measurement', '/reference', '/engine/command', '/engine/run_status', '/clock', '/lockstep/ready', '/$(var controller)/status', '/supervisor/status', '/controller/$(var controller)/command'] + ([] if '$(var controller)' == 'ecu' else ['/ecu/status', '/controller/ecu/command'])\")"
+      value: "$(eval \"['/engine/measurement', '/reference', '/engine/command', '/engine/run_status', '/lockstep/ready', '/$(var controller)/status', '/supervisor/status', '/controller/$(var controller)/command'] + ([] if '$(var controller)' == 'ecu' else ['/ecu/status', '/controller/ecu/command'])\")"
 
 # the live view (live:=true): a passive listener, no lockstep role, nothing waits for it
 - node:

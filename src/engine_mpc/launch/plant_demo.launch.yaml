@@ -52,5 +52,5 @@ launch:
     param:
     - {name: output, value: $(var bag)}
     - name: topics
-      value: [/engine/measurement, /reference, /engine/command, /engine/run_status, /clock,
+      value: [/engine/measurement, /reference, /engine/command, /engine/run_status,
               /diagnostics, /lockstep/ready]

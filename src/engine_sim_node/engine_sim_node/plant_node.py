@@ -19,7 +19,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 
 from engine_common import auth, msgs, outcome, qos, topics
 from engine_common.graph import (Alarm, GraphNode, Param, ReadinessMonitor, declare_params,
-                                 run_node)
+                                 publish_clock, run_node)
 from engine_common.limits import FQ_MG, SAFE_COMMAND, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
 from engine_common.lockstep import (LogBudget, RecorderGate, SilenceWatchdog, missing_nodes,
                                     missing_roles)
@@ -321,9 +321,7 @@ class EngineSimNode(GraphNode):
             self.watchdog.arm(time.monotonic())
 
     def publish_cycle(self, r) -> None:
-        clock = Clock()
-        clock.clock = msgs.stamp(r.t_s)
-        self.pub_clock.publish(clock)
+        publish_clock(self.pub_clock, msgs.stamp(r.t_s))
         m = msgs.measurement(r.cycle, r.t_s, r.speed_rpm, r.outputs, r.applied, **r.flags)
         self.last_measurement = m
         self.pub_meas.publish(m)
@@ -349,7 +347,8 @@ class EngineSimNode(GraphNode):
             pubs = sorted({i.node_name for i in self.get_publishers_info_by_topic(topics.REFERENCE)})
             parts.append(f"reference {k1} from {', '.join(pubs) or 'no publisher'}")
         if not self.recorder.open_for(k1):
-            parts.append(f"the recorder's acknowledgement of measurement {k1 - 1} "
+            parts.append(f"the recorder's acknowledgement of measurement "
+                         f"{k1 - 1 - self.recorder.window} "
                          f"(last: {self.recorder.recorded})")
         return " and ".join(parts)
 

@@ -202,6 +202,21 @@ class ReferencePlayer:
         return [float(p.speed_rpm[min(cycle + i, p.cycles)]) for i in range(1, self.preview + 1)]
 
 
+def answer_cycles(measurement_cycle: int, ahead: int, last: int) -> range:
+    """The reference cycles that answer measurement k: k + 1 + `ahead`, and on the first
+    measurement every cycle from 1 up to that one; none past the profile's `last` cycle.
+
+    With `ahead` = 0 reference k+1 goes out on measurement k, so every controller waits for the
+    reference node's answer before it can compute command k+1: one more process hop in each
+    cycle. One cycle ahead, the controllers hold reference k+1 before measurement k arrives.
+    """
+    if ahead < 0:
+        raise ValueError("ahead must be >= 0")
+    k = int(measurement_cycle)
+    first = 1 if k == 0 else k + 1 + ahead
+    return range(first, min(k + 1 + ahead, last) + 1)
+
+
 def write_builtin_profiles(folder: str | Path) -> None:
     """Regenerate the committed paper profiles (fixed seeds)."""
     folder = Path(folder)

@@ -1,4 +1,6 @@
-"""`reference_node`: plays a torque/speed profile, publishing reference k+1 on measurement k.
+"""`reference_node`: plays a torque/speed profile in lockstep with the plant: reference k+2 on
+measurement k (k+1+ahead; on measurement 0 references 1 and 2), so that the controllers hold
+reference k+1 before measurement k arrives.
 
 Profiles: `paper_1500`, `paper_1200` (committed CSVs), `random` (seeded steps for imitation data),
 or a CSV file `cycle,torque_ref_nm,speed_rpm` (row 0 is the starting point).
@@ -10,14 +12,17 @@ from engine_common.graph import GraphNode, Param, ReadyAnnouncer, declare_params
 from engine_common.lockstep import LockstepJoin
 from engine_interfaces.msg import EngineMeasurement, TorqueReference
 
-from .reference import ProfileError, ReferencePlayer, load
+from .reference import ProfileError, ReferencePlayer, answer_cycles, load
 
 PARAMS = (
     Param("profile", "paper_1500", "built-in profile name or CSV file path", read_only=True),
     Param("cycles", 0, "play only the first N cycles (0: the whole profile)", (0, 10_000_000)),
     Param("seed", 0, "seed of the random profile", (0, 2**31 - 1)),
     Param("preview", 0, "number of future demands sent as a preview", (0, 100)),
+    Param("ahead", 1, "cycles the references run ahead of the measurements: reference "
+          "k+1+ahead answers measurement k (0: reference k+1)", (0, 100), read_only=True),
 )
+SENT_KEPT = 256   # references kept to answer a re-sent measurement
 
 
 class ReferenceNode(GraphNode):
@@ -31,7 +36,10 @@ class ReferenceNode(GraphNode):
             self.get_logger().error(f"profile refused: {exc}")
             self.finish(2)
             return
+        self.ahead = p["ahead"]
         self.join = LockstepJoin({"measurement": 1})
+        self.sent: dict[int, TorqueReference] = {}
+        self.readers = 0   # readers of /reference matched when the last references went out
         self.pub = self.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
         self.create_subscription(EngineMeasurement, topics.MEASUREMENT, self.on_measurement,
                                  qos.LOCKSTEP)
@@ -43,17 +51,29 @@ class ReferenceNode(GraphNode):
     def on_measurement(self, m: EngineMeasurement) -> None:
         res = self.join.offer("measurement", m.cycle, m)
         if res.action == "repeat":
-            self.pub.publish(res.output)
+            # a re-sent measurement k: every reference it needs, k+1 up to k+1+ahead, again
+            for c in range(m.cycle + 1, m.cycle + 2 + self.ahead):
+                if c in self.sent:
+                    self.pub.publish(self.sent[c])
         elif res.action == "compute":
-            k1 = res.cycle
-            if k1 > self.player.profile.cycles:
-                return   # the final reference has been sent; the plant is ending the run
-            torque, speed, final, preview = self.player.at(k1)
-            out = msgs.reference(k1, torque, speed, final, self.player.profile.name, preview,
-                                 msgs.seconds(m.header.stamp),
-                                 speed_preview=self.player.speed_preview(k1))
-            self.join.answered(k1, out)
-            self.pub.publish(out)
+            self.join.answered(res.cycle, None)
+            for k in answer_cycles(m.cycle, self.ahead, self.player.profile.cycles):
+                torque, speed, final, preview = self.player.at(k)
+                out = msgs.reference(k, torque, speed, final, self.player.profile.name, preview,
+                                     msgs.seconds(m.header.stamp),
+                                     speed_preview=self.player.speed_preview(k))
+                self.sent[k] = out
+                self.sent.pop(k - SENT_KEPT, None)
+                self.pub.publish(out)
+            readers = self.pub.get_subscription_count()
+            if readers > self.readers and self.ahead and m.cycle > 0:
+                # a reader that matched mid-run (a respawned controller) missed the references
+                # already sent for the cycles in flight: the volatile topic keeps no history
+                # for it. Send them again (a duplicate is answered from every cache).
+                for c in range(m.cycle + 1, m.cycle + 1 + self.ahead):
+                    if c in self.sent:
+                        self.pub.publish(self.sent[c])
+            self.readers = readers
 
 
 def main(args=None) -> int:

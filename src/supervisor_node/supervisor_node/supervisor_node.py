@@ -107,6 +107,13 @@ class SupervisorNode(GraphNode):
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.diag_rate = msgs.DiagnosticsRate()
+        # /supervisor/status on a change of what it reports (source, level, liveliness, rate
+        # limit), once a second, and on the final cycle: per cycle it cost the supervisor, the
+        # plant and the recorder a message each, and /engine/command already carries each
+        # cycle's decision (source, level, reason)
+        self.status_rate = msgs.DiagnosticsRate()
+        self.final_cycle: int | None = None
+        self.last_status: SupervisorStatus | None = None
         # liveliness: alive counts per watched topic; a topic counts alive until DDS first
         # reports on it (the plant only starts once every node announced itself)
         self._counts: dict[str, dict[str, int | None]] = {}
@@ -191,6 +198,11 @@ class SupervisorNode(GraphNode):
     def on_reference(self, msg: TorqueReference) -> None:
         self.core.offer_reference(msg.cycle, msg.torque_ref_nm)
         self.speeds[msg.cycle] = msg.speed_rpm
+        if msg.final:
+            self.final_cycle = msg.cycle
+            st = self.last_status
+            if st is not None and st.cycle >= msg.cycle:   # decided before its reference came
+                self.pub_status.publish(st)
         self.try_decide(msg.cycle)
 
     def on_measurement(self, msg: EngineMeasurement) -> None:
@@ -278,7 +290,10 @@ class SupervisorNode(GraphNode):
             rate_limited=f.rate_limited, switch_count=core.switch_count,
             fallback_cycles=core.fallback_cycles, good_cycles=core.good_cycles,
             latency_ms=(time.monotonic() - t_in) * 1e3)
-        self.pub_status.publish(st)
+        self.last_status = st
+        if self.status_rate.due((st.active, f.level, st.primary_alive, st.fallback_alive,
+                                 st.rate_limited)) or f.cycle == self.final_cycle:
+            self.pub_status.publish(st)
         key = (st.active, f.level)
         if key != self.last_key:
             self.last_key = key

@@ -248,6 +248,26 @@ class BagReader:
             out.setdefault(m.msg.cycle, m.msg)
         return out
 
+    def in_effect(self, topic: str, cycles: Iterable[int]) -> dict[int, object]:
+        """For each of `cycles`, the last message of `topic` at or before it: the view of a
+        status published on a change and once a second (/supervisor/status), cycle by cycle.
+        A cycle before the topic's first message is left out."""
+        return in_effect(self.by_cycle(topic), cycles)
+
+
+def in_effect(by_cycle: dict[int, object], cycles: Iterable[int]) -> dict[int, object]:
+    """`BagReader.in_effect` on messages already read by cycle."""
+    known = sorted(by_cycle)
+    out: dict[int, object] = {}
+    i, last = 0, None
+    for c in sorted(cycles):
+        while i < len(known) and known[i] <= c:
+            last = by_cycle[known[i]]
+            i += 1
+        if last is not None:
+            out[c] = last
+    return out
+
 
 def to_installed(value, cls):
     """A message decoded by an older schema (attributes by field name) as an instance of the

@@ -6,7 +6,9 @@ import functools
 import importlib
 import json
 import re
+import struct
 from pathlib import Path
+from typing import Callable
 
 from ..ament import PackageNotFound, package_share
 from .errors import BagError
@@ -112,3 +114,33 @@ def type_hash(type_name: str) -> str:
         if entry.get("type_name") == want:
             return entry.get("hash_string", "")
     return ""
+
+
+def _header_cycle(data: bytes) -> int:
+    """`cycle` of a CDR message that starts `std_msgs/Header header` then `uint32 cycle`."""
+    if len(data) < 20 or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError("not a plain CDR message")
+    order = "<" if data[1] == 1 else ">"
+    # encapsulation (4 bytes), stamp.sec, stamp.nanosec, frame_id (length, bytes with its NUL);
+    # alignment counts from the end of the encapsulation
+    (n,) = struct.unpack_from(order + "I", data, 12)
+    at = 16 + n
+    at += -(at - 4) % 4
+    if at + 4 > len(data):
+        raise ValueError("message shorter than its header and cycle")
+    return struct.unpack_from(order + "I", data, at)[0]
+
+
+def cycle_reader(type_name: str) -> Callable[[bytes], int]:
+    """A function that reads the `cycle` field of a serialized message of this type: straight
+    from the CDR bytes when the type starts with a header and a uint32 cycle (every lockstep
+    message of the project: a full deserialisation costs the recorder more than the write),
+    else by deserialising it. Raises BagError for a type without a cycle field."""
+    cls = message_class(type_name)
+    fields = list(cls.get_fields_and_field_types().items())
+    if fields[:2] == [("header", "std_msgs/Header"), ("cycle", "uint32")]:
+        return _header_cycle
+    if "cycle" not in dict(fields):
+        raise BagError(f"'{type_name}' has no cycle field")
+    from rclpy.serialization import deserialize_message
+    return lambda data: int(deserialize_message(data, cls).cycle)
