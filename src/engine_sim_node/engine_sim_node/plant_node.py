@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 
+from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 
 from engine_common import auth, msgs, outcome, qos, topics
@@ -445,6 +446,9 @@ class EngineSimNode(GraphNode):
                       "the final reference)" if self.running else "interrupted during start-up")
             self.get_logger().error(reason)
             self._publish_status(done=True, reason=reason, result=outcome.ABORTED)
+        # the status must reach every reader (the recorder) before this process goes: a sample
+        # lost on its way is repaired only while its writer lives
+        self.pub_status.wait_for_all_acked(Duration(seconds=1.0))
         t_end = time.monotonic() + 0.3
         while time.monotonic() < t_end:      # let the latched status reach the recorder
             executor.spin_once(timeout_sec=0.05)
