@@ -1,14 +1,18 @@
 """`engine-mpc topic|node|param` against live nodes: a real-time plant (25 cycles/s) with the
-reference player and a fixed-command controller."""
+reference player and a fixed-command controller, on a profile long enough (20,000 cycles, 800 s)
+that the run outlives the module on any machine: paper_1500 (59 s at this rate) ended before the
+module's last echo on a machine whose tool calls took 3 s each."""
 import signal
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from engine_common.procgraph import NodeSpec, ProcessGraph, isolated_env
+from engine_sim_node.reference import Profile, load
 
 # topic hz asserts the rate of a real-time graph
 pytestmark = pytest.mark.wallclock
@@ -16,14 +20,21 @@ pytestmark = pytest.mark.wallclock
 BIN = Path(sys.executable).parent
 
 
+LONG_CYCLES = 20_000
+
+
 @pytest.fixture(scope="module")
-def live(new_domain):
+def live(new_domain, tmp_path_factory):
     domain = new_domain()
+    base = load("paper_1500")
+    profile = tmp_path_factory.mktemp("profile") / "long_1500.csv"
+    Profile("long_1500", np.resize(base.torque_ref_nm, LONG_CYCLES + 1),
+            np.full(LONG_CYCLES + 1, 1500.0)).to_csv(profile)
     specs = [
         NodeSpec("engine_sim_node", "engine_sim_node",
                  dict(mode="realtime", real_time_factor=2.0, initial_fq_mg=46.0,
                       command_source="fixed")),
-        NodeSpec("reference_node", "reference_node", dict(profile="paper_1500")),
+        NodeSpec("reference_node", "reference_node", dict(profile=str(profile))),
         NodeSpec("fixed_command_node", "fixed_command_node", dict(fq_mg=46.0)),
     ]
     with ProcessGraph(specs, domain) as graph:

@@ -95,14 +95,20 @@ class CpuSampler:
         self._stop.set()
         self._thread.join(2.0)
 
-    def between(self, t0_ns: int, t1_ns: int) -> dict[str, float]:
-        """CPU seconds each node spent between two wall times (the nearest samples inside)."""
-        inside = [s for s in self.samples if t0_ns <= s[0] <= t1_ns]
-        if len(inside) < 2:
+    def at(self, t_ns: int) -> dict[str, float]:
+        """Each node's CPU seconds at wall time `t_ns`, interpolated between the samples on
+        either side (a fast graph's window of cycles can lie between two samples)."""
+        after = next((i for i, s in enumerate(self.samples) if s[0] >= t_ns), None)
+        if after is None or after == 0:
             return {}
-        a, b = inside[0][1], inside[-1][1]
-        scale = (t1_ns - t0_ns) / max(inside[-1][0] - inside[0][0], 1)
-        return {n: (b[n] - a[n]) * scale for n in b if n in a}
+        (ta, a), (tb, b) = self.samples[after - 1], self.samples[after]
+        w = (t_ns - ta) / max(tb - ta, 1)
+        return {n: a[n] + w * (b[n] - a[n]) for n in b if n in a}
+
+    def between(self, t0_ns: int, t1_ns: int) -> dict[str, float]:
+        """CPU seconds each node spent between two wall times."""
+        a, b = self.at(t0_ns), self.at(t1_ns)
+        return {n: b[n] - a[n] for n in b if n in a}
 
 
 def pct(values: list[float], q: float) -> float:
