@@ -111,6 +111,39 @@ def test_the_compiled_batch_equals_single_engines_exactly():
                 assert getattr(ob, name)[i] == getattr(os_, name), name
 
 
+@pytest.mark.parametrize("threads", [2, 3, 8])
+def test_a_batch_split_over_threads_is_the_same_bits_as_on_one(threads):
+    """Data generation and calibration run their batches on every CPU: the split must not show
+    in a single bit (each thread has its own model handle and scratch arrays)."""
+    rng = np.random.default_rng(11)
+    n = 37     # not a multiple of any split
+    u0 = (rng.uniform(20, 70, n), rng.uniform(-2, 11, n), rng.uniform(70, 100, n),
+          rng.uniform(1000, 2000, n))
+    seq = [(rng.uniform(10, 80, n), rng.uniform(-2, 11, n), rng.uniform(70, 100, n),
+            rng.uniform(1000, 2000, n)) for _ in range(6)]
+    p = EngineParams()
+    one, many = (compiled.CompiledPhysics(p, OUTPUT_NAMES, threads=t) for t in (1, threads))
+    assert len(compiled.chunks(n, threads)) == min(threads, n // compiled.MIN_PER_THREAD) > 1
+    (s1, o1, d1), (s2, o2, d2) = one.steady(*u0), many.steady(*u0)
+    assert np.array_equal(s1, s2) and np.array_equal(d1, d2)
+    assert all(np.array_equal(o1[k], o2[k]) for k in OUTPUT_NAMES)
+    for u in seq:
+        (s1, o1, _), (s2, o2, _) = (m.cycle(s, *u, p.j_turbo_kgm2, p.v_im_m3)
+                                    for m, s in ((one, s1), (many, s2)))
+        assert np.array_equal(s1, s2)
+        assert all(np.array_equal(o1[k], o2[k], equal_nan=True) for k in OUTPUT_NAMES)
+
+
+def test_the_thread_count_comes_from_the_environment_or_the_cpus():
+    assert compiled.default_threads({}) >= 1
+    assert compiled.default_threads({compiled.THREADS_ENV: "3"}) == 3
+    for bad in ("0", "-1", "two"):
+        with pytest.raises(ValueError, match=compiled.THREADS_ENV):
+            compiled.default_threads({compiled.THREADS_ENV: bad})
+    assert compiled.chunks(7, 2) == [(0, 7)]            # too few engines to split
+    assert compiled.chunks(9, 2) == [(0, 4), (4, 9)]
+
+
 def test_a_parameter_set_is_read_by_name():
     """A change of EngineParams that esm.c has not followed is refused at load, naming both."""
     import dataclasses

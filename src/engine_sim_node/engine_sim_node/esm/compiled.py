@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import fields
 from pathlib import Path
 
@@ -23,6 +25,37 @@ SOURCE = Path(__file__).resolve().parents[1] / "csrc" / "esm.c"
 N_STATE = 6
 _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
+
+
+#: threads a batch runs on (default: the CPUs this process may use); 1 runs it on the caller's
+THREADS_ENV = "ENGINE_MPC_ESM_THREADS"
+#: engines per thread below which a batch stays on fewer threads: handing a chunk to a thread
+#: costs tens of microseconds, an engine's cycle about 50
+MIN_PER_THREAD = 4
+
+
+def default_threads(env=None) -> int:
+    text = (os.environ if env is None else env).get(THREADS_ENV, "").strip()
+    if not text:
+        return max(1, len(os.sched_getaffinity(0)))
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"{THREADS_ENV} must be a whole number >= 1, got {text!r}")
+    return n
+
+
+@functools.cache
+def _pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="esm")
+
+
+def chunks(n: int, threads: int) -> list[tuple[int, int]]:
+    """Row ranges [lo, hi) that split n engines over at most `threads` threads."""
+    k = max(1, min(threads, n // MIN_PER_THREAD))
+    return [(i * n // k, (i + 1) * n // k) for i in range(k)]
 
 
 _c = ctypes
@@ -69,7 +102,11 @@ def _ptr(a: np.ndarray):
 class CompiledPhysics:
     """_Physics' cycle and steady for a parameter set, in C."""
 
-    def __init__(self, p: EngineParams, output_names: tuple[str, ...]):
+    def __init__(self, p: EngineParams, output_names: tuple[str, ...],
+                 threads: int | None = None):
+        """threads: how many threads a batch is split over (default: `default_threads()`).
+        The engines are independent and each thread has a model handle of its own (its
+        scratch arrays), so the result is the same bits whatever the split."""
         lib, why = _load()
         if lib is None:
             raise RuntimeError(why)
@@ -77,10 +114,10 @@ class CompiledPhysics:
             raise RuntimeError(f"csrc/esm.c writes {lib.esm_n_outputs()} outputs, the model has "
                                f"{len(output_names)}")
         self.lib, self.p, self.names = lib, p, output_names
-        vals = np.array([float(getattr(p, f.name)) for f in fields(EngineParams)])
-        self._h = lib.esm_new(_ptr(vals), len(vals), PILOT_FQ_MG, PILOT_ADVANCE_CAD)
-        if not self._h:
-            raise RuntimeError("the compiled engine model refused the parameters (grid size)")
+        self.threads = default_threads() if threads is None else max(1, int(threads))
+        self._vals = np.array([float(getattr(p, f.name)) for f in fields(EngineParams)])
+        self._h = self._new_handle()
+        self._more: list[int] = []     # the other threads' handles, made when first needed
         # one engine's buffers and their pointers, made once: step1's call costs microseconds
         self._u = np.zeros(4)
         self._ns = np.zeros((1, N_STATE))
@@ -89,10 +126,29 @@ class CompiledPhysics:
         self._up = [ctypes.cast(base + 8 * i, _dp) for i in range(4)]
         self._nsp, self._op = _ptr(self._ns), _ptr(self._o)
 
+    def _new_handle(self) -> int:
+        h = self.lib.esm_new(_ptr(self._vals), len(self._vals), PILOT_FQ_MG, PILOT_ADVANCE_CAD)
+        if not h:
+            raise RuntimeError("the compiled engine model refused the parameters (grid size)")
+        return h
+
     def __del__(self):
-        if getattr(self, "_h", None):
-            self.lib.esm_free(self._h)
-            self._h = None
+        for h in [getattr(self, "_h", None)] + getattr(self, "_more", []):
+            if h:
+                self.lib.esm_free(h)
+        self._h, self._more = None, []
+
+    def _split(self, n: int, call) -> None:
+        """call(handle, lo, hi) for each chunk of the n engines: the first on this thread, the
+        others on the pool (ctypes lets go of the GIL in the C call)."""
+        parts = chunks(n, self.threads)
+        while len(self._more) < len(parts) - 1:
+            self._more.append(self._new_handle())
+        futures = [_pool(self.threads - 1).submit(call, h, lo, hi)
+                   for h, (lo, hi) in zip(self._more, parts[1:])]
+        call(self._h, *parts[0])
+        for f in futures:
+            f.result()
 
     @staticmethod
     def _col(a, n) -> np.ndarray:
@@ -113,8 +169,12 @@ class CompiledPhysics:
         cols = [self._col(a, n) for a in (fq, soi, vgt, speed)]
         ns = np.empty((n, N_STATE))
         o = np.empty((n, len(self.names)))
-        self.lib.esm_cycle(self._h, n, _ptr(state), *map(_ptr, cols), float(j_turbo),
-                           float(v_im), _ptr(ns), _ptr(o))
+        j, v = float(j_turbo), float(v_im)
+
+        def call(h, lo, hi):
+            self.lib.esm_cycle(h, hi - lo, _ptr(state[lo:hi]), *(_ptr(c[lo:hi]) for c in cols),
+                               j, v, _ptr(ns[lo:hi]), _ptr(o[lo:hi]))
+        self._split(n, call)
         return ns, self._outs(o), {}
 
     def step1(self, state: np.ndarray, fq: float, soi: float, vgt: float, speed: float,
@@ -137,6 +197,9 @@ class CompiledPhysics:
         s = np.empty((n, N_STATE))
         o = np.empty((n, len(self.names)))
         done = np.zeros(n, np.intc)
-        self.lib.esm_steady(self._h, n, *map(_ptr, cols), _ptr(s), _ptr(o),
-                            done.ctypes.data_as(_ip))
+
+        def call(h, lo, hi):
+            self.lib.esm_steady(h, hi - lo, *(_ptr(c[lo:hi]) for c in cols), _ptr(s[lo:hi]),
+                                _ptr(o[lo:hi]), done[lo:hi].ctypes.data_as(_ip))
+        self._split(n, call)
         return s, self._outs(o), done.astype(bool)
