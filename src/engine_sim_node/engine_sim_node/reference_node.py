@@ -52,9 +52,7 @@ class ReferenceNode(GraphNode):
         res = self.join.offer("measurement", m.cycle, m)
         if res.action == "repeat":
             # a re-sent measurement k: every reference it needs, k+1 up to k+1+ahead, again
-            for c in range(m.cycle + 1, m.cycle + 2 + self.ahead):
-                if c in self.sent:
-                    self.pub.publish(self.sent[c])
+            self.resend(range(m.cycle + 1, m.cycle + 2 + self.ahead))
         elif res.action == "compute":
             self.join.answered(res.cycle, None)
             for k in answer_cycles(m.cycle, self.ahead, self.player.profile.cycles):
@@ -70,10 +68,14 @@ class ReferenceNode(GraphNode):
                 # a reader that matched mid-run (a respawned controller) missed the references
                 # already sent for the cycles in flight: the volatile topic keeps no history
                 # for it. Send them again (a duplicate is answered from every cache).
-                for c in range(m.cycle + 1, m.cycle + 1 + self.ahead):
-                    if c in self.sent:
-                        self.pub.publish(self.sent[c])
+                self.resend(range(m.cycle + 1, m.cycle + 1 + self.ahead))
             self.readers = readers
+
+    def resend(self, cycles: range) -> None:
+        """The references already sent for `cycles`, again, as they went out."""
+        for c in cycles:
+            if c in self.sent:
+                self.pub.publish(self.sent[c])
 
 
 def main(args=None) -> int:
