@@ -116,8 +116,11 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
     # the hand-back waits for 20 good cycles and for the DDS liveliness of the new process, the
     # latter in wall time: so within 50 cycles, or 2 s on a machine that runs more in that time
     when = {m.msg.cycle: m.log_time_ns for m in r.messages([topics.MEASUREMENT])}
+    # on a failure, say why the hand-back waited: the supervisor's view and the NMPC's verdicts
+    why = [(c, sup[c].primary_alive, sup[c].reason, nmpc[c].status, nmpc[c].held,
+            round(nmpc[c].solve_time_ms, 1)) for c in range(first_answer, back, 10) if c in nmpc]
     assert back - first_answer <= 50 or when[back] - when[first_answer] <= 2e9, \
-        (first_answer, back, (when[back] - when[first_answer]) / 1e9)
+        (first_answer, back, (when[back] - when[first_answer]) / 1e9, why)
     assert {src[c] for c in range(back, n + 1)} == {"nmpc"}
     status = run_status(r)
     assert status.done and status.misses == 0 and status.reason == "final reference reached"
