@@ -26,11 +26,6 @@
   </transport_descriptors>
   <participant profile_name="engine_mpc_participant" is_default_profile="true">
     <rtps>
-      <builtin>
-        <discovery_config>
-          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-        </discovery_config>
-      </builtin>
       <userTransports><transport_id>engine_mpc_udp</transport_id></userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
     </rtps>
