@@ -92,7 +92,6 @@ class BagRecorder(GraphNode):
         self.done_at: float | None = None
         self.closing: bool | None = False   # None: lingering before the close at closing_at
         self.closing_at = 0.0
-        self.writers_gone_at: float | None = None
         self.announcer = None
         self.count = 0
         self.watcher = RunDoneWatcher(self, self.on_run_done)
@@ -215,7 +214,7 @@ class BagRecorder(GraphNode):
             return
         self.writer.flush_if_due()
         now = time.monotonic()
-        if self.closing is None and (now >= self.closing_at or self._all_taken(now)):
+        if self.closing is None and (now >= self.closing_at or self._writers_gone()):
             self.close_bag("run done, final measurement recorded")
             self.finish(0)
         elif (self.p["stop_on_run_done"] and self.done_at is not None and self.closing is False
@@ -226,23 +225,13 @@ class BagRecorder(GraphNode):
             self.close_bag("done timeout")
             self.finish(1)
 
-    def _all_taken(self, now: float) -> bool:
-        """No writer but our own is left on any recorded topic, and the tap has taken all that
-        came before: nothing more can come. A node leaves the graph only once its readers (we
-        are one) acknowledged all it sent (GraphNode.leave), so the bag closes with everything
-        and without a fixed wait. Acknowledged is not yet taken: the tap must since have begun
-        a wait that still blocks (RawTap.waiting_since)."""
+    def _writers_gone(self) -> bool:
+        """No writer but our own is left on any recorded topic: nothing more can come. A node
+        leaves the graph only once its readers (we are one) acknowledged all it sent
+        (GraphNode.leave), so the bag closes with everything and without a fixed wait."""
         own = {p.topic_name for p in self.publishers}
-        if not all(sub is None or sub.get_publisher_count() <= (t in own)
-                   for t, sub in self.subs.items()):
-            self.writers_gone_at = None
-            return False
-        if self.writers_gone_at is None:
-            self.writers_gone_at = now
-            self.tap.poke()
-            return False
-        waiting = self.tap.waiting_since
-        return waiting is not None and waiting > self.writers_gone_at
+        return all(sub is None or sub.get_publisher_count() <= (t in own)
+                   for t, sub in self.subs.items())
 
     def close_bag(self, why: str) -> None:
         with self.lock:
