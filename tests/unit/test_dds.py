@@ -40,4 +40,3 @@ def test_fast_dds_loads_the_profile_without_complaint(domain_id):
                          capture_output=True, text=True, timeout=60,
                          env={**__import__("os").environ, dds.PROFILES_ENV: "/nonexistent.xml"})
     assert "XMLPARSER" in bad.stdout + bad.stderr
-

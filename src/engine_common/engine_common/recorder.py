@@ -38,8 +38,7 @@ PARAMS = (
     Param("final_topic", T.MEASUREMENT, "topic whose message of the final cycle ends the recording"),
     Param("done_timeout_s", 5.0, "after the run is done, close at the latest this long later",
           (0.0, 600.0)),
-    Param("linger_s", 1.0, "after the final measurement, keep recording until every other "
-          "writer of the recorded topics has left, or this long at most", (0.0, 60.0)),
+    Param("linger_s", 0.3, "keep recording this long after the final measurement", (0.0, 60.0)),
     Param("depth", 1000, "subscription queue depth (keep last)", (1, 100000)),
 )
 
@@ -188,8 +187,6 @@ class BagRecorder(GraphNode):
             self.final_cycle = int(status.cycle)
             self.done_at = time.monotonic()
             self.check_done()
-        # from here on, look often: the bag closes as soon as the graph's writers have left
-        self.create_timer(0.02, self.tick)
 
     def check_done(self) -> None:
         if not self.p["stop_on_run_done"] or self.final_cycle is None or self.closing is not False:
@@ -214,7 +211,7 @@ class BagRecorder(GraphNode):
             return
         self.writer.flush_if_due()
         now = time.monotonic()
-        if self.closing is None and (now >= self.closing_at or self._writers_gone()):
+        if self.closing is None and now >= self.closing_at:
             self.close_bag("run done, final measurement recorded")
             self.finish(0)
         elif (self.p["stop_on_run_done"] and self.done_at is not None and self.closing is False
@@ -224,14 +221,6 @@ class BagRecorder(GraphNode):
                 f"(last: {self.last_final_topic_cycle}); closing")
             self.close_bag("done timeout")
             self.finish(1)
-
-    def _writers_gone(self) -> bool:
-        """No writer but our own is left on any recorded topic: nothing more can come. A node
-        leaves the graph only once its readers (we are one) acknowledged all it sent
-        (GraphNode.leave), so the bag closes with everything and without a fixed wait."""
-        own = {p.topic_name for p in self.publishers}
-        return all(sub is None or sub.get_publisher_count() <= (t in own)
-                   for t, sub in self.subs.items())
 
     def close_bag(self, why: str) -> None:
         with self.lock:
