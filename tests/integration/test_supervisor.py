@@ -15,7 +15,7 @@ import pytest
 from engine_common import msgs, qos, topics
 from engine_common.bag import BagReader
 from engine_common.monitor import Collector
-from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, SupervisorStatus
+from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, NodeReady, SupervisorStatus
 from procs import child_pid
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -204,6 +204,19 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
     rclpy.init(context=ctx, domain_id=domain_id)
     node = rclpy.create_node("rogue", context=ctx)
     pub = node.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
+    # the recorder must hear the rogue from the first cycle on: a participant that started
+    # before another learns of it only at its next periodic announcement (Fast DDS: 3 s), and
+    # a fast run is over by then. Hearing the recorder's own readiness proves the two know each
+    # other (the rogue's writer is then announced to it too); only then does the rogue announce
+    # itself, and the plant, which waits for it, start.
+    heard = set()
+    node.create_subscription(NodeReady, topics.READY, lambda m: heard.add(m.role),
+                             qos.LATCHED_SUB)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    deadline = time.monotonic() + 60
+    while "recorder" not in heard and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
     announcer = ReadyAnnouncer(node, "monitor", [topics.MEASUREMENT])
     sent = []
 
@@ -215,8 +228,6 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
             pub.publish(cmd)
             sent.append(cmd.cycle)
     node.create_subscription(EngineMeasurement, topics.MEASUREMENT, on_meas, qos.LOCKSTEP)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
     try:
         deadline = time.monotonic() + 150
         while proc.poll() is None and time.monotonic() < deadline:
