@@ -217,6 +217,7 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
     deadline = time.monotonic() + 60
     while "recorder" not in heard and time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.05)
+    assert "recorder" in heard, f"the recorder never announced itself (heard: {sorted(heard)})"
     announcer = ReadyAnnouncer(node, "monitor", [topics.MEASUREMENT])
     sent = []
 
