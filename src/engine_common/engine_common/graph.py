@@ -205,8 +205,24 @@ def help_text(prog: str, description: str, specs: Sequence[Param]) -> str:
     return "\n".join(lines)
 
 
-def _raise_interrupt(*_):
-    raise KeyboardInterrupt
+class StopSignal:
+    """A node process's SIGINT and SIGTERM handler. Outside the spin loop (start-up, a long
+    construction) a signal raises KeyboardInterrupt at once; while the loop spins, it is only
+    noted (`pending`), and the loop ends at its next turn, within the spin timeout. An exception
+    raised by a Python signal handler while the executor's C++ code was calling back into
+    Python came out of `spin_once` as pybind11's RuntimeError ("Unable to convert call
+    argument '0' to Python object") instead of KeyboardInterrupt: the plant then died without
+    saying why its run stopped (in 2 of 12 Ctrl-C runs)."""
+
+    def __init__(self):
+        self.deferred = False     # inside the spin loop: note, do not raise
+        self.pending = False
+
+    def __call__(self, signum=None, frame=None) -> None:
+        if self.deferred:
+            self.pending = True
+            return
+        raise KeyboardInterrupt
 
 
 #: ENGINE_MPC_EXECUTOR picks the executor of every node that does not need a particular one
@@ -242,17 +258,22 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
     # why it stops (the plant's aborted run status). SIGTERM (a launch's second step) alike.
     dds.configure()   # the project's Fast DDS profile (dds.py)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    stop = StopSignal()
+    signal.signal(signal.SIGTERM, stop)
     # Python leaves SIGINT ignored in a process started so (a background job's child), where
     # rclpy's handler used to catch it anyway
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGINT, stop)
     node = executor = None
     try:
         executor = (executor_class or default_executor())()
         node = factory()
         executor.add_node(node)
-        while rclpy.ok() and node.exit_code is None:
+        stop.deferred = True
+        while rclpy.ok() and node.exit_code is None and not stop.pending:
             executor.spin_once(timeout_sec=0.1)
+        stop.deferred = False
+        if stop.pending:
+            raise KeyboardInterrupt
         return node.exit_code or 0
     except KeyboardInterrupt:
         if node is not None and executor is not None and rclpy.ok():

@@ -1,0 +1,71 @@
+"""Ctrl-C and SIGTERM of a node process (engine_common.graph.run_node): before the node spins, a
+signal stops it at once; while it spins, the signal is only noted and the loop ends at its next
+turn, so that the node's `interrupted` always runs (the plant says there why the run stopped)."""
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from engine_common.graph import StopSignal
+
+
+def test_a_signal_outside_the_spin_loop_interrupts_at_once():
+    with pytest.raises(KeyboardInterrupt):
+        StopSignal()(signal.SIGINT, None)
+
+
+def test_a_signal_inside_the_spin_loop_is_noted_not_raised():
+    stop = StopSignal()
+    stop.deferred = True
+    stop(signal.SIGTERM, None)          # returns: no exception inside an executor's callback
+    assert stop.pending
+
+
+BUSY_NODE = textwrap.dedent('''
+    import sys
+    from std_msgs.msg import Empty
+    from engine_common.graph import GraphNode, run_node, steady_timer
+
+    class Busy(GraphNode):
+        """The executor calls back into Python all the time (a 1 kHz timer and a topic the
+        node hears itself on), so a signal often lands inside a callback."""
+        def __init__(self):
+            super().__init__("busy_probe")
+            self.pub = self.create_publisher(Empty, "/busy", 10)
+            self.create_subscription(Empty, "/busy", lambda m: None, 10)
+            self.ticks = 0
+            steady_timer(self, 0.001, self.tick)
+
+        def tick(self):
+            self.pub.publish(Empty())
+            self.ticks += 1
+            if self.ticks == 1:              # the spin loop runs
+                print("spinning", flush=True)
+
+        def interrupted(self, executor):
+            print("interrupted", flush=True)
+
+    sys.exit(run_node(Busy))
+''')
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_spinning_node_says_it_was_interrupted_and_exits_cleanly(tmp_path, domain_id, signum):
+    script = tmp_path / "busy_node.py"
+    script.write_text(BUSY_NODE)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    for _ in range(3):
+        p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            assert p.stdout.readline().strip() == "spinning"
+            p.send_signal(signum)
+            out, err = p.communicate(timeout=30)
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+        assert p.returncode == 0 and "interrupted" in out, err[-2000:]
