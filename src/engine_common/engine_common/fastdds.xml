@@ -10,6 +10,14 @@
   every later sample of that topic back for up to 3 s, often past the end of the run. A writer
   sends heartbeats only while it has samples not yet acknowledged: without loss they cost nothing.
 
+  Discovery: each participant announces itself every 0.5 s (Fast DDS: 3 s). A participant that
+  was already up learnt of a newer one only at such an announcement: with 7 publishers starting
+  beside a monitor, the monitor saw 3 of them within 0.1 s of their start and the rest 2.3 s
+  later; at 0.5 s, all within 0.5 s. A lockstep run of a few hundred cycles takes about a
+  second, so at 3 s a monitor started beside the graph (the launcher's own watch among them)
+  could hear a run only after it had ended. The traffic: one small message per participant and
+  peer every 0.5 s.
+
   Transport: UDP only, no shared memory. A process killed with SIGKILL can leave its shared-memory
   port (and the buffers it held of other processes' segments) in a state its respawned successor
   inherits: in the fault tests a respawned controller then stayed alive to the supervisor but
@@ -26,6 +34,11 @@
   </transport_descriptors>
   <participant profile_name="engine_mpc_participant" is_default_profile="true">
     <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
       <userTransports><transport_id>engine_mpc_udp</transport_id></userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
     </rtps>
