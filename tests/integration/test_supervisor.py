@@ -10,12 +10,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from engine_common import msgs, qos, topics
 from engine_common.bag import BagReader
 from engine_common.monitor import Collector
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, NodeReady, SupervisorStatus
+from engine_sim_node.reference import Profile, load
 from procs import child_pid
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,10 +36,16 @@ def launch(domain, *args):
 class Watch:
     """A passive listener (the plant does not wait for it): how far the run is."""
 
+    NAME = "fault_injector"
+    # as a plant's expected node (`WAIT_FOR_ME`), it is ready once it has discovered what it
+    # watches, so it hears the run from its first cycle: a monitor started beside the graph
+    # otherwise learns of the nodes only at their next participant announcement (3 s), and a
+    # short lockstep run can be over by then
+    WAIT_FOR_ME = ("--set", f"engine_sim_node.expected_nodes=[{NAME}]")
+
     def __init__(self, domain):
-        self.col = Collector(domain, "fault_injector", listen={
-            topics.MEASUREMENT: EngineMeasurement, topics.SUPERVISOR_STATUS: SupervisorStatus},
-            needs=[])
+        listen = {topics.MEASUREMENT: EngineMeasurement, topics.SUPERVISOR_STATUS: SupervisorStatus}
+        self.col = Collector(domain, self.NAME, listen=listen, needs=list(listen))
 
     def cycle(self) -> int:
         m = self.col.messages[topics.MEASUREMENT]
@@ -64,18 +72,41 @@ def finish(proc, timeout=180):
             proc.communicate(timeout=30)
 
 
-def kill_at(domain, cycle: int, executable: str, *args):
-    """Launch the closed loop, kill -9 `executable` once the run reached `cycle`, let it end."""
-    proc = launch(domain, *args)
+def kill_at(domain, cycle: int, executable: str, *args, hold_s: float = 0.0):
+    """Launch the closed loop, kill -9 `executable` once the run reached `cycle`, let it end.
+    With `hold_s`, the reference node is stopped (SIGSTOP) from just before the kill for that
+    long: every controller waits for its reference, so a lockstep run cannot end before a lease
+    has run out, however fast the machine runs the loop. Nobody watches the reference node's
+    liveliness (the plant watches the supervisor's and the recorder's, the supervisor its
+    sources'), so a held reference only delays the run."""
+    proc = launch(domain, *args, *Watch.WAIT_FOR_ME)
     watch = Watch(domain)
     try:
         watch.until(cycle, 120)
-        pid = child_pid(proc.pid, executable)
-        os.kill(pid, signal.SIGKILL)
+        held = child_pid(proc.pid, "reference_node") if hold_s else None
+        if held:
+            os.kill(held, signal.SIGSTOP)
+        try:
+            os.kill(child_pid(proc.pid, executable), signal.SIGKILL)
+            if held:
+                watch.col.spin_until(lambda: False, hold_s)
+        finally:
+            if held:
+                os.kill(held, signal.SIGCONT)
         out, err = finish(proc)
     finally:
         watch.close()
     return proc.returncode, out, err
+
+
+def repeated_paper_1500(tmp_path: Path, cycles: int) -> Path:
+    """paper_1500 played over and over for `cycles` cycles (a CSV profile): longer than the
+    1476 cycles of the built-in one."""
+    base = load("paper_1500")
+    path = tmp_path / "paper_1500_repeated.csv"
+    Profile("paper_1500_repeated", np.resize(base.torque_ref_nm, cycles + 1),
+            np.resize(base.speed_rpm, cycles + 1)).to_csv(path)
+    return path
 
 
 def run_status(r: BagReader):
@@ -86,10 +117,13 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
                                                                                  tmp_path):
     bag = tmp_path / "killed"
     # long enough for the respawned process to start and be discovered (a second or two of
-    # wall time) while the ECU runs the loop at a few milliseconds a cycle
-    n = 1000
+    # wall time) while the ECU runs the loop at 2 ms a cycle on a fast machine (a run of 1000
+    # cycles was once over before the new process answered). Holding the loop instead would
+    # hold discovery too: a stopped process answers no participant announcement.
+    n = 3000
     rc, out, err = kill_at(domain_id, 40, "nmpc_node", "controller:=nmpc", f"cycles:={n}",
-                           f"bag:={bag}", "respawn:=true")
+                           f"profile:={repeated_paper_1500(tmp_path, n)}", f"bag:={bag}",
+                           "respawn:=true")
     assert "[launch] node 'nmpc_node' died: killed by SIGKILL" in out
     assert "node 'nmpc_node' respawned" in out
     assert rc == 0, err                            # respawned as asked: the run is whole
@@ -114,12 +148,14 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
     # so its first recorded answer may come after the hand-back
     back = min(c for c in src if c > first_ecu and src[c] == "nmpc")
     # the hand-back waits for 20 good cycles and for the DDS liveliness of the new process, the
-    # latter in wall time: so within 50 cycles, or 2 s on a machine that runs more in that time
+    # latter in wall time: so within 50 cycles, or 3 s on a machine that runs more in that time
+    # (the supervisor may learn of the new process's writers only at its next participant
+    # announcement, every 3 s: 2.05 s was seen once)
     when = {m.msg.cycle: m.log_time_ns for m in r.messages([topics.MEASUREMENT])}
     # on a failure, say why the hand-back waited: the supervisor's view and the NMPC's verdicts
     why = [(c, sup[c].primary_alive, sup[c].reason, nmpc[c].status, nmpc[c].held,
             round(nmpc[c].solve_time_ms, 1)) for c in range(first_answer, back, 10) if c in nmpc]
-    assert back - first_answer <= 50 or when[back] - when[first_answer] <= 2e9, \
+    assert back - first_answer <= 50 or when[back] - when[first_answer] <= 3e9, \
         (first_answer, back, (when[back] - when[first_answer]) / 1e9, why)
     assert {src[c] for c in range(back, n + 1)} == {"nmpc"}
     status = run_status(r)
@@ -262,18 +298,21 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
 def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_state(
         domain_id, new_domain, tmp_path):
     from engine_common.limits import SAFE_COMMAND
-    # the fallback ECU dies while the primary (imitation) is healthy: the run goes on
-    # (its death is seen within the 1 s liveliness lease: the run must outlast that on the
-    # fastest machine, where the imitation loop runs a few hundred cycles a second)
+    from engine_common.qos import LIVELINESS_LEASE_S
+    # the fallback ECU dies while the primary (imitation) is healthy: the run goes on. Its death
+    # is seen within the liveliness lease; the imitation loop runs a few hundred cycles a second
+    # on a fast machine, so the plant is held for twice the lease after the kill (a whole run
+    # was once shorter than the lease)
     bag = tmp_path / "noecu"
+    n = 300
     rc, out, err = kill_at(domain_id, 30, "benchmark_ecu_node", "controller:=imitation",
-                           "cycles:=900", f"bag:={bag}")
+                           f"cycles:={n}", f"bag:={bag}", hold_s=2 * LIVELINESS_LEASE_S)
     r = BagReader(bag)
     meas = r.by_cycle(topics.MEASUREMENT)
-    assert sorted(meas) == list(range(901))
-    assert {meas[c].command_source for c in range(1, 901)} == {"imitation"}
+    assert sorted(meas) == list(range(n + 1))
+    assert {meas[c].command_source for c in range(1, n + 1)} == {"imitation"}
     sup = r.by_cycle(topics.SUPERVISOR_STATUS)             # the final cycle's is always sent
-    assert sup[900].primary_alive and not sup[900].fallback_alive and sup[900].fallback_cycles == 0
+    assert sup[n].primary_alive and not sup[n].fallback_alive and sup[n].fallback_cycles == 0
     assert "ecu lost liveliness" in out and run_status(r).done
     assert rc == 1 and "benchmark_ecu_node" in err
     # the supervisor dies: one cycle in the safe state, on the record, and an error status
