@@ -4,6 +4,8 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
+import pytest
+
 from engine_common import dds
 
 
@@ -40,3 +42,43 @@ def test_fast_dds_loads_the_profile_without_complaint(domain_id):
                          capture_output=True, text=True, timeout=60,
                          env={**__import__("os").environ, dds.PROFILES_ENV: "/nonexistent.xml"})
     assert "XMLPARSER" in bad.stdout + bad.stderr
+
+
+LATE_PEER = """
+import subprocess, sys, time
+import rclpy
+from engine_common import dds
+dds.configure()
+rclpy.init()
+node = rclpy.create_node('early_bird')
+time.sleep(1.0)              # our own initial announcements are over before the peer starts
+peer = ("import rclpy, sys, time\\nfrom engine_common import dds\\ndds.configure()\\n"
+        "rclpy.init()\\nn = rclpy.create_node('late_peer')\\nfrom std_msgs.msg import Int64\\n"
+        "n.create_publisher(Int64, sys.argv[1], 10)\\nprint('up', flush=True)\\n"
+        "time.sleep(30)\\n")
+for trial in range(3):
+    topic = f'/late{trial}'     # one per peer: a killed peer's endpoints outlive it (its lease)
+    p = subprocess.Popen([sys.executable, '-c', peer, topic], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == 'up'
+    t_up = time.monotonic()
+    while node.count_publishers(topic) == 0 and time.monotonic() - t_up < 10:
+        time.sleep(0.005)
+    print(f'{time.monotonic() - t_up:.3f}', flush=True)
+    p.kill()
+    p.wait()
+"""
+
+
+@pytest.mark.wallclock   # a bound in wall time: alone, not beside pass 1's graphs
+def test_a_participant_up_before_the_graph_discovers_a_late_node_within_a_second(domain_id):
+    """The graph's monitors (the launcher's watch on the run status, a test's collector) start
+    before the nodes. A late participant learns of an earlier one only from its periodic
+    announcement, and only then sends it its endpoints: at Fast DDS' 3 s period a short run
+    ended before the launcher heard the final status. The profile announces every 0.5 s."""
+    env = dict(__import__("os").environ, ROS_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    out = subprocess.run([sys.executable, "-c", LATE_PEER], capture_output=True, text=True,
+                         timeout=120, env=env)
+    assert out.returncode == 0, out.stderr
+    waits = [float(v) for v in out.stdout.split()]
+    assert len(waits) == 3 and max(waits) < 1.0, waits
