@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import time
 from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 
@@ -13,6 +14,7 @@ from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
@@ -56,7 +58,6 @@ class Alarm:
         self.when: float | None = None
 
     def at(self, t: float) -> None:
-        import time
         self.when = t
         self._timer.timer_period_ns = max(int((t - time.monotonic()) * 1e9), 100_000)
         self._timer.reset()
@@ -139,10 +140,27 @@ class GraphNode(Node):
         """Ctrl-C or SIGTERM: the context is still up, so a node can say so on its topics
         (and spin `executor` briefly to send it) before it is destroyed."""
 
+    def leave(self, code: int = 0, within_s: float = 0.5) -> None:
+        """Finish with `code` once every reader has acknowledged everything this node published,
+        or after `within_s` at most (a reader that is stalled or gone never acknowledges). A
+        reliable sample lost on its way is repaired only while its writer lives, so a node must
+        not go sooner; and waiting a fixed time longer cost every run of the graph (the main job,
+        each test) a second at its end."""
+        deadline = time.monotonic() + within_s
+        zero = Duration(nanoseconds=0)
+
+        def check() -> None:
+            if time.monotonic() >= deadline or all(p.wait_for_all_acked(zero)
+                                                   for p in self.publishers):
+                timer.cancel()
+                self.finish(code)
+        timer = steady_timer(self, 0.01, check)
+
     def exit_when_run_done(self, linger_s: float = 0.5) -> RunDoneWatcher:
-        """Leave the graph shortly after the plant reports the end of the run."""
+        """Leave the graph once the plant reports the end of the run and what this node sent
+        has reached its readers (`linger_s` at most)."""
         def done(_status: RunStatus) -> None:
-            steady_timer(self, linger_s, lambda: self.finish(0))
+            self.leave(0, linger_s)
         return RunDoneWatcher(self, done)
 
 

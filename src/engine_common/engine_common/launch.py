@@ -502,8 +502,11 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
         if stop_now and left:
             say(f"stopping {', '.join(left)}")
         graph.stop()
-        if watch is not None:
-            watch.poll(0.1)
+        # the plant leaves as soon as every reader has its final status (ours too): one spin
+        # takes one sample, and the status may wait behind earlier ones
+        t_end = time.monotonic() + 0.5
+        while watch is not None and watch.status is None and time.monotonic() < t_end:
+            watch.poll(0.05)
     except KeyboardInterrupt:
         say("interrupted: stopping all nodes")
         graph.stop()

@@ -38,7 +38,8 @@ PARAMS = (
     Param("final_topic", T.MEASUREMENT, "topic whose message of the final cycle ends the recording"),
     Param("done_timeout_s", 5.0, "after the run is done, close at the latest this long later",
           (0.0, 600.0)),
-    Param("linger_s", 0.3, "keep recording this long after the final measurement", (0.0, 60.0)),
+    Param("linger_s", 1.0, "after the final measurement, keep recording until every other "
+          "writer of the recorded topics has left, or this long at most", (0.0, 60.0)),
     Param("depth", 1000, "subscription queue depth (keep last)", (1, 100000)),
 )
 
@@ -91,6 +92,7 @@ class BagRecorder(GraphNode):
         self.done_at: float | None = None
         self.closing: bool | None = False   # None: lingering before the close at closing_at
         self.closing_at = 0.0
+        self.writers_gone_at: float | None = None
         self.announcer = None
         self.count = 0
         self.watcher = RunDoneWatcher(self, self.on_run_done)
@@ -187,6 +189,8 @@ class BagRecorder(GraphNode):
             self.final_cycle = int(status.cycle)
             self.done_at = time.monotonic()
             self.check_done()
+        # from here on, look often: the bag closes as soon as the graph's writers have left
+        self.create_timer(0.02, self.tick)
 
     def check_done(self) -> None:
         if not self.p["stop_on_run_done"] or self.final_cycle is None or self.closing is not False:
@@ -211,7 +215,7 @@ class BagRecorder(GraphNode):
             return
         self.writer.flush_if_due()
         now = time.monotonic()
-        if self.closing is None and now >= self.closing_at:
+        if self.closing is None and (now >= self.closing_at or self._all_taken(now)):
             self.close_bag("run done, final measurement recorded")
             self.finish(0)
         elif (self.p["stop_on_run_done"] and self.done_at is not None and self.closing is False
@@ -221,6 +225,24 @@ class BagRecorder(GraphNode):
                 f"(last: {self.last_final_topic_cycle}); closing")
             self.close_bag("done timeout")
             self.finish(1)
+
+    def _all_taken(self, now: float) -> bool:
+        """No writer but our own is left on any recorded topic, and the tap has taken all that
+        came before: nothing more can come. A node leaves the graph only once its readers (we
+        are one) acknowledged all it sent (GraphNode.leave), so the bag closes with everything
+        and without a fixed wait. Acknowledged is not yet taken: the tap must since have begun
+        a wait that still blocks (RawTap.waiting_since)."""
+        own = {p.topic_name for p in self.publishers}
+        if not all(sub is None or sub.get_publisher_count() <= (t in own)
+                   for t, sub in self.subs.items()):
+            self.writers_gone_at = None
+            return False
+        if self.writers_gone_at is None:
+            self.writers_gone_at = now
+            self.tap.poke()
+            return False
+        waiting = self.tap.waiting_since
+        return waiting is not None and waiting > self.writers_gone_at
 
     def close_bag(self, why: str) -> None:
         with self.lock:

@@ -44,7 +44,8 @@ PARAMS = (
     Param("resend_period_s", 1.0, "re-send the cycle's inputs after this silence", (0.05, 60.0)),
     Param("answer_timeout_s", 120.0, "end the replay when a cycle is not answered after this "
           "long (the rest counts as unanswered)", (0.5, 3600.0)),
-    Param("linger_s", 1.0, "stay this long after the end before exiting", (0.0, 60.0)),
+    Param("linger_s", 1.0, "after the end, exit once every reader acknowledged the final status, "
+          "or after this long at most", (0.0, 60.0)),
 )
 
 
@@ -198,7 +199,7 @@ class BagReplayer(GraphNode):
             self.get_logger().info(text)
         else:
             self.get_logger().error(text)
-        steady_timer(self, self.p["linger_s"] or 0.01, lambda: self.finish(code))
+        self.leave(code, self.p["linger_s"])
 
 
 def main(args=None) -> int:

@@ -15,6 +15,7 @@ more than the message itself.
 from __future__ import annotations
 
 import threading
+import time
 from typing import Callable
 
 from rclpy.event_handler import QoSSubscriptionEventType, UnsupportedEventTypeError
@@ -41,6 +42,10 @@ class RawTap:
         self._wake = _rclpy.GuardCondition(node.context.handle)
         self._stop = False
         self.error: BaseException | None = None
+        # when the thread last began to wait with nothing left to take (None: not waiting):
+        # a wait that began after a moment T and still blocks proves that everything queued
+        # before T was taken (a ready subscription ends a wait at once)
+        self.waiting_since: float | None = None
         self._thread = threading.Thread(target=self._run, name=f"{node.get_name()}-tap",
                                         daemon=True)
         self._thread.start()
@@ -78,6 +83,10 @@ class RawTap:
         self._wake.trigger_guard_condition()
         return handle
 
+    def poke(self) -> None:
+        """Wake the thread: it takes what is queued and begins a new wait (`waiting_since`)."""
+        self._wake.trigger_guard_condition()
+
     @property
     def alive(self) -> bool:
         return self._thread.is_alive()
@@ -113,7 +122,9 @@ class RawTap:
                     for ev, callback in events:
                         slots.append((ws.add_event(ev), ev, callback))
                 ws.add_guard_condition(self._wake)
+                self.waiting_since = time.monotonic()
                 ws.wait(-1)   # rcl_wait, GIL released
+                self.waiting_since = None
                 if self._stop:
                     return
                 ready = set(ws.get_ready_entities("subscription"))

@@ -61,7 +61,8 @@ PARAMS = (
     Param("initial_speed_rpm", 1500.0, "initial steady state: speed [rpm]",
           (SPEED_RPM.lo, SPEED_RPM.hi)),
     Param("noise_seed", -1, "seed of the measurement noise; -1 turns noise off", (-1, 2**31 - 1)),
-    Param("linger_s", 1.0, "stay this long after the end of the run before exiting", (0.0, 60.0),
+    Param("linger_s", 1.0, "after the end of the run, exit once every reader acknowledged the final "
+          "status, or after this long at most", (0.0, 60.0),
           live=True),
 )
 
@@ -431,7 +432,7 @@ class EngineSimNode(GraphNode):
         self.watchdog.disarm()
         self.get_logger().error(reason)
         self._publish_status(done=True, reason=reason, result=outcome.ABORTED)
-        self.create_timer(self.p["linger_s"] or 0.01, lambda: self.finish(1))
+        self.leave(1, self.p["linger_s"])
 
     def interrupted(self, executor) -> None:
         """Stopped from outside (Ctrl-C, a launch shutting down, a timeout) before the run's
@@ -488,7 +489,7 @@ class EngineSimNode(GraphNode):
             self.get_logger().info(text)
         else:
             self.get_logger().warn(text)
-        self.create_timer(self.p["linger_s"] or 0.01, lambda: self.finish(0))
+        self.leave(0, self.p["linger_s"])
 
 
 def main(args=None) -> int:
