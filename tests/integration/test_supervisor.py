@@ -72,27 +72,13 @@ def finish(proc, timeout=180):
             proc.communicate(timeout=30)
 
 
-def kill_at(domain, cycle: int, executable: str, *args, hold_s: float = 0.0):
-    """Launch the closed loop, kill -9 `executable` once the run reached `cycle`, let it end.
-    With `hold_s`, the reference node is stopped (SIGSTOP) from just before the kill for that
-    long: every controller waits for its reference, so a lockstep run cannot end before a lease
-    has run out, however fast the machine runs the loop. Nobody watches the reference node's
-    liveliness (the plant watches the supervisor's and the recorder's, the supervisor its
-    sources'), so a held reference only delays the run."""
+def kill_at(domain, cycle: int, executable: str, *args):
+    """Launch the closed loop, kill -9 `executable` once the run reached `cycle`, let it end."""
     proc = launch(domain, *args, *Watch.WAIT_FOR_ME)
     watch = Watch(domain)
     try:
         watch.until(cycle, 120)
-        held = child_pid(proc.pid, "reference_node") if hold_s else None
-        if held:
-            os.kill(held, signal.SIGSTOP)
-        try:
-            os.kill(child_pid(proc.pid, executable), signal.SIGKILL)
-            if held:
-                watch.col.spin_until(lambda: False, hold_s)
-        finally:
-            if held:
-                os.kill(held, signal.SIGCONT)
+        os.kill(child_pid(proc.pid, executable), signal.SIGKILL)
         out, err = finish(proc)
     finally:
         watch.close()
@@ -298,15 +284,17 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
 def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_state(
         domain_id, new_domain, tmp_path):
     from engine_common.limits import SAFE_COMMAND
-    from engine_common.qos import LIVELINESS_LEASE_S
     # the fallback ECU dies while the primary (imitation) is healthy: the run goes on. Its death
-    # is seen within the liveliness lease; the imitation loop runs a few hundred cycles a second
-    # on a fast machine, so the plant is held for twice the lease after the kill (a whole run
-    # was once shorter than the lease)
+    # is seen within the 1 s liveliness lease, so the run must outlast that: the imitation loop
+    # ran 500 cycles a second on a 2-core AMD EPYC, and a run of 900 cycles once ended inside
+    # the lease there (3000: 3 s or more after the kill at the fastest rate seen).
+    # (Holding the reference node meanwhile was tried: with the whole graph idle for 2 s, the
+    # plant once took the supervisor for dead.)
     bag = tmp_path / "noecu"
-    n = 300
+    n = 3000
     rc, out, err = kill_at(domain_id, 30, "benchmark_ecu_node", "controller:=imitation",
-                           f"cycles:={n}", f"bag:={bag}", hold_s=2 * LIVELINESS_LEASE_S)
+                           f"cycles:={n}", f"profile:={repeated_paper_1500(tmp_path, n)}",
+                           f"bag:={bag}")
     r = BagReader(bag)
     meas = r.by_cycle(topics.MEASUREMENT)
     assert sorted(meas) == list(range(n + 1))
