@@ -34,13 +34,14 @@ def launch(domain, *args):
 
 
 class Watch:
-    """A passive listener (the plant does not wait for it): how far the run is."""
+    """A listener that takes no part in the loop: how far the run is. The plant waits for it
+    only at the start (`WAIT_FOR_ME`)."""
 
     NAME = "fault_injector"
     # as a plant's expected node (`WAIT_FOR_ME`), it is ready once it has discovered what it
     # watches, so it hears the run from its first cycle: a monitor started beside the graph
-    # otherwise learns of the nodes only at their next participant announcement (3 s), and a
-    # short lockstep run can be over by then
+    # otherwise learns of the nodes only at their next participant announcement, and a short
+    # lockstep run can be over by then
     WAIT_FOR_ME = ("--set", f"engine_sim_node.expected_nodes=[{NAME}]")
 
     def __init__(self, domain):
@@ -135,8 +136,7 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
     back = min(c for c in src if c > first_ecu and src[c] == "nmpc")
     # the hand-back waits for 20 good cycles and for the DDS liveliness of the new process, the
     # latter in wall time: so within 50 cycles, or 3 s on a machine that runs more in that time
-    # (the supervisor may learn of the new process's writers only at its next participant
-    # announcement, every 3 s: 2.05 s was seen once)
+    # (2.05 s was seen once, with participants announced every 3 s)
     when = {m.msg.cycle: m.log_time_ns for m in r.messages([topics.MEASUREMENT])}
     # on a failure, say why the hand-back waited: the supervisor's view and the NMPC's verdicts
     why = [(c, sup[c].primary_alive, sup[c].reason, nmpc[c].status, nmpc[c].held,
