@@ -227,8 +227,8 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
     node = rclpy.create_node("rogue", context=ctx)
     pub = node.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
     # the recorder must hear the rogue from the first cycle on: a participant that started
-    # before another learns of it only at its next periodic announcement (Fast DDS: 3 s), and
-    # a fast run is over by then. Hearing the recorder's own readiness proves the two know each
+    # before another learns of it only at its next periodic announcement, and a fast run can
+    # be over by then. Hearing the recorder's own readiness proves the two know each
     # other (the rogue's writer is then announced to it too); only then does the rogue announce
     # itself, and the plant, which waits for it, start.
     heard = set()

@@ -2,6 +2,7 @@
 signal stops it at once; while it spins, the signal is only noted and the loop ends at its next
 turn, so that the node's `interrupted` always runs (the plant says there why the run stopped)."""
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -61,6 +62,8 @@ def test_a_spinning_node_says_it_was_interrupted_and_exits_cleanly(tmp_path, dom
         p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, env=env)
         try:
+            # the first line, or a hung child fails the test rather than hanging it
+            assert select.select([p.stdout], [], [], 30)[0], "the node never started spinning"
             assert p.stdout.readline().strip() == "spinning"
             p.send_signal(signum)
             out, err = p.communicate(timeout=30)

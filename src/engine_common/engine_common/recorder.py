@@ -7,7 +7,6 @@ Ctrl-C (or SIGTERM) also closes the bag cleanly.
 """
 from __future__ import annotations
 
-import signal
 import struct
 import sys
 import threading
@@ -230,8 +229,9 @@ class BagRecorder(GraphNode):
         """No writer but our own is left on any recorded topic, and the tap has taken all that
         came before: nothing more can come. A node leaves the graph only once its readers (we
         are one) acknowledged all it sent (GraphNode.leave), so the bag closes with everything
-        and without a fixed wait. Acknowledged is not yet taken: the tap must since have begun
-        a wait that still blocks (RawTap.waiting_since)."""
+        and without a fixed wait. Acknowledged is not yet taken: a wake of the tap that began
+        after the writers left must since have found every queue empty (RawTap.empty_wake_since);
+        it is poked each tick until one has."""
         own = {p.topic_name for p in self.publishers}
         if not all(sub is None or sub.get_publisher_count() <= (t in own)
                    for t, sub in self.subs.items()):
@@ -239,10 +239,11 @@ class BagRecorder(GraphNode):
             return False
         if self.writers_gone_at is None:
             self.writers_gone_at = now
-            self.tap.poke()
-            return False
-        waiting = self.tap.waiting_since
-        return waiting is not None and waiting > self.writers_gone_at
+        empty = self.tap.empty_wake_since
+        if empty is not None and empty > self.writers_gone_at:
+            return True
+        self.tap.poke()
+        return False
 
     def close_bag(self, why: str) -> None:
         with self.lock:
@@ -290,12 +291,7 @@ class BagRecorder(GraphNode):
             return super().destroy_node()
 
 
-def _term(*_):
-    raise KeyboardInterrupt
-
-
 def main(args=None) -> int:
-    signal.signal(signal.SIGTERM, _term)
     # the recorded messages go through the tap (tap.py); the executor serves the node's timers,
     # its run-status watcher and the subscriptions' QoS events, a few wakes a second
     return run_node(BagRecorder, args, prog="bag_recorder", description=__doc__.strip(),

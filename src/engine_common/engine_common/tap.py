@@ -42,10 +42,11 @@ class RawTap:
         self._wake = _rclpy.GuardCondition(node.context.handle)
         self._stop = False
         self.error: BaseException | None = None
-        # when the thread last began to wait with nothing left to take (None: not waiting):
-        # a wait that began after a moment T and still blocks proves that everything queued
-        # before T was taken (a ready subscription ends a wait at once)
-        self.waiting_since: float | None = None
+        # when the last wait began that ended with no subscription ready (a poke woke it):
+        # every queue was empty at its end, so all that was queued before that start has been
+        # taken and handed on. (A wait that has merely begun proves nothing: it returns at once
+        # when a subscription got data while the thread handled the previous batch.)
+        self.empty_wake_since: float | None = None
         self._thread = threading.Thread(target=self._run, name=f"{node.get_name()}-tap",
                                         daemon=True)
         self._thread.start()
@@ -84,7 +85,8 @@ class RawTap:
         return handle
 
     def poke(self) -> None:
-        """Wake the thread: it takes what is queued and begins a new wait (`waiting_since`)."""
+        """Wake the thread: it takes what is queued, and a wake that finds nothing queued sets
+        `empty_wake_since`."""
         self._wake.trigger_guard_condition()
 
     @property
@@ -122,12 +124,13 @@ class RawTap:
                     for ev, callback in events:
                         slots.append((ws.add_event(ev), ev, callback))
                 ws.add_guard_condition(self._wake)
-                self.waiting_since = time.monotonic()
+                began = time.monotonic()
                 ws.wait(-1)   # rcl_wait, GIL released
-                self.waiting_since = None
                 if self._stop:
                     return
                 ready = set(ws.get_ready_entities("subscription"))
+                if not ready:
+                    self.empty_wake_since = began
                 wakes += 1
                 if not ready or wakes % 64 == 0:
                     # events are rare and stay pending until taken: look at them on a wake
