@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +74,18 @@ def finish(proc, timeout=180):
             proc.communicate(timeout=30)
 
 
+def with_output(exc: AssertionError, proc) -> AssertionError:
+    """`exc` with what the graph said: the launcher stopped, and its output's tail."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+    return AssertionError(f"{exc}\n--- launcher stdout:\n{out[-6000:]}\n"
+                          f"--- launcher stderr:\n{err[-3000:]}")
+
+
 def kill_at(domain, cycle: int, executable: str, *args):
     """Launch the closed loop, kill -9 `executable` once the run reached `cycle`, let it end."""
     proc = launch(domain, *args, *Watch.WAIT_FOR_ME)
@@ -81,6 +94,8 @@ def kill_at(domain, cycle: int, executable: str, *args):
         watch.until(cycle, 120)
         os.kill(child_pid(proc.pid, executable), signal.SIGKILL)
         out, err = finish(proc)
+    except AssertionError as exc:
+        raise with_output(exc, proc) from None
     finally:
         watch.close()
     return proc.returncode, out, err
@@ -172,6 +187,8 @@ def _stop_then_kill(domain, bag):
         watch.until(watch.cycle() + 5, 30)
         os.kill(pid, signal.SIGKILL)
         out, err = finish(proc)
+    except AssertionError as exc:
+        raise with_output(exc, proc) from None
     finally:
         watch.close()
     return (proc.returncode, err) if back else None
@@ -184,7 +201,15 @@ def test_realtime_stop_is_bridged_and_a_kill_ends_on_the_ecu_missing_no_deadline
     # second run is allowed when the host took the CPU away (misses, or the NMPC starved)
     for attempt in (0, 1):
         bag = tmp_path / f"rt{attempt}"
-        res = _stop_then_kill(domain_id if attempt == 0 else new_domain(), bag)
+        try:
+            res = _stop_then_kill(domain_id if attempt == 0 else new_domain(), bag)
+        except AssertionError as exc:
+            # a run that stopped short (once in CI: at cycle 32 of 150, 0.6 s into the stop,
+            # without the launcher's output): a second run, and what the first one said
+            if attempt == 1:
+                raise
+            warnings.warn(f"the first real-time stop run stopped short, run again: {exc}")
+            continue
         if res is not None and run_status(BagReader(bag)).misses == 0:
             break
     assert res is not None, "the NMPC never took over again after SIGCONT"

@@ -46,9 +46,9 @@ PARAMS = (
     Param("monitor_nox_ppm", 0.0, "performance monitor: fall back when NOx exceeds this for "
           "monitor_cycles cycles (0: off)", (0.0, 100000.0)),
     Param("monitor_cycles", 5, "performance monitor: cycles in a row", (1, 100000)),
-    Param("dead_confirm_s", 0.5, "lockstep: with no source left alive, wait this long for one "
-          "to come back before the cycle goes out with none (and the plant ends the run in its "
-          "safe state)", (0.0, 60.0)),
+    Param("dead_confirm_s", 0.5, "with no source left alive, wait this long for one to come "
+          "back before the cycle goes out with none (and the plant ends the run in its safe "
+          "state); in real time the plant holds its last command meanwhile", (0.0, 60.0)),
 )
 
 
@@ -147,9 +147,11 @@ class SupervisorNode(GraphNode):
         self.last_key: tuple | None = None
         self.published: dict[int, ActuatorCommand] = {}
         self.alarm = Alarm(self, self.on_tick) if self.realtime else None
-        # DDS has reported a healthy, idle source's liveliness lost for some 50 ms at the very
-        # moment another source's lapsed (seen with a SIGSTOPped fallback): in lockstep, where
-        # waiting costs nothing, "no source left" is confirmed before it ends the run
+        # DDS has reported a healthy source's liveliness lost for some 50 ms at the very moment
+        # another source's lapsed (seen with a SIGSTOPped fallback, and in real time with a
+        # SIGSTOPped primary: the run ended in the safe state with the ECU answering every
+        # cycle): "no source left" is confirmed before it ends the run. In lockstep waiting
+        # costs nothing; in real time the plant holds its last command (counted misses)
         self.none_alive_since: float | None = None
         self.confirm = Alarm(self, self.try_decide)
         self.announcer = ReadyAnnouncer(self, "supervisor",
@@ -229,7 +231,7 @@ class SupervisorNode(GraphNode):
         c = self.core.last_decided + 1 if cycle is None else cycle
         cut = c in self.past_cutoff
         if self.core.ready(c, cutoff=cut):
-            if not self.realtime and not any(self.core.alive.values()):
+            if not any(self.core.alive.values()):
                 now = time.monotonic()
                 if self.none_alive_since is None:
                     self.none_alive_since = now
