@@ -16,7 +16,7 @@ from engine_mpc import faults
 
 HERE = ("stop_nmpc", "kill_estimator", "stop_estimator", "kill_imitation", "stop_imitation",
         "stop_ecu_fallback", "kill_ecu_alone", "stop_ecu_alone", "solver_failures",
-        "kill_recorder", "corrupt_model")
+        "malformed_cdr", "kill_recorder", "corrupt_model")
 # the quick form: 70 cycles, the fault at 30 (the verdict does not judge the torque window)
 CYCLES, FAULT_AT = 70, 30
 SCENARIOS = {s.name: s for s in faults.SCENARIOS}

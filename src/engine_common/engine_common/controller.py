@@ -45,8 +45,8 @@ class LockstepNode(GraphNode):
         node that refused its configuration never calls it and exits with its code)."""
         self.join = LockstepJoin({s: st.offset for s, st in self.streams.items()})
         for s, st in self.streams.items():
-            self.create_subscription(st.msg_type, st.topic,
-                                     lambda m, s=s: self.on_input(s, m), qos.LOCKSTEP)
+            self.create_checked_subscription(st.msg_type, st.topic,
+                                             lambda m, s=s: self.on_input(s, m), qos.LOCKSTEP)
         self.announcer = ReadyAnnouncer(self, self.role, [st.topic for st in self.streams.values()])
         self.exit_when_run_done()
 
@@ -129,7 +129,8 @@ class LockstepController(LockstepNode):
         diag = None
         if self.diag_rate.due(c.level):
             diag = msgs.diagnostics(f"{self.get_name()}: {self.what}", self.calibration, c.level,
-                                    c.reason or "ok", {"cycle": cycle, **c.diagnostics}, t)
+                                    c.reason or "ok", {"cycle": cycle, **c.diagnostics,
+                                     "malformed_messages": sum(self.malformed.values())}, t)
         self._log_on_change(cycle, c)
         return cmd, status, diag
 

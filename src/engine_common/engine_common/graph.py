@@ -18,11 +18,13 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 
 from engine_interfaces.msg import NodeReady, RunStatus
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from . import dds, qos, topics
+from .lockstep import LogBudget
 
 
 _STEADY = Clock(clock_type=ClockType.STEADY_TIME)
@@ -131,6 +133,34 @@ class GraphNode(Node):
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
         self.exit_code: int | None = None
+        self.malformed: dict[str, int] = {}        # topic -> messages that did not decode
+        self._malformed_log: dict[str, LogBudget] = {}
+
+    def create_checked_subscription(self, msg_type, topic: str, callback, qos_profile,
+                                    on_malformed: Callable[[str, str], None] | None = None,
+                                    **kwargs):
+        """A subscription that takes the bytes and decodes them itself. Malformed bytes on the
+        wire (CDR that does not decode as `msg_type`) are dropped inside Fast DDS' take without
+        a word to the node; here each one is counted in `malformed[topic]`, logged (the first
+        10, then every 100th) and passed to `on_malformed(topic, error)`. The decode costs what
+        rclpy's own take does (about 3 us more per message, measured in one process)."""
+        def take(data: bytes) -> None:
+            try:
+                msg = deserialize_message(data, msg_type)
+            except Exception as exc:  # noqa: BLE001 (rclpy raises RMWError or a TypeError)
+                self._on_malformed(topic, f"{type(exc).__name__}: {str(exc).splitlines()[0]}",
+                                   len(data), on_malformed)
+                return
+            callback(msg)
+        return self.create_subscription(msg_type, topic, take, qos_profile, raw=True, **kwargs)
+
+    def _on_malformed(self, topic: str, error: str, size: int, hook) -> None:
+        n = self.malformed[topic] = self.malformed.get(topic, 0) + 1
+        if self._malformed_log.setdefault(topic, LogBudget()).hit():
+            self.get_logger().warn(f"malformed message on {topic} dropped ({size} bytes, {error}); "
+                                   f"{n} so far")
+        if hook is not None:
+            hook(topic, error)
 
     def finish(self, code: int = 0) -> None:
         if self.exit_code is None:

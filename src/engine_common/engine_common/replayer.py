@@ -66,7 +66,8 @@ class BagReplayer(GraphNode):
         self.pub_meas = self.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
         self.pub_ref = self.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
         self.pub_status = self.create_publisher(RunStatus, topics.RUN_STATUS, qos.LATCHED)
-        self.create_subscription(ActuatorCommand, self.command_topic, self.on_command, qos.LOCKSTEP)
+        self.create_checked_subscription(ActuatorCommand, self.command_topic, self.on_command,
+                                         qos.LOCKSTEP)
         self.recorder = RecorderGate()
         self.sent_meas = -1          # cycle of the last measurement sent
         self.held = False            # answered, the next cycle waits for the recorder

@@ -100,6 +100,11 @@ SCENARIOS: list[Scenario] = [
              "applied, each rejected and counted", Expect("degraded", fallback=False,
                                                            rejected=True),
              controller="ecu", action="rogue"),
+    Scenario("malformed_cdr", "malformed bytes (CDR that does not decode) on /engine/command, "
+             "/reference and both controllers' command topics for 30 cycles: every one dropped "
+             "and counted by the nodes that read it, none dies; those on /engine/command count "
+             "as rejected commands", Expect("degraded", fallback=False, rejected=True),
+             action="malformed"),
     Scenario("kill_recorder", "kill -9 of the bag recorder, then `bag reindex`: the run goes "
              "on, the bag keeps all but its last second", Expect("done", fallback=False,
                                                                  lost=None),
@@ -221,6 +226,10 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
                 os.kill(pid, signal.SIGCONT)
         elif kind == "rogue":
             _rogue(mon, topics, qos, cycle, ended)
+        elif kind == "malformed":
+            sent = _malformed(mon, s.controller, cycle, ended)
+            # none may have died of it (after the run, the graph's stop ends the rest)
+            died = {n: rc for n, rc in pg.poll().items() if rc not in (0, None)}
         mon.spin_until(ended, 180 if s.mode == "lockstep" else 240)
         mon.spin_until(lambda: bool(final), 2.0)
     finally:
@@ -264,6 +273,8 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
     except Exception as exc:  # noqa: BLE001
         if s.expect.lost is not None:
             res.notes.append(f"FAIL: bag unreadable: {exc}")
+    if s.action == "malformed":
+        res.notes += _malformed_verdicts(pg, sent, died)
     if s.action == "corrupt_model":
         log = "\n".join(pg.output.get("nmpc_node", []))
         res.notes.append("the NMPC's log names the damage" if "does not match the SHA-256" in log
@@ -289,6 +300,73 @@ def _rogue(mon, topics, qos, cycle, ended) -> None:
             pub.publish(msgs.command(k + 1, *ROGUE_COMMAND, "ecu"))
     mon.spin_until(lambda: cycle() >= end or ended(), 60, poll)
     mon.node.destroy_publisher(pub)
+
+
+# a few kinds of bytes that do not decode: a header alone, a string length past the end, a
+# message cut in half, a header of no CDR kind
+def _malformed_payloads(good: bytes) -> list[bytes]:
+    return [b"\x00\x01\x00\x00", b"\x00\x01\x00\x00\xff\xff\xff\x7f",
+            good[: len(good) // 2], b"\xff\xff\x00\x00" + good[4:]]
+
+
+def _malformed(mon, controller: str, cycle, ended) -> dict[str, int]:
+    """Publish malformed bytes, for every measurement of 30 cycles, on /engine/command,
+    /reference and both controllers' command topics; returns how many went out per topic."""
+    from rclpy.duration import Duration
+    from rclpy.serialization import serialize_message
+
+    from engine_common import msgs, qos, topics
+    from engine_interfaces.msg import ActuatorCommand, TorqueReference
+    from engine_common.loopgraph import FALLBACK
+    targets = {topics.COMMAND: ActuatorCommand, topics.REFERENCE: TorqueReference}
+    for c in {controller, FALLBACK}:
+        targets[topics.controller_command(c)] = ActuatorCommand
+    # the controllers' command topics are read with a liveliness lease: offer one to match
+    pubs = {t: mon.node.create_publisher(typ, t, qos.LOCKSTEP if t in (topics.COMMAND,
+                                                                      topics.REFERENCE)
+                                         else qos.LOCKSTEP_WATCHED)
+            for t, typ in targets.items()}
+    good = {t: serialize_message(msgs.command(1, 40.0, 2.0, 85.0, "x") if typ is ActuatorCommand
+                                 else TorqueReference(cycle=1, profile="x"))
+            for t, typ in targets.items()}
+    count = {t: 0 for t in targets}
+    seen: set[int] = set()
+    end = cycle() + 30
+
+    def poll():
+        k = cycle()
+        if k in seen:
+            return
+        seen.add(k)
+        for t, pub in pubs.items():
+            data = _malformed_payloads(good[t])[k % 4]
+            pub.publish(data)
+            count[t] += 1
+    mon.spin_until(lambda: cycle() >= end or ended(), 60, poll)
+    for pub in pubs.values():   # what went out must reach its readers before the writer goes
+        pub.wait_for_all_acked(Duration(seconds=2.0))
+        mon.node.destroy_publisher(pub)
+    return count
+
+
+def _malformed_verdicts(pg, sent: dict[str, int], died: dict[str, int]) -> list[str]:
+    """The plant's final line counts every malformed message it was sent, the supervisor names
+    those on the controllers' topics, and no node had died when the last went out (`died`)."""
+    from engine_common import topics
+    notes = []
+    final = [line for line in pg.output.get("engine_sim_node", [])
+             if "malformed messages dropped" in line]
+    for t in (topics.COMMAND, topics.REFERENCE):
+        said = f"{sent[t]} on {t}"
+        notes.append(f"the plant counted {said}" if final and said in final[-1] else
+                     f"FAIL: the plant's final line does not count {said}: {final[-1:]}")
+    sup = "\n".join(pg.output.get("command_supervisor", []))
+    for t in [t for t in sent if t not in (topics.COMMAND, topics.REFERENCE)]:
+        notes.append(f"the supervisor dropped those on {t}"
+                     if f"malformed message on {t} dropped" in sup else
+                     f"FAIL: the supervisor's log does not name those on {t}")
+    notes += [f"FAIL: {n} exited {rc} while malformed bytes came" for n, rc in died.items()]
+    return notes
 
 
 # -- the table -------------------------------------------------------------------------------

@@ -109,8 +109,12 @@ class EngineSimNode(GraphNode):
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.diag_rate = msgs.DiagnosticsRate()
-        self.create_subscription(ActuatorCommand, topics.COMMAND, self.on_command, qos.LOCKSTEP)
-        self.create_subscription(TorqueReference, topics.REFERENCE, self.on_reference, qos.LOCKSTEP)
+        # malformed bytes on either topic are counted and logged, and the node lives; one on
+        # /engine/command is a rejected command besides (counted in the run status)
+        self.create_checked_subscription(ActuatorCommand, topics.COMMAND, self.on_command,
+                                         qos.LOCKSTEP, on_malformed=self.on_malformed_command)
+        self.create_checked_subscription(TorqueReference, topics.REFERENCE, self.on_reference,
+                                         qos.LOCKSTEP)
         self.recorder = RecorderGate()
         if self.lockstep:   # real time waits for nobody
             self.create_subscription(
@@ -223,6 +227,10 @@ class EngineSimNode(GraphNode):
             self.try_step()
         elif not self.clock_started:
             self.start_clock()
+
+    def on_malformed_command(self, topic: str, error: str) -> None:
+        if not self.done:
+            self.core.reject(f"malformed command on {topic} rejected ({error})")
 
     def start_clock(self) -> None:
         if self.core.has_command and self.core.expected_cycle in self.refs:
@@ -337,6 +345,7 @@ class EngineSimNode(GraphNode):
              "foreign_commands": self.foreign, "late_commands": self.late,
              "unauthenticated_commands": self.unauthenticated,
              "foreign_publishers": len(self.foreign_endpoints),
+             "malformed_messages": sum(self.malformed.values()),
              "plant_overruns": self.overruns}, r.t_s))
 
     def _awaited(self) -> str:
@@ -485,6 +494,9 @@ class EngineSimNode(GraphNode):
         text = (f"run {outcome.describe(result, '', counts)}: {self.core.cycle} cycles, "
                 f"{self.core.miss_count} misses, {self.overruns} plant overruns, "
                 f"{self.core.rejected_count} rejected commands{extra}")
+        if self.malformed:
+            text += "; malformed messages dropped: " + ", ".join(
+                f"{n} on {t}" for t, n in sorted(self.malformed.items()))
         if result == outcome.DONE:
             self.get_logger().info(text)
         else:

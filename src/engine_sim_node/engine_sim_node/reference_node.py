@@ -41,8 +41,8 @@ class ReferenceNode(GraphNode):
         self.sent: dict[int, TorqueReference] = {}
         self.readers = 0   # readers of /reference matched when the last references went out
         self.pub = self.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
-        self.create_subscription(EngineMeasurement, topics.MEASUREMENT, self.on_measurement,
-                                 qos.LOCKSTEP)
+        self.create_checked_subscription(EngineMeasurement, topics.MEASUREMENT,
+                                         self.on_measurement, qos.LOCKSTEP)
         self.announcer = ReadyAnnouncer(self, "reference", [topics.MEASUREMENT])
         self.exit_when_run_done()
         self.get_logger().info(f"profile '{profile.name}': {profile.cycles} cycles, "

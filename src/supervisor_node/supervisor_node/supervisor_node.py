@@ -126,18 +126,19 @@ class SupervisorNode(GraphNode):
             extra_types = [watched_type(t) for t in extra if t]
             watch = [cmd_topic] + [t for t, _ in extra_types]
             self._counts[src] = {t: None for t in watch}
-            self.create_subscription(ActuatorCommand, cmd_topic,
-                                     lambda m, s=src: self.on_command(s, m), qos.LOCKSTEP_WATCHED,
-                                     event_callbacks=self._events(src, cmd_topic))
+            self.create_checked_subscription(ActuatorCommand, cmd_topic,
+                                             lambda m, s=src: self.on_command(s, m),
+                                             qos.LOCKSTEP_WATCHED,
+                                             event_callbacks=self._events(src, cmd_topic))
             for t, typ in extra_types:
                 # watched for liveliness only: raw, so that nothing is decoded
                 self.create_subscription(typ, t, lambda m: None, qos.LOCKSTEP_WATCHED,
                                          event_callbacks=self._events(src, t), raw=True)
             needs += watch
-        self.create_subscription(EngineMeasurement, topics.MEASUREMENT, self.on_measurement,
-                                 qos.LOCKSTEP)
-        self.create_subscription(TorqueReference, topics.REFERENCE, self.on_reference,
-                                 qos.LOCKSTEP)
+        self.create_checked_subscription(EngineMeasurement, topics.MEASUREMENT,
+                                         self.on_measurement, qos.LOCKSTEP)
+        self.create_checked_subscription(TorqueReference, topics.REFERENCE, self.on_reference,
+                                         qos.LOCKSTEP)
         self.speeds: dict[int, float] = {}
         self.cutoffs: dict[int, float] = {}
         self.past_cutoff: set[int] = set()
@@ -312,7 +313,8 @@ class SupervisorNode(GraphNode):
                 f"{NAME}: command authority", "supervisor", f.level, f.reason or "ok",
                 {"cycle": f.cycle, "active": st.active, "switch_count": core.switch_count,
                  "fallback_cycles": core.fallback_cycles,
-                 "primary_alive": st.primary_alive, "fallback_alive": st.fallback_alive}))
+                 "primary_alive": st.primary_alive, "fallback_alive": st.fallback_alive,
+                 "malformed_messages": sum(self.malformed.values())}))
         # a decision may unblock the next cycle (its inputs may all be here already)
         self.try_decide(f.cycle + 1)
 

@@ -2,6 +2,8 @@
 short (a writer killed mid-run): everything up to the last complete record is readable."""
 from __future__ import annotations
 
+import warnings
+
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
@@ -95,6 +97,9 @@ class BagReader:
         else:
             files = [self.path]
         self.files = files
+        # topic -> messages that did not decode (skipped): a bag keeps what came on the wire,
+        # as rosbag2 does, malformed bytes from a rogue publisher included
+        self.undecodable: dict[str, int] = {}
         self._scan()
 
     def _scan(self) -> None:
@@ -223,10 +228,20 @@ class BagReader:
                 dec = decoders[raw.topic] = self._decoder(raw.topic)
             try:
                 msg = dec(raw.data)
-            except Exception as exc:
-                raise BagError(f"message on {raw.topic} at {raw.log_time_ns} does not decode as "
-                               f"{raw.type}: {exc}") from None
+            except Exception as exc:  # noqa: BLE001 (rclpy raises RMWError, mcap_ros2 others)
+                self._undecodable(raw, exc)
+                continue
             yield BagMessage(raw.topic, msg, raw.log_time_ns, raw.publish_time_ns)
+
+    def _undecodable(self, raw: RawMessage, exc: Exception) -> None:
+        """Skip a message that does not decode, counted, with a warning for the first of each
+        topic: the rest of the bag stays readable."""
+        n = self.undecodable[raw.topic] = self.undecodable.get(raw.topic, 0) + 1
+        if n == 1:
+            warnings.warn(f"bag '{self.path}': a message on {raw.topic} at {raw.log_time_ns} "
+                          f"does not decode as {raw.type} ({str(exc).splitlines()[0]}): "
+                          "skipped, as is every other such message (BagReader.undecodable "
+                          "counts them)", stacklevel=3)
 
     def playable_messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
         """raw_messages, with the messages of older definitions re-encoded as the installed
@@ -238,7 +253,11 @@ class BagReader:
             if raw.topic in older:
                 dec = decoders.get(raw.topic) or decoders.setdefault(raw.topic,
                                                                      self._decoder(raw.topic))
-                raw = raw._replace(data=serialize_message(dec(raw.data)))
+                try:
+                    raw = raw._replace(data=serialize_message(dec(raw.data)))
+                except Exception as exc:  # noqa: BLE001 (as in `messages`)
+                    self._undecodable(raw, exc)
+                    continue
             yield raw
 
     def by_cycle(self, topic: str) -> dict[int, object]:
