@@ -4,6 +4,7 @@ a 2 s SIGSTOP (the ECU bridges it, no deadline missed, the NMPC takes over again
 with respawn (the restarted NMPC is back in control within 50 cycles); a rogue publisher on
 /engine/command (no command of it applied, each rejected and counted, its endpoint reported)."""
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine_common import msgs, qos, topics
+from engine_common import auth, msgs, qos, topics
 from engine_common.bag import BagReader
 from engine_common.monitor import Collector
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, NodeReady, SupervisorStatus
@@ -26,8 +27,8 @@ LAUNCH = ROOT / "ros_ws" / "launch" / "closed_loop.launch.yaml"
 BIN = Path(sys.executable).parent
 
 
-def launch(domain, *args):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+def launch(domain, *args, env=None):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", **(env or {}))
     env.pop("ENGINE_MPC_COMMAND_KEY", None)
     return subprocess.Popen([str(BIN / "engine-mpc"), "launch", str(LAUNCH), "--domain-id",
                              str(domain), *args], env=env, stdout=subprocess.PIPE,
@@ -123,9 +124,12 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
     # cycles was once over before the new process answered). Holding the loop instead would
     # hold discovery too: a stopped process answers no participant announcement.
     n = 3000
+    # restarted after the dead one's 1 s liveliness lease: a process restarted sooner may be
+    # matched before that lease lapses, and the lockstep then simply waits for its answer
+    # (no cycle on the ECU: seen in 2 of 5 runs at a delay of 0)
     rc, out, err = kill_at(domain_id, 40, "nmpc_node", "controller:=nmpc", f"cycles:={n}",
                            f"profile:={repeated_paper_1500(tmp_path, n)}", f"bag:={bag}",
-                           "respawn:=true")
+                           "respawn:=true", "respawn_delay:=1.5")
     assert "[launch] node 'nmpc_node' died: killed by SIGKILL" in out
     assert "node 'nmpc_node' respawned" in out
     assert rc == 0, err                            # respawned as asked: the run is whole
@@ -342,3 +346,54 @@ def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_
     status = run_status(r)
     assert status.done and status.reason.startswith("aborted in the safe state")
     assert "supervisor lost liveliness" in status.reason
+
+
+HEX = re.compile(rb"[0-9a-fA-F]{32,}")
+
+
+def _readable(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError:   # a process that ended meanwhile, or one of another user
+        return b""
+
+
+def test_the_command_key_is_in_no_environment_command_line_log_or_bag(domain_id, tmp_path):
+    """The key reaches the plant and the supervisor in a pipe they read once and close: while
+    the run goes, no process's environment or command line (where parameters go) holds it, nor,
+    after the run, the launcher's output, a ROS log file or the bag. Any string of hex digits
+    found there is tried as a key against a signed command of the bag."""
+    bag, logs = tmp_path / "keyed", tmp_path / "ros_log"
+    proc = launch(domain_id, "controller:=nmpc", "cycles:=1476", f"bag:={bag}",
+                  *Watch.WAIT_FOR_ME, env={"ROS_LOG_DIR": str(logs)})
+    watch = Watch(domain_id)
+    seen: dict[int, bytes] = {}
+    try:
+        watch.until(30, 120)
+        holders = {child_pid(proc.pid, n) for n in ("engine_sim_node", "command_supervisor")}
+        for p in Path("/proc").iterdir():
+            if p.name.isdigit():
+                seen[int(p.name)] = _readable(p / "environ") + b"\0" + _readable(p / "cmdline")
+        out, err = finish(proc)
+    except AssertionError as exc:
+        raise with_output(exc, proc) from None
+    finally:
+        watch.close()
+    assert proc.returncode == 0, err
+    r = BagReader(bag)
+    status = run_status(r)
+    # the key did arrive: the plant verified every command the supervisor signed
+    assert status.done and status.rejected == 0, status
+    assert holders <= set(seen) and all(seen[h] for h in holders)   # their environ was read
+    assert not [pid for pid, text in seen.items() if auth.KEY_ENV.encode() + b"=" in text]
+    signed = next(m.msg for m in r.messages([topics.COMMAND]) if m.msg.auth_tag)
+    places = {f"/proc/{pid}": text for pid, text in seen.items()}
+    places["launcher output"] = (out + err).encode()
+    places.update({str(f): f.read_bytes() for d in (logs, bag) for f in d.rglob("*")
+                   if f.is_file()})
+    for where, text in places.items():
+        for token in set(HEX.findall(text)):
+            # every run of 64 hex digits in it (a key of engine-mpc's), at any offset
+            for t in {token[i:i + 64] for i in range(max(len(token) - 63, 1))}:
+                key = bytes.fromhex(t[:len(t) // 2 * 2].decode())
+                assert not auth.verified(key, signed), f"the command key is in {where}"

@@ -154,10 +154,12 @@ def test_a_dying_node_is_respawned_or_reported_and_only_shutdown_nodes_end_the_l
     bindir.mkdir()
     scripts = {
         "plantish": "sleep 4; exit 0",
-        "flaky": f'echo "start ${{ENGINE_MPC_COMMAND_KEY:-nokey}}" >> {tmp_path}/flaky.log; '
-                 "sleep 0.5; exit 3",
-        "mortal": f'echo "${{ENGINE_MPC_COMMAND_KEY:-nokey}}" > {tmp_path}/mortal.log; sleep 0.5; '
-                  "kill -9 $$",
+        # the key comes in an inherited pipe, never in the environment
+        "flaky": 'echo "start env=${ENGINE_MPC_COMMAND_KEY:-none} '
+                 'fd=$(cat /dev/fd/$ENGINE_MPC_COMMAND_KEY_FD)"'
+                 f' >> {tmp_path}/flaky.log; sleep 0.5; exit 3',
+        "mortal": 'echo "env=${ENGINE_MPC_COMMAND_KEY:-none} fd=${ENGINE_MPC_COMMAND_KEY_FD:-none}"'
+                  f' > {tmp_path}/mortal.log; sleep 0.5; kill -9 $$',
     }
     for name, body in scripts.items():
         f = bindir / name
@@ -183,9 +185,9 @@ def test_a_dying_node_is_respawned_or_reported_and_only_shutdown_nodes_end_the_l
     assert "[launch] node 'plantish' finished" in out.stdout     # the launch went on to the end
     assert out.returncode == 1 and "node 'mortal' died" in out.stderr
     assert "node 'flaky' died" not in out.stderr                # respawned as asked
-    starts = (tmp_path / "flaky.log").read_text().split("\n")
-    assert len([s for s in starts if s]) >= 3 and starts[0] == "start " + "k" * 64
-    assert (tmp_path / "mortal.log").read_text().strip() == "nokey"
+    starts = [s for s in (tmp_path / "flaky.log").read_text().split("\n") if s]
+    assert len(starts) >= 3 and set(starts) == {"start env=none fd=" + "k" * 64}  # each respawn
+    assert (tmp_path / "mortal.log").read_text().strip() == "env=none fd=none"
 
 
 def test_only_and_without_pick_the_part_of_a_graph_one_machine_runs(monkeypatch):

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from .auth import KEY_ENV
+from .auth import KEY_ENV, hand_over
 
 RECORDERS = ("bag_recorder",)   # executables stopped after every other node of a graph
 
@@ -136,9 +136,16 @@ class ProcessGraph:
     def start_node(self, name: str) -> subprocess.Popen:
         """Start (or restart) one node; its output goes on in the same log."""
         spec = next(s for s in self.nodes if s.name == name)
-        proc = subprocess.Popen(self.prefix + self.command(spec), env=dict(self.env, **spec.env),
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+        env = dict(self.env, **spec.env)
+        key_fd = hand_over(env)      # the command key in a pipe, not in the environment
+        try:
+            proc = subprocess.Popen(self.prefix + self.command(spec), env=env,
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, text=True, start_new_session=True,
+                                    pass_fds=() if key_fd is None else (key_fd,))
+        finally:
+            if key_fd is not None:
+                os.close(key_fd)
         restart = name in self.procs
         self.procs[name] = proc
         self.started[name] = time.monotonic()

@@ -10,8 +10,8 @@
 # its name in the controller arg's `choice`, its node block below, its roles in `roles`, if it uses one its preview in `previews`, and
 # any topic besides its command that must stay alive in `watch` (docs/design.md, "Adding a
 # controller"). Command authority: the plant and the supervisor get the run's key from
-# ENGINE_MPC_COMMAND_KEY (engine-mpc launch makes one per launch; under ros2 launch export one,
-# e.g. `export ENGINE_MPC_COMMAND_KEY=$(openssl rand -hex 32)`).
+# ENGINE_MPC_COMMAND_KEY (engine-mpc launch makes one per launch and hands it to them in a pipe
+# instead; under ros2 launch export one, e.g. `export ENGINE_MPC_COMMAND_KEY=$(openssl rand -hex 32)`).
 launch:
 - arg: {name: controller, default: ecu, description: "ecu | lpv | nmpc | nmpc_speed | imitation | imitation_speed | fixed", choice: [{value: ecu}, {value: lpv}, {value: nmpc}, {value: nmpc_speed}, {value: imitation}, {value: imitation_speed}, {value: fixed}]}
 - arg: {name: profile, default: paper_1500, description: "reference profile (built-in name or CSV file)"}
@@ -31,6 +31,7 @@ launch:
 - arg: {name: mode, default: lockstep, description: "lockstep | realtime (the plant's clock)"}
 - arg: {name: real_time_factor, default: "1.0", description: "realtime: sim seconds per wall second"}
 - arg: {name: respawn, default: "false", description: "restart the primary controller's nodes when they die"}
+- arg: {name: respawn_delay, default: "0", description: "seconds between a node's death and its restart"}
 - arg: {name: live, default: "false", description: "serve the graph to Foxglove (live_bridge on ws://live_host:live_port)"}
 - arg: {name: live_host, default: "127.0.0.1", description: "live view: address to serve on (0.0.0.0 exposes the graph to the network)"}
 - arg: {name: live_port, default: "8765", description: "live view: WebSocket port"}
@@ -84,6 +85,7 @@ launch:
     name: lpv_mpc_node
     if: $(var is_lpv)
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - {name: lpv_model, value: "$(var lpv_model)"}
 
@@ -93,6 +95,7 @@ launch:
     name: state_estimator_node
     if: $(var is_nmpc)
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - {name: artifact, value: "$(var artifact)"}
 
@@ -102,6 +105,7 @@ launch:
     name: nmpc_node
     if: $(var is_nmpc)
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - {name: artifact, value: "$(var artifact)"}
 
@@ -112,6 +116,7 @@ launch:
     name: state_estimator_node
     if: $(var is_nmpc_speed)
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - {name: artifact, value: "$(eval \"'$(var speed_artifact)' or 'speed_aware'\")"}
 
@@ -121,6 +126,7 @@ launch:
     name: nmpc_node
     if: $(var is_nmpc_speed)
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - {name: artifact, value: "$(eval \"'$(var speed_artifact)' or 'speed_aware'\")"}
 
@@ -130,6 +136,7 @@ launch:
     name: imitation_node
     if: $(var is_imitation)
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - {name: policy, value: "$(var policy)"}
 
@@ -139,6 +146,7 @@ launch:
     name: imitation_node
     if: $(var is_imitation_speed)
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - {name: policy, value: "$(eval \"'$(var speed_policy)' or 'speed_aware'\")"}
 
@@ -148,6 +156,7 @@ launch:
     name: fixed_command_node
     if: $(var is_fixed)
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     # it talks to the plant directly unless remapped to its own controller topic
     remap:
     - {from: /engine/command, to: /controller/fixed/command}
@@ -158,6 +167,7 @@ launch:
     exec: benchmark_ecu_node
     name: benchmark_ecu_node
     respawn: "$(eval \"'$(var respawn)' if '$(var controller)' == 'ecu' else 'false'\")"
+    respawn_delay: $(var respawn_delay)
     param:
     - {name: maps_file, value: "$(var maps_file)"}
 

@@ -53,6 +53,9 @@ PARAMS = (
           "field (empty: any)"),
     Param("supervisor", "", "node name of the command supervisor to watch (empty: none)",
           read_only=True),
+    Param("supervisor_dead_confirm_s", 0.5, "the supervisor's liveliness lost this long (and "
+          "not back) ends the run in the safe state; in real time the plant holds its last "
+          "command meanwhile (0: at once)", (0.0, 60.0)),
     Param("initial_fq_mg", 40.0, "initial steady state: main fuel quantity [mg]",
           (FQ_MG.lo, FQ_MG.hi)),
     Param("initial_soi_cad_atdc", 2.0, "initial steady state: main SOI [CAD aTDC]",
@@ -97,6 +100,7 @@ class EngineSimNode(GraphNode):
         self.foreign_endpoints: dict[str, str] = {}      # gid -> node, reported once
         self.supervisor_status: SupervisorStatus | None = None
         self.supervisor_seen = False
+        self.supervisor_lost_at: float | None = None   # its liveliness lost, not yet confirmed
         self.reproducible = True
         self.final_sent = False       # a done run status went out
         self.miss_log, self.auth_log = LogBudget(), LogBudget(20, 100)
@@ -127,6 +131,7 @@ class EngineSimNode(GraphNode):
                 qos.LOCKSTEP_WATCHED, event_callbacks=SubscriptionEventCallbacks(
                     liveliness=lambda info: self.on_supervisor_liveliness(info.alive_count)))
             self.create_timer(1.0, self.check_endpoints)
+            self.supervisor_confirm = Alarm(self, self.confirm_supervisor_dead)
         if self.key is None and p["supervisor"]:
             self.get_logger().warn(f"{auth.KEY_ENV} is not set: commands are not "
                                    "authenticated (any publisher with the right source counts)")
@@ -275,7 +280,26 @@ class EngineSimNode(GraphNode):
     def on_supervisor_liveliness(self, alive_count: int) -> None:
         if alive_count > 0:
             self.supervisor_seen = True
+            if self.supervisor_lost_at is not None:
+                self.supervisor_lost_at = None
+                self.supervisor_confirm.cancel()
+                self.get_logger().info(f"the command supervisor is alive again at cycle "
+                                       f"{self.core.cycle}")
         elif self.supervisor_seen and self.running and not self.done:
+            # DDS has reported a live, idle supervisor's liveliness lost for a moment while the
+            # machine was busy (a respawned controller starting on 2 cores): confirmed first
+            wait = self.p["supervisor_dead_confirm_s"]
+            self.supervisor_lost_at = time.monotonic()
+            self.get_logger().warn(f"the command supervisor lost liveliness at cycle "
+                                   f"{self.core.cycle}: the safe state unless it is back within "
+                                   f"{wait:g} s")
+            if wait > 0:
+                self.supervisor_confirm.at(self.supervisor_lost_at + wait)
+            else:
+                self.confirm_supervisor_dead()
+
+    def confirm_supervisor_dead(self) -> None:
+        if self.supervisor_lost_at is not None and self.running and not self.done:
             self.safe_abort("the command supervisor lost liveliness (killed or stalled)")
 
     def check_endpoints(self, final: bool = False) -> None:
