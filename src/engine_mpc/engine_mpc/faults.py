@@ -15,6 +15,7 @@ import signal
 import sys
 import tempfile
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -250,7 +251,13 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
             res.notes.append(f"FAIL: bag reindex: {exc}")
     try:
         r = BagReader(bag)
-        meas, refs = r.by_cycle(topics.MEASUREMENT), r.by_cycle(topics.REFERENCE)
+        with warnings.catch_warnings():   # malformed bytes the bag keeps: said in a note below
+            warnings.simplefilter("ignore", UserWarning)
+            meas, refs = r.by_cycle(topics.MEASUREMENT), r.by_cycle(topics.REFERENCE)
+        if r.undecodable:
+            res.notes.append("the bag keeps, as recorded, malformed messages that reading "
+                             "skips: " + ", ".join(f"{n} on {t}"
+                                                   for t, n in sorted(r.undecodable.items())))
         ran = status.cycles if status is not None else len(mon.by_cycle(topics.MEASUREMENT))
         res.lost_cycles = ran - len([c for c in meas if c < ran])
         lo, hi = fault_at + WINDOW[0], fault_at + WINDOW[1]
