@@ -1,6 +1,7 @@
 """Ctrl-C and SIGTERM of a node process (engine_common.graph.run_node): before the node spins, a
 signal stops it at once; while it spins, the signal is only noted and the loop ends at its next
-turn, so that the node's `interrupted` always runs (the plant says there why the run stopped)."""
+turn, so that the node's `interrupted` always runs (the plant says there why the run stopped).
+A teardown that hangs is ended, with the tracebacks on stderr."""
 import os
 import select
 import signal
@@ -72,3 +73,26 @@ def test_a_spinning_node_says_it_was_interrupted_and_exits_cleanly(tmp_path, dom
                 p.kill()
                 p.communicate()
         assert p.returncode == 0 and "interrupted" in out, err[-2000:]
+
+
+HUNG_TEARDOWN = textwrap.dedent('''
+    import sys
+    from engine_common import graph
+    graph.TEARDOWN_S = 1.0
+    class Node(graph.GraphNode):
+        def __init__(self):
+            super().__init__("hung_teardown")
+            self.finish(0)
+        def destroy_node(self):
+            while True:     # holds the GIL, as Fast DDS' spinning participant destruction did
+                pass
+    sys.exit(graph.run_node(Node, ["hung_teardown"]))
+''')
+
+
+def test_a_teardown_that_hangs_is_ended_with_the_tracebacks(domain_id):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    res = subprocess.run([sys.executable, "-c", HUNG_TEARDOWN], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 1
+    assert "Timeout (0:00:01)!" in res.stderr and "in destroy_node" in res.stderr

@@ -1,6 +1,7 @@
 """rclpy side of the lockstep protocol: readiness handshake, end-of-run, and a node `main`."""
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -292,6 +293,9 @@ def default_executor() -> Callable[[], object]:
     return EXECUTORS[name]
 
 
+TEARDOWN_S = 10.0   # a node's teardown takes milliseconds; past this it is hung
+
+
 def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
              prog: str = "", description: str = "", params: Sequence[Param] = (),
              executor_class: Callable[[], object] | None = None) -> int:
@@ -343,6 +347,16 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         return 2
     finally:
         stop.deferred = False    # a hang in the teardown below can still be interrupted
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        # Fast DDS 2.14 deadlocked once in a participant's destruction: a discovery callback
+        # (a peer leaving at that moment) waited on a lock that the destruction held while it
+        # spun waiting for the callback, at 94 % of a core for 12 minutes, in a replayer whose
+        # work was done. A teardown that hangs is ended after TEARDOWN_S, with every thread's
+        # traceback on stderr and exit code 1, by faulthandler's own thread (it needs no GIL,
+        # which the spinning call holds).
+        faulthandler.dump_traceback_later(TEARDOWN_S, exit=True)
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
