@@ -5,11 +5,13 @@ who sent a command, and anyone can write one. Instead, `engine-mpc run` / `engin
 generate a key per run and hand it, outside DDS, to the command supervisor and the plant only;
 the supervisor signs every command it forwards, the plant verifies.
 
-The key travels in an inherited pipe (`hand_over`: KEY_FD_ENV names its descriptor), which the
-node reads once and closes: a process's environment is readable by every other process of the
-same user (/proc/<pid>/environ), a pipe that has been read and closed by nobody. Under
-`ros2 launch`, which cannot pass a descriptor, the key comes in KEY_ENV itself. The tag is an HMAC-SHA256 over the cycle, the three values (their
-IEEE-754 bits) and the source, so a tag can be neither forged nor moved to another cycle or value.
+The key travels in an inherited pipe (`hand_over`; KEY_FD_ENV names its descriptor), which the
+node reads once and closes. A process's environment is readable by every other process of the
+same user (/proc/<pid>/environ); a pipe that was read and closed is readable by nobody. Under
+`ros2 launch`, which cannot pass a descriptor, the key comes in KEY_ENV itself.
+
+The tag is an HMAC-SHA256 over the cycle, the three values (their IEEE-754 bits) and the source,
+so a tag can be neither forged nor moved to another cycle or value.
 """
 from __future__ import annotations
 

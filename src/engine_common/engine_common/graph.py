@@ -116,16 +116,35 @@ class ReadinessMonitor:
 
 
 class RunDoneWatcher:
-    """Calls `on_done(status)` once the plant's latched run status says the run is over."""
+    """Calls `on_done(status)` once the plant's latched run status says the run is over, or
+    `on_plant_gone()` (if given) once every publisher of the run status, seen before, has left
+    without this node hearing a final one."""
 
-    def __init__(self, node: Node, on_done: Callable[[RunStatus], None]):
-        self._on_done, self.status = on_done, None
+    def __init__(self, node: Node, on_done: Callable[[RunStatus], None],
+                 on_plant_gone: Callable[[], None] | None = None):
+        self._node, self._on_done, self.status = node, on_done, None
         node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status, qos.LATCHED)
+        self._on_plant_gone, self._plant_seen = on_plant_gone, False
+        if on_plant_gone is not None:
+            # a check of the graph twice a second: a reliable final status can still be lost
+            # to a reader that did not acknowledge it before the plant (which waits 1 s at
+            # most) went, and a node that never hears it would run on after the run (seen once
+            # in CI: the supervisor of a 200-cycle ECU run still up 15 s after its end)
+            self._timer = steady_timer(node, 0.5, self._check_plant)
 
     def _on_status(self, msg: RunStatus) -> None:
         if msg.done and self.status is None:
             self.status = msg
             self._on_done(msg)
+
+    def _check_plant(self) -> None:
+        if self.status is not None:
+            self._timer.cancel()
+        elif self._node.count_publishers(topics.RUN_STATUS):
+            self._plant_seen = True
+        elif self._plant_seen:
+            self._timer.cancel()
+            self._on_plant_gone()
 
 
 class GraphNode(Node):
@@ -192,7 +211,12 @@ class GraphNode(Node):
         has reached its readers (`linger_s` at most)."""
         def done(_status: RunStatus) -> None:
             self.leave(0, linger_s)
-        return RunDoneWatcher(self, done)
+
+        def plant_gone() -> None:
+            self.get_logger().warn("the plant left the graph and its final run status was not "
+                                   "heard: leaving")
+            self.leave(0, linger_s)
+        return RunDoneWatcher(self, done, plant_gone)
 
 
 @dataclass(frozen=True)
