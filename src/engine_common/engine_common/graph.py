@@ -162,8 +162,8 @@ class GraphNode(Node):
         """A subscription that takes the bytes and decodes them itself. Malformed bytes on the
         wire (CDR that does not decode as `msg_type`) are dropped inside Fast DDS' take without
         a word to the node; here each one is counted in `malformed[topic]`, logged (the first
-        10, then every 100th) and passed to `on_malformed(topic, error)`. The decode costs what
-        rclpy's own take does (about 3 us more per message, measured in one process)."""
+        10, then every 100th) and passed to `on_malformed(topic, error)`. The decode costs
+        1.00-1.12x rclpy's own take per message (bench/bench_checked_take.py, BENCHMARKS.md)."""
         def take(data: bytes) -> None:
             try:
                 msg = deserialize_message(data, msg_type)

@@ -149,10 +149,10 @@ class SupervisorNode(GraphNode):
         self.published: dict[int, ActuatorCommand] = {}
         self.alarm = Alarm(self, self.on_tick) if self.realtime else None
         # DDS has reported a healthy source's liveliness lost for some 50 ms at the very moment
-        # another source's lapsed (seen with a SIGSTOPped fallback, and in real time with a
-        # SIGSTOPped primary: the run ended in the safe state with the ECU answering every
-        # cycle): "no source left" is confirmed before it ends the run. In lockstep waiting
-        # costs nothing; in real time the plant holds its last command (counted misses)
+        # another source's lapsed (seen with a SIGSTOPped fallback; likely also the cause of a
+        # real-time run that ended at once, in CI, as a SIGSTOPped primary lapsed): "no source
+        # left" is confirmed before it ends the run. In lockstep waiting costs nothing; in
+        # real time the plant holds its last command (counted misses)
         self.none_alive_since: float | None = None
         self.confirm = Alarm(self, self.try_decide)
         self.announcer = ReadyAnnouncer(self, "supervisor",
