@@ -12,14 +12,13 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from engine_common import auth, msgs, qos, topics
 from engine_common.bag import BagReader
 from engine_common.monitor import Collector
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, NodeReady, SupervisorStatus
-from engine_sim_node.reference import Profile, load
+from engine_sim_node.reference import load
 from procs import child_pid
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -105,10 +104,8 @@ def kill_at(domain, cycle: int, executable: str, *args):
 def repeated_paper_1500(tmp_path: Path, cycles: int) -> Path:
     """paper_1500 played over and over for `cycles` cycles (a CSV profile): longer than the
     1476 cycles of the built-in one."""
-    base = load("paper_1500")
     path = tmp_path / "paper_1500_repeated.csv"
-    Profile("paper_1500_repeated", np.resize(base.torque_ref_nm, cycles + 1),
-            np.resize(base.speed_rpm, cycles + 1)).to_csv(path)
+    load("paper_1500").repeated(cycles).to_csv(path)
     return path
 
 

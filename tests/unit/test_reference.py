@@ -72,6 +72,11 @@ def test_csv_round_trip_and_truncation(tmp_path):
     p = load(str(f))
     assert p.cycles == 2 and p.speed_rpm[2] == 1400
     assert p.truncated(1).cycles == 1
+    r = p.repeated(7)
+    assert r.cycles == 7 and list(r.torque_ref_nm) == [100, 150, 200] * 2 + [100, 150]
+    assert list(r.speed_rpm[2:4]) == [1400, 1500]
+    with pytest.raises(ProfileError, match="at least one cycle"):
+        p.repeated(0)
     with pytest.raises(ProfileError, match="unknown profile"):
         load("no_such_profile")
 

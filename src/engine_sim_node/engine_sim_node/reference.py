@@ -49,6 +49,13 @@ class Profile:
         n = min(cycles, self.cycles) + 1
         return Profile(self.name, self.torque_ref_nm[:n].copy(), self.speed_rpm[:n].copy())
 
+    def repeated(self, cycles: int) -> "Profile":
+        """This profile's demand played over and over for `cycles` cycles (row 0 kept)."""
+        if cycles < 1:
+            raise ProfileError("a run needs at least one cycle")
+        return Profile(f"{self.name}_repeated", np.resize(self.torque_ref_nm, cycles + 1),
+                       np.resize(self.speed_rpm, cycles + 1))
+
     def to_csv(self, path: str | Path) -> None:
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
