@@ -130,6 +130,17 @@ for part in engine_sim_node.esm.compiled engine_lstm.clstm nmpc_node.csqp imitat
     >/dev/null 2>"$ROOT/build/compiled.log" \
     || say "$part could not be built ($(tail -1 "$ROOT/build/compiled.log")): its node will say so"
 done
+# 6. nftables, for the fault suite's lossy-link scenarios (`engine-mpc faults`, two network
+#    namespaces): a Debian package, installed only where this runs as root with apt and tried
+#    once per machine; without it those scenarios are skipped and say why
+if ! command -v nft >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
+   && [ ! -e "$STAMPS/nftables_tried" ]; then
+  say "installing nftables (apt-get), for the lossy-link fault scenarios"
+  touch "$STAMPS/nftables_tried"
+  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nftables; } \
+    >"$ROOT/build/nftables.log" 2>&1 \
+    || say "nftables could not be installed (see build/nftables.log): the lossy-link scenarios will be skipped"
+fi
 "$VPY" -c 'import casadi, sys; sys.exit(casadi.__version__ != "3.8.2")' \
   || { say "CasADi is not the pinned 3.8.2: something replaced it"; exit 1; }
 say "ready: $VENV"

@@ -9,10 +9,14 @@ scenarios are held by the tests that assert them in more detail:
 - bad_commands: test_plant_graph.py::test_bad_commands_are_handled_and_the_graph_stays_up;
 - corrupt model files (NaN weight, truncated weights): here, and tests/unit/test_artifact_checks.py;
 - the aborted run: here (kill_ecu_alone), and test_launch_graph.py (Ctrl-C: the bag says aborted).
+
+The network scenarios run on two network namespaces (root and iproute2; the lossy link also
+nftables, the delayed one the kernel's netem): where one cannot run, it is skipped with the
+reason the suite gives.
 """
 import pytest
 
-from engine_mpc import faults
+from engine_mpc import faults, faults_net
 
 HERE = ("stop_nmpc", "kill_estimator", "stop_estimator", "kill_imitation", "stop_imitation",
         "stop_ecu_fallback", "kill_ecu_alone", "stop_ecu_alone", "solver_failures",
@@ -22,21 +26,43 @@ CYCLES, FAULT_AT = 70, 30
 SCENARIOS = {s.name: s for s in faults.SCENARIOS}
 
 
-@pytest.mark.parametrize("name", HERE)
-def test_scenario_keeps_its_expected_outcome(name, domain_id, tmp_path):
+NET = ("net_link_down", "net_loss", "net_delay", "net_host_gone")
+NET_REALTIME = ("net_loss_rt",)
+
+
+def check(name, domain_id, tmp_path):
     s = SCENARIOS[name]
+    if s.action.startswith("net:") and (why := faults_net.why_not(s.action[4:])):
+        pytest.skip(why)
     r = faults.run_scenario(s, domain_id, tmp_path, cycles=CYCLES, fault_at=FAULT_AT)
     assert r.verdict == "pass", r
-    assert r.outcome == s.expect.outcome
+    assert r.outcome in s.expect.outcome.split("|")
     if s.expect.fallback:
         # the fallback took over after the fault and not before it
-        assert 0 < r.fallback_cycles <= CYCLES - FAULT_AT + 1, r
+        assert 0 < r.fallback_cycles <= (s.cycles or CYCLES) - FAULT_AT + 1, r
+    return r
+
+
+@pytest.mark.parametrize("name", HERE + NET)
+def test_scenario_keeps_its_expected_outcome(name, domain_id, tmp_path):
+    r = check(name, domain_id, tmp_path)
+    if name == "net_loss":     # the loss crossed the link both ways, and changed nothing
+        assert any(n.startswith("packets dropped on the link") for n in r.notes), r.notes
+        assert any(n.startswith("every measurement equals the one-host") for n in r.notes)
+
+
+@pytest.mark.wallclock
+@pytest.mark.parametrize("name", NET_REALTIME)
+def test_real_time_network_scenario_keeps_its_expected_outcome(name, domain_id, tmp_path):
+    r = check(name, domain_id, tmp_path)
+    assert r.misses == 0 and r.lost_cycles == 0, r
 
 
 def test_every_scenario_is_held_by_a_test():
     documented = __doc__
     for s in faults.SCENARIOS:
-        assert s.name in HERE or s.name in documented or s.name == "nominal", s.name
+        assert (s.name in HERE + NET + NET_REALTIME or s.name in documented
+                or s.name == "nominal"), s.name
 
 
 def test_the_suite_refuses_an_unknown_scenario(capsys):

@@ -22,6 +22,38 @@ def _ip(*args: str) -> str:
     return r.stdout
 
 
+def _ip_tc(ns: str, *args: str) -> None:
+    r = subprocess.run(["ip", "netns", "exec", ns, "tc", *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise LinkError(f"tc {' '.join(args)}: {r.stderr.strip() or r.returncode}")
+
+
+def loss_unavailable() -> str:
+    """Why `Link.drop_randomly` cannot run here ('' when it can)."""
+    if shutil.which("nft") is None:
+        return "nftables ('nft') is not installed (Debian: apt-get install nftables)"
+    return ""
+
+
+def delay_unavailable() -> str:
+    """Why `Link.delay` cannot run here ('' when it can): it needs the kernel's netem."""
+    if shutil.which("tc") is None:
+        return "iproute2's 'tc' is not installed"
+    name = f"emtc{os.getpid() % 100000}"
+    try:
+        _ip("netns", "add", name)
+    except LinkError as exc:
+        return f"network namespaces cannot be made here ({exc})"
+    try:
+        _ip("-n", name, "link", "set", "lo", "up")
+        _ip_tc(name, "qdisc", "add", "dev", "lo", "root", "netem", "delay", "1ms")
+    except LinkError as exc:
+        return f"this kernel has no netem ({exc})"
+    finally:
+        subprocess.run(["ip", "netns", "del", name], capture_output=True)
+    return ""
+
+
 def unavailable() -> str:
     """Why two namespaces cannot be made here ('' when they can)."""
     if shutil.which("ip") is None:
@@ -85,6 +117,57 @@ class Link:
         """The command prefix that runs a process on host `side` ('a' or 'b')."""
         return ["ip", "netns", "exec", self.ns[side]]
 
+    def set_up(self, up: bool) -> None:
+        """Take the link down (as a pulled cable: both ends lose carrier) or bring it back up.
+        The kernel drops a device's routes when it goes down: the multicast route comes back
+        with it, or discovery would stay cut."""
+        _ip("-n", self.ns["a"], "link", "set", self.dev["a"], "up" if up else "down")
+        if up:
+            for side in "ab":
+                _ip("-n", self.ns[side], "route", "replace", "224.0.0.0/4", "dev", self.dev[side])
+
+    def remove_host(self, side: str) -> None:
+        """Host `side` leaves the network for good: its namespace is deleted and the link with
+        it (what still runs there keeps running, cut off, until it is stopped)."""
+        _ip("-n", self.ns[side], "link", "del", self.dev[side])
+        _ip("netns", "del", self.ns[side])
+        self._made.remove(self.ns[side])
+
+    def drop_randomly(self, percent: int) -> None:
+        """Drop `percent` % of the packets that arrive over the link, on either host, at random
+        (nftables; what is dropped is counted: `dropped()`). Traffic within a host is untouched."""
+        if not 0 < percent < 100:
+            raise ValueError(f"a loss of {percent} %: give 1..99")
+        for side in "ab":
+            rules = ("table inet engine_mpc_loss {\n counter dropped {}\n chain input {\n"
+                     "  type filter hook input priority 0; policy accept;\n"
+                     f'  iifname "{self.dev[side]}" numgen random mod 100 < {percent} '
+                     "counter name dropped drop\n }\n}\n")
+            r = subprocess.run(self.prefix(side) + ["nft", "-f", "-"], input=rules, text=True,
+                               capture_output=True)
+            if r.returncode != 0:
+                raise LinkError(f"nft on host {side}: {r.stderr.strip() or r.returncode}")
+
+    def dropped(self) -> dict[str, int]:
+        """Packets the loss rules dropped on each host so far."""
+        import json
+        out = {}
+        for side in "ab":
+            r = subprocess.run(self.prefix(side) + ["nft", "-j", "list", "counter", "inet",
+                                                    "engine_mpc_loss", "dropped"],
+                               capture_output=True, text=True)
+            if r.returncode != 0:
+                raise LinkError(f"nft on host {side}: {r.stderr.strip() or r.returncode}")
+            out[side] = next(o["counter"]["packets"] for o in json.loads(r.stdout)["nftables"]
+                             if "counter" in o)
+        return out
+
+    def delay(self, ms: float) -> None:
+        """Delay every packet leaving either host over the link by `ms` (netem)."""
+        for side in "ab":
+            _ip_tc(self.ns[side], "qdisc", "add", "dev", self.dev[side], "root", "netem",
+                   "delay", f"{ms}ms")
+
     def bytes_received(self, side: str) -> int:
         """Bytes that reached host `side` over the link."""
         out = _ip("-n", self.ns[side], "-s", "-j", "link", "show", self.dev[side])
@@ -93,10 +176,13 @@ class Link:
 
 
 def run_split(link: Link, nodes: list, on_b: set[str], domain_id: int, log_dir=None,
-              plant: str = "engine_sim_node", timeout_s: float = 300.0) -> dict[str, int | None]:
+              plant: str = "engine_sim_node", timeout_s: float = 300.0,
+              during=None) -> dict[str, int | None]:
     """Run one graph across the two hosts: the nodes named in `on_b` on host b, the others on
     host a, discovery over the link (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET); until `plant`
-    exits. Returns every node's exit code."""
+    exits. `during(graphs, env)`, if given, is called once both hosts' graphs have started
+    (graphs: ProcessGraph by side; env: the graph's environment), in this thread. Returns
+    every node's exit code."""
     import time
     from pathlib import Path
 
@@ -112,6 +198,8 @@ def run_split(link: Link, nodes: list, on_b: set[str], domain_id: int, log_dir=N
     try:
         graphs["b"].start()
         graphs["a"].start()
+        if during is not None:
+            during(graphs, env)
         deadline = time.monotonic() + timeout_s
         while graphs["a"].procs[plant].poll() is None and time.monotonic() < deadline:
             time.sleep(0.1)

@@ -36,7 +36,7 @@ ROGUE_COMMAND = (70.0, -2.0, 100.0)   # far above the demand, as a wrong source 
 class Expect:
     """The outcome a scenario must have; None: not judged."""
 
-    outcome: str
+    outcome: str                      # or several, "done|degraded"
     fallback: bool | None = None      # some cycles on the fallback (True) or none (False)
     misses: int | None = 0
     lost: int | None = 0              # cycles missing from the bag
@@ -55,6 +55,7 @@ class Scenario:
     supervised: bool = True
     node_params: Callable[[int], dict] | None = None   # fault cycle -> parameters by node
     plant: dict = field(default_factory=dict)
+    cycles: int | None = None         # the run's length whatever the suite's (None: the suite's)
 
 
 def _both(name, what, expect, **kw):
@@ -110,6 +111,21 @@ SCENARIOS: list[Scenario] = [
              "on, the bag keeps all but its last second", Expect("done", fallback=False,
                                                                  lost=None),
              controller="ecu", action="kill:bag_recorder"),
+    Scenario("net_link_down", "two hosts (plant side a, estimator and NMPC on b): the link "
+             "down 2 s: the ECU bridges, the NMPC takes the engine back and holds the last 100 "
+             "cycles, nothing is lost", DEGRADED, action="net:down", cycles=3000),
+    Scenario("net_loss", f"two hosts, 10 % of the link's packets dropped each way for the "
+             "whole run (nftables): lockstep completes, no fallback, every measurement equal to "
+             "the one-host run", CLEAN, action="net:loss"),
+    Scenario("net_loss_rt", "two hosts, 10 % loss each way, real time at half speed: no "
+             "deadline missed, the ECU covers the NMPC's late answers", Expect(
+                 "done|degraded", fallback=None), action="net:loss", mode="realtime"),
+    Scenario("net_delay", "two hosts, every packet over the link delayed 10 ms (netem): "
+             "lockstep completes, no fallback, equal to the one-host run", CLEAN,
+             action="net:delay"),
+    Scenario("net_host_gone", "two hosts, host b (estimator and NMPC) taken off the network "
+             "for good: the ECU runs to the end, the supervisor's status says the NMPC is gone",
+             DEGRADED, action="net:gone"),
     Scenario("corrupt_model", "a truncated LSTM weights file: refused before the graph starts; "
              "launched anyway, its nodes refuse it and the run aborts at start-up",
              Expect("aborted", misses=None, lost=None, reason="start-up timeout"),
@@ -138,7 +154,7 @@ class Result:
 def judge(s: Scenario, r: Result) -> list[str]:
     """What differs from the expected outcome (empty: the scenario passes)."""
     e, bad = s.expect, []
-    if r.outcome != e.outcome:
+    if r.outcome not in e.outcome.split("|"):
         bad.append(f"outcome {r.outcome}, expected {e.outcome}")
     if e.fallback is not None and (r.fallback_cycles > 0) != e.fallback:
         bad.append(f"{r.fallback_cycles} fallback cycles, expected "
@@ -169,7 +185,10 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
                  fault_at: int = FAULT_AT) -> Result:
     """Run one scenario; `cycles` and `fault_at` shorten it (the tests' quick form; the
     torque window is then not the suite's)."""
-    from engine_common import outcome, qos, topics
+    if s.action.startswith("net:"):
+        from .faults_net import run_net_scenario
+        return run_net_scenario(s, domain, work, cycles, fault_at)
+    from engine_common import qos, topics
     from engine_common.bag import BagReader
     from engine_common.bag.tools import reindex
     from engine_common.loopgraph import PLANT, closed_loop_graph
@@ -237,11 +256,7 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
         pg.stop()
         mon.close()
     status = final[-1] if final else None
-    res.outcome, res.reason = outcome.of_status(status)
-    if status is not None:
-        res.outcome, res.reason = getattr(status, "outcome", "") or res.outcome, status.reason
-        res.fallback_cycles, res.misses = int(status.fallback_cycles), int(status.misses)
-        res.overruns, res.rejected = int(status.overruns), int(status.rejected)
+    read_status(res, status)
     # the bag: repaired first when its recorder was killed
     if not (bag / "metadata.yaml").exists() and bag.exists():
         try:
@@ -290,6 +305,16 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
     res.verdict = "pass" if not bad else "FAIL: " + "; ".join(bad)
     res.wall_s = round(time.monotonic() - t0, 1)
     return res
+
+
+def read_status(res: Result, status) -> None:
+    """The run's final status (None: none heard) into `res`."""
+    from engine_common import outcome
+    res.outcome, res.reason = outcome.of_status(status)
+    if status is not None:
+        res.outcome, res.reason = getattr(status, "outcome", "") or res.outcome, status.reason
+        res.fallback_cycles, res.misses = int(status.fallback_cycles), int(status.misses)
+        res.overruns, res.rejected = int(status.overruns), int(status.rejected)
 
 
 def _rogue(mon, topics, qos, cycle, ended) -> None:
@@ -402,6 +427,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--out", default=None, help="keep the bags and logs here (default: a "
                     "temporary folder, removed)")
+    ap.add_argument("--cycles", type=int, default=CYCLES,
+                    help=f"cycles of each run (default {CYCLES}; a scenario that needs a "
+                         "longer run keeps its own)")
     ap.add_argument("--domain-id", type=int, default=None,
                     help="ROS domain of the runs (default: one from the pid)")
     args = ap.parse_args(argv)
@@ -410,6 +438,11 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"engine-mpc faults: error: unknown scenario(s) {', '.join(unknown)} (known: "
               f"{', '.join(known)})", file=sys.stderr)
+        return 2
+    if args.cycles <= FAULT_AT + WINDOW[1]:
+        print(f"engine-mpc faults: error: --cycles {args.cycles}: the fault comes at cycle "
+              f"{FAULT_AT} and is judged until {FAULT_AT + WINDOW[1]}: give more",
+              file=sys.stderr)
         return 2
     chosen = [known[n] for n in args.scenario] or SCENARIOS
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -420,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for i, s in enumerate(chosen, start=1):
             print(f"[faults] {i}/{len(chosen)} {s.name}: {s.what}", file=sys.stderr, flush=True)
-            r = run_scenario(s, domain, work)
+            r = run_scenario(s, domain, work, cycles=args.cycles)
             print(f"[faults] {s.name}: {r.outcome}, {r.fallback_cycles} fallback cycles, "
                   f"{r.misses} misses, {r.rejected} rejected, lost {r.lost_cycles} "
                   f"({r.wall_s:.0f} s): {r.verdict}", file=sys.stderr, flush=True)
@@ -432,4 +465,6 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps([asdict(r) for r in results], indent=1))
     else:
         print(markdown(results))
-    return 0 if all(r.verdict == "pass" for r in results) else 1
+    # a scenario this machine cannot run (no netem, no nftables) is skipped, with the reason
+    return 0 if all(r.verdict == "pass" or r.verdict.startswith("skipped")
+                    for r in results) else 1
