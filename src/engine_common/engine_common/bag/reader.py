@@ -70,6 +70,41 @@ def _records(path: Path) -> Iterator:
         raise BagError(f"cannot read '{path}': {exc.strerror}") from None
 
 
+def file_order(path: Path) -> tuple:
+    """`<bag>_2.mcap` before `<bag>_10.mcap`: the order a split bag was written in."""
+    stem, _, n = path.stem.rpartition("_")
+    return (stem, int(n)) if n.isdigit() else (path.stem, -1)
+
+
+class Repeats:
+    """The messages of a split bag that a later file holds again. A recorder that was killed
+    and respawned mid-run continues the bag in a new file (rosbag2 names them `<bag>_N.mcap`)
+    and gets, from every writer that keeps its history (qos.LOCKSTEP_KEPT), the last samples
+    once more, some of which the earlier file already holds: a message of a later file whose
+    bytes equal one of the last `window` messages of its topic in the earlier files is a
+    repeat and is dropped. (Two equal messages within one file are both kept, as recorded.)"""
+
+    def __init__(self, window: int = 8192):
+        from collections import deque
+        self.window = window
+        self._deque = deque
+        self.tail: dict[str, object] = {}       # topic -> deque of the last digests
+        self.before: dict[str, set] = {}        # topic -> digests of the earlier files' tails
+
+    def again(self, topic: str, data: bytes) -> bool:
+        digest = hash(bytes(data))
+        if digest in self.before.get(topic, ()):
+            return True
+        tail = self.tail.get(topic)
+        if tail is None:
+            tail = self.tail[topic] = self._deque(maxlen=self.window)
+        tail.append(digest)
+        return False
+
+    def next_file(self) -> None:
+        self.before = {t: set(d) for t, d in self.tail.items()}
+
+
 class BagReader:
     """`BagReader(path)`: `.topics` (name -> TopicInfo), `.metadata` (rosbag2 metadata dict),
     `.messages(topics=None)` -> BagMessage(topic, msg, log_time_ns, publish_time_ns) with rclpy
@@ -91,7 +126,8 @@ class BagReader:
                     files = [self.path / p for p in self.dir_metadata.get("relative_file_paths", [])]
                 except (yaml.YAMLError, KeyError, TypeError) as exc:
                     raise BagError(f"'{meta}' is not rosbag2 metadata ({exc})") from None
-            files = [f for f in files if f.exists()] or sorted(self.path.glob("*.mcap"))
+            files = [f for f in files if f.exists()] or sorted(self.path.glob("*.mcap"),
+                                                               key=file_order)
             if not files:
                 raise BagError(f"bag folder '{self.path}' holds no .mcap file")
         else:
@@ -103,44 +139,60 @@ class BagReader:
         self._scan()
 
     def _scan(self) -> None:
-        self.schemas: dict[int, Schema] = {}
+        self.schemas: dict[int, Schema] = {}      # by id, as the first file that has it says
         self.channels: dict[int, Channel] = {}
         self.mcap_metadata: dict[str, dict] = {}
-        counts: dict[int, int] = {}
+        self._schema_of: dict[str, Schema] = {}   # topic -> its schema (ids are per file)
+        counts: dict[str, int] = {}
+        first: dict[str, tuple[Channel, Schema | None]] = {}
         self.complete = True
         self.message_count = 0
         self.start_ns, self.end_ns = None, 0
-        self.chunks = 0
+        self.file_stats: list[dict] = []          # per file: path, start_ns, end_ns, count
+        repeats = Repeats() if len(self.files) > 1 else None
         for f in self.files:
             footer = False
+            schemas: dict[int, Schema] = {}
+            channels: dict[int, Channel] = {}
+            stats = {"path": f.name, "start_ns": None, "end_ns": 0, "count": 0}
             for rec in _records(f):
                 if isinstance(rec, Schema):
-                    self.schemas[rec.id] = rec
+                    schemas[rec.id] = rec
+                    self.schemas.setdefault(rec.id, rec)
                 elif isinstance(rec, Channel):
-                    self.channels[rec.id] = rec
+                    channels[rec.id] = rec
+                    self.channels.setdefault(rec.id, rec)
+                    if rec.topic not in first:
+                        first[rec.topic] = (rec, schemas.get(rec.schema_id))
                 elif isinstance(rec, Message):
-                    counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+                    ch = channels.get(rec.channel_id)
+                    if ch is None or (repeats is not None and repeats.again(ch.topic, rec.data)):
+                        continue
+                    counts[ch.topic] = counts.get(ch.topic, 0) + 1
                     self.message_count += 1
                     t = rec.log_time
                     self.start_ns = t if self.start_ns is None else min(self.start_ns, t)
                     self.end_ns = max(self.end_ns, t)
+                    stats["count"] += 1
+                    stats["start_ns"] = t if stats["start_ns"] is None else min(stats["start_ns"], t)
+                    stats["end_ns"] = max(stats["end_ns"], t)
                 elif isinstance(rec, Metadata):
                     self.mcap_metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Footer):
                     footer = True
+            if repeats is not None:
+                repeats.next_file()
             self.complete = self.complete and footer
+            self.file_stats.append(stats)
         self.topics: dict[str, TopicInfo] = {}
-        for cid, ch in self.channels.items():
-            schema = self.schemas.get(ch.schema_id)
-            if ch.topic in self.topics:
-                self.topics[ch.topic].message_count += counts.get(cid, 0)
-                continue
-            self.topics[ch.topic] = TopicInfo(
+        for topic, (ch, schema) in first.items():
+            self._schema_of[topic] = schema
+            self.topics[topic] = TopicInfo(
                 name=ch.topic, type=schema.name if schema else "",
                 serialization_format=ch.message_encoding,
                 offered_qos_profiles=load_qos_profiles(ch.metadata.get("offered_qos_profiles", "")),
                 type_description_hash=ch.metadata.get("topic_type_hash", ""),
-                message_count=counts.get(cid, 0),
+                message_count=counts.get(topic, 0),
                 definition=schema.data.decode(errors="replace") if schema else "")
 
     @property
@@ -148,7 +200,8 @@ class BagReader:
         """rosbag2 metadata of what the file holds (counts from the file itself)."""
         name = self.files[0].name
         info = bag_metadata(name, [vars(t) for t in self.topics.values()], self.start_ns or 0,
-                            self.end_ns, self.message_count, self.custom_data)
+                            self.end_ns, self.message_count, self.custom_data,
+                            files=self.file_stats if len(self.files) > 1 else None)
         if self.dir_metadata and self.dir_metadata.get("ros_distro"):
             info["ros_distro"] = self.dir_metadata["ros_distro"]
         return info
@@ -175,19 +228,24 @@ class BagReader:
 
     def raw_messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
         want = set(topics) if topics is not None else None
+        repeats = Repeats() if len(self.files) > 1 else None
         for f in self.files:
             channels: dict[int, Channel] = {}
             for rec in _records(f):
                 if isinstance(rec, Channel):
                     channels[rec.id] = rec
                 elif isinstance(rec, Message):
-                    ch = channels.get(rec.channel_id) or self.channels.get(rec.channel_id)
+                    ch = channels.get(rec.channel_id)
                     if ch is None or (want is not None and ch.topic not in want):
+                        continue
+                    if repeats is not None and repeats.again(ch.topic, rec.data):
                         continue
                     yield RawMessage(ch.topic, rec.data, rec.log_time, rec.publish_time,
                                      self.topics[ch.topic].type, rec.sequence)
                 elif isinstance(rec, (DataEnd, Footer)):
                     break
+            if repeats is not None:
+                repeats.next_file()
 
     def older_definitions(self) -> list[str]:
         """Topics recorded with another version of their message definition than the one
@@ -213,8 +271,9 @@ class BagReader:
         if topic not in self.older_definitions():
             return lambda data: deserialize_message(data, cls)
         from mcap_ros2.decoder import DecoderFactory
-        schema = next(sc for ch in self.channels.values() if ch.topic == topic
-                      for sc in [self.schemas.get(ch.schema_id)] if sc is not None)
+        schema = self._schema_of.get(topic)
+        if schema is None:
+            raise BagError(f"{topic}: the bag holds no schema of {info.type}")
         decode = DecoderFactory().decoder_for("cdr", schema)
         if decode is None:
             raise BagError(f"{topic}: the bag's schema of {info.type} cannot be decoded")

@@ -13,28 +13,67 @@ from .yamlfmt import ROS_DISTRO, bag_metadata, dump, dump_metadata_file, dump_qo
 
 LIBRARY = "engine-mpc bag writer (rosbag2 Jazzy compatible)"
 CUSTOM_RECORD = "rosbag2_custom_data"
+SESSION_RECORD = "engine_mpc_recording"     # {"session": ...}: which recording wrote the file
 
 
-def mcap_name(bag_dir: Path) -> str:
-    return f"{bag_dir.name}_0.mcap"
+def mcap_name(bag_dir: Path, index: int = 0) -> str:
+    return f"{bag_dir.name}_{index}.mcap"
+
+
+def resumable(path: Path, session: str) -> list[Path] | str:
+    """The files of a bag in `path` that the recording `session` began and that was cut off
+    (its writer killed: no metadata.yaml), to continue in a new file; else why not."""
+    from mcap.records import Message, Metadata
+
+    from .reader import _records, file_order
+    if not session:
+        return f"output folder '{path}' already exists"
+    if (path / "metadata.yaml").exists():
+        return f"output folder '{path}' already exists and holds a closed bag"
+    files = sorted(path.glob("*.mcap"), key=file_order)
+    if not files:
+        return f"output folder '{path}' already exists and holds no bag file"
+    began = None
+    try:
+        # the session record comes first, before any message: no need to read the whole file
+        for rec in _records(files[0]):
+            if isinstance(rec, Metadata) and rec.name == SESSION_RECORD:
+                began = dict(rec.metadata).get("session")
+                break
+            if isinstance(rec, Message):
+                break
+    except BagError as exc:
+        return f"output folder '{path}' already exists ({exc})"
+    if began != session:
+        return (f"output folder '{path}' already exists and holds a bag of another recording "
+                f"(session {began or 'unknown'}, not {session})")
+    return files
 
 
 class BagWriter:
     """`BagWriter(dir, custom_data=...)`; `add_topic(...)` once per topic, `write(topic,
     cdr_bytes, log_time_ns, publish_time_ns)`, `close()` (writes the summary, the rosbag2
     metadata record and metadata.yaml, both with `custom_data`). Refuses an existing directory,
-    as `ros2 bag record` does."""
+    as `ros2 bag record` does, except one that the same recording `session` began and that was
+    cut off (its writer killed): that bag goes on in a new file, `<bag>_N.mcap`, as rosbag2
+    splits a bag, and close() then repairs the earlier files and writes metadata.yaml over all
+    of them."""
 
     def __init__(self, path: str | Path, chunk_size: int = 64 * 1024, flush_period_s: float = 1.0,
-                 custom_data: dict[str, str] | None = None):
+                 custom_data: dict[str, str] | None = None, session: str = ""):
         self.dir = Path(path)
+        self.earlier: list[Path] = []
         if self.dir.exists():
-            raise BagError(f"output folder '{self.dir}' already exists")
-        try:
-            self.dir.mkdir(parents=True)
-        except OSError as exc:
-            raise BagError(f"cannot create bag folder '{self.dir}': {exc.strerror}") from None
-        self.file = self.dir / mcap_name(self.dir)
+            got = resumable(self.dir, session)
+            if isinstance(got, str):
+                raise BagError(got)
+            self.earlier = got
+        else:
+            try:
+                self.dir.mkdir(parents=True)
+            except OSError as exc:
+                raise BagError(f"cannot create bag folder '{self.dir}': {exc.strerror}") from None
+        self.file = self.dir / mcap_name(self.dir, len(self.earlier))
         self._stream = open(self.file, "wb")
         self._mcap = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.NONE)
         self._mcap.start(profile="ros2", library=LIBRARY)
@@ -48,6 +87,8 @@ class BagWriter:
         self.end_ns = 0
         self.closed = False
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        if session:
+            self._mcap.add_metadata(SESSION_RECORD, {"session": session})
         if self.custom_data:
             # at the start too, as a record of its own: a writer killed before close() leaves
             # no rosbag2 record and no metadata.yaml, and the reader finds it here
@@ -113,8 +154,14 @@ class BagWriter:
                                             "ROS_DISTRO": ROS_DISTRO})
         self._mcap.finish()
         self._stream.close()
-        (self.dir / "metadata.yaml").write_text(dump_metadata_file(info))
         self.closed = True
+        if self.earlier:
+            from .tools import has_footer, repair_file, write_metadata_file
+            for f in self.earlier:
+                if not has_footer(f):
+                    repair_file(f)
+            return write_metadata_file(self.dir, self.custom_data)
+        (self.dir / "metadata.yaml").write_text(dump_metadata_file(info))
         return info
 
     def __enter__(self) -> "BagWriter":

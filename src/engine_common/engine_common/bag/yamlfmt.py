@@ -151,14 +151,19 @@ def profile_to_qos(profiles: list[dict], min_depth: int = 100):
 
 # -- metadata.yaml --------------------------------------------------------------------------
 def bag_metadata(file_name: str, topics: list[dict], start_ns: int, end_ns: int,
-                 count: int, custom_data: dict | None = None) -> dict:
+                 count: int, custom_data: dict | None = None,
+                 files: list[dict] | None = None) -> dict:
     """The `rosbag2_bagfile_information` mapping (BagMetadata, version 9).
 
     `topics`: dicts with name, type, serialization_format, offered_qos_profiles (list of dicts),
     type_description_hash, message_count. `custom_data`: rosbag2's string map (the project
-    writes its numerics fingerprint there)."""
+    writes its numerics fingerprint there). `files`: a split bag's files in order, dicts with
+    path, start_ns, end_ns, count (default: `file_name` alone, holding everything)."""
     duration = max(0, end_ns - start_ns) if count else 0
     start = start_ns if count else 0
+    if files is None:
+        files = [{"path": file_name, "start_ns": start, "end_ns": start + duration,
+                  "count": count}]
     return {
         "version": METADATA_VERSION,
         "storage_identifier": "mcap",
@@ -174,9 +179,12 @@ def bag_metadata(file_name: str, topics: list[dict], start_ns: int, end_ns: int,
             for t in topics],
         "compression_format": "",
         "compression_mode": "",
-        "relative_file_paths": [file_name],
-        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
-                   "duration": {"nanoseconds": duration}, "message_count": count}],
+        "relative_file_paths": [f["path"] for f in files],
+        "files": [{"path": f["path"],
+                   "starting_time": {"nanoseconds_since_epoch": f["start_ns"] or 0},
+                   "duration": {"nanoseconds": max(0, f["end_ns"] - (f["start_ns"] or 0))
+                                if f["count"] else 0},
+                   "message_count": f["count"]} for f in files],
         "custom_data": {str(k): str(v) for k, v in custom_data.items()} if custom_data else None,
         "ros_distro": ROS_DISTRO,
     }
