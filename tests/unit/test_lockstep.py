@@ -107,6 +107,25 @@ def test_the_recorder_gate_holds_the_next_cycle_until_the_measurement_is_written
     assert gate.open_for(100)
 
 
+def test_a_lost_recorder_holds_the_run_for_its_wait_then_a_respawned_one_takes_over():
+    from engine_common.lockstep import RecorderGate
+    gate = RecorderGate(window=0, wait_s=10.0)
+    gate.set_alive(True, 0.0)
+    gate.acknowledge(41)
+    assert gate.open_for(42, 1.0)
+    gate.set_alive(False, 2.0)               # killed at cycle 42: nothing steps meanwhile
+    assert gate.waiting(5.0) and not gate.open_for(43, 5.0) and not gate.open_for(42, 11.9)
+    gate.set_alive(True, 4.0)                # respawned: held until it has written 42 again
+    assert not gate.waiting(4.0) and not gate.open_for(43, 4.0)
+    gate.acknowledge(42)
+    assert gate.open_for(43, 4.0)
+    gate.set_alive(False, 20.0)              # killed for good: the run goes on after 10 s
+    assert not gate.open_for(44, 29.9) and gate.open_for(44, 30.0)
+    assert RecorderGate(wait_s=10.0).open_for(1, 0.0)   # no recorder ever: nothing held
+    with pytest.raises(ValueError):
+        RecorderGate(wait_s=-1.0)
+
+
 def test_the_plant_runs_at_most_the_window_ahead_of_the_recorder():
     from engine_common.lockstep import RECORDER_WINDOW, RecorderGate
     gate = RecorderGate()

@@ -101,7 +101,7 @@ class LockstepController(LockstepNode):
         self._last_log = None
         self.pub_command = None   # created by start_lockstep: see there
         self.pub_status = self.create_publisher(ControllerStatus,
-                                                topics.controller_status(controller), qos.LOCKSTEP)
+                                                topics.controller_status(controller), qos.LOCKSTEP_KEPT)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.diag_rate = msgs.DiagnosticsRate()
@@ -113,7 +113,7 @@ class LockstepController(LockstepNode):
         # answer
         self.pub_command = self.create_publisher(ActuatorCommand,
                                                  topics.controller_command(self.controller),
-                                                 qos.LOCKSTEP_WATCHED)
+                                                 qos.LOCKSTEP_KEPT_WATCHED)
 
     def compute(self, cycle: int, inputs: dict[str, Any]) -> Control:
         raise NotImplementedError

@@ -79,9 +79,19 @@ def _topics(node, include_hidden: bool):
                   if include_hidden or not topics.hidden(n))
 
 
-def _qos_for(node, topic: str, depth: int = 100):
+def _qos_for(node, topic: str, depth: int = 100, live: bool = False):
+    """The QoS that matches every publisher of `topic` (as ros2cli and rosbag2 choose it).
+    live: only what is published from now on, never a writer's kept history: `topic hz`
+    always (as ros2 topic hz, whose sensor-data profile is volatile), `topic echo` on the
+    loop's topics whose writers keep 2000 samples for a respawned recorder
+    (topics.keeps_history), which a look at the topic must not replay."""
+    from rclpy.qos import DurabilityPolicy
+
     from .recorder import request_qos
-    return request_qos(node.get_publishers_info_by_topic(topic), depth)
+    q = request_qos(node.get_publishers_info_by_topic(topic), depth, topic)
+    if live:
+        q.durability = DurabilityPolicy.VOLATILE
+    return q
 
 
 # -- topic -------------------------------------------------------------------------------
@@ -239,7 +249,7 @@ def _topic_hz(node, args) -> int:
         return 1
     stamps: list[float] = []
     node.create_subscription(cls, topic, lambda _m: stamps.append(time.monotonic()),
-                             _qos_for(node, topic), raw=True)
+                             _qos_for(node, topic, live=True), raw=True)
     start = time.monotonic()
     next_print, printed_n = start + 1.0, 0
     while args.duration <= 0 or time.monotonic() - start < args.duration:

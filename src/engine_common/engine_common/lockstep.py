@@ -148,23 +148,44 @@ RECORDER_WINDOW = 2 * RECORDER_ACK_EVERY
 class RecorderGate:
     """In lockstep the recorder is a participant: the plant steps cycle k+1 only once the
     recorder has written measurement k - `window`, so it never falls behind a faster graph by
-    more than the window (its readers would overflow and the bag lose cycles). A recorder that
-    is not alive (none in the graph, or one that was killed or stalled: its acknowledgement
-    writer lost liveliness) holds nothing up, and the bag then misses what it missed before."""
+    more than the window (its readers would overflow and the bag lose cycles).
 
-    def __init__(self, window: int = RECORDER_WINDOW):
+    A recorder that loses liveliness mid-run (killed or stalled: its acknowledgement writer
+    stopped asserting) holds the run for `wait_s`, long enough for a respawned one to continue
+    the bag (BagWriter's session) and take what it missed from the writers' kept history
+    (qos.LOCKSTEP_KEPT): nothing is lost. Past `wait_s` the run goes on without it, and the bag
+    misses what comes meanwhile. A graph with no recorder is held by nothing."""
+
+    def __init__(self, window: int = RECORDER_WINDOW, wait_s: float = 0.0):
         if window < 0:
             raise ValueError("the recorder window must be >= 0")
+        if wait_s < 0:
+            raise ValueError("the recorder wait must be >= 0 s")
         self.window = window
+        self.wait_s = wait_s
         self.recorded = -1          # last measurement cycle acknowledged
         self.alive = False
+        self.lost_at: float | None = None   # when a recorder that was alive lost liveliness
 
     def acknowledge(self, cycle: int) -> None:
         self.recorded = max(self.recorded, int(cycle))
 
-    def open_for(self, next_cycle: int) -> bool:
+    def set_alive(self, alive: bool, now: float) -> None:
+        if alive:
+            self.lost_at = None
+        elif self.alive:
+            self.lost_at = now
+        self.alive = alive
+
+    def waiting(self, now: float) -> bool:
+        """Is the run held for a recorder that lost liveliness (not yet past `wait_s`)?"""
+        return self.lost_at is not None and now - self.lost_at < self.wait_s
+
+    def open_for(self, next_cycle: int, now: float = 0.0) -> bool:
         """May the plant step `next_cycle` (its measurement `next_cycle - 1` was published)?"""
-        return not self.alive or self.recorded >= next_cycle - 1 - self.window
+        if self.alive:
+            return self.recorded >= next_cycle - 1 - self.window
+        return not self.waiting(now)
 
 
 class AckCadence:

@@ -21,6 +21,7 @@ GROUP = "engine-mpc.controllers"
 PLANT = "engine_sim_node"
 REFERENCE = "reference_node"
 RECORDER = "bag_recorder"
+RECORDER_RESPAWN_DELAY_S = 0.5
 SUPERVISOR = "command_supervisor"
 REPLAYER = "bag_replayer"
 LIVE = "live_bridge"            # the live view (package live_bridge_node): a passive listener
@@ -196,8 +197,11 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
     if bag is not None:
         want = list(record) if record is not None else recorded_topics(spec, fallback,
                                                                          supervised)
+        # respawned when it dies: the new one continues the bag (the graph's recording
+        # session) and the lockstep plant waits for it (recorder_wait_s)
         nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(bag), topics=want),
-                              package="engine_common"))
+                              package="engine_common", respawn=True,
+                              respawn_delay=RECORDER_RESPAWN_DELAY_S))
     if live is not None:
         nodes.append(NodeSpec(LIVE, LIVE, dict(live), package="live_bridge_node"))
     return _graph(spec, nodes, extra)

@@ -13,11 +13,16 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
 from .auth import KEY_ENV, hand_over
+
+# a graph's recording session, one per graph: a recorder that its launcher respawns continues
+# the bag that the same session began (bag.BagWriter), and no other
+SESSION_ENV = "ENGINE_MPC_RECORDING_SESSION"
 
 RECORDERS = ("bag_recorder",)   # executables stopped after every other node of a graph
 
@@ -106,6 +111,8 @@ class ProcessGraph:
             self.env.pop(KEY_ENV, None)
             if domain_id is not None:
                 self.env["ROS_DOMAIN_ID"] = str(domain_id)
+        # one recording session per graph: its recorder, respawned, continues its own bag only
+        self.env.setdefault(SESSION_ENV, uuid.uuid4().hex)
         self.started: dict[str, float] = {}
         self.log_dir = Path(log_dir) if log_dir else None
         self.echo = echo

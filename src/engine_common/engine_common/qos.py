@@ -45,4 +45,13 @@ def watched(profile: QoSProfile = LOCKSTEP, lease_s: float = LIVELINESS_LEASE_S)
 
 
 LOCKSTEP_WATCHED = watched()
+# The writers of the recorded lockstep topics keep that history for a reader that joins late:
+# a respawned recorder (it requests TRANSIENT_LOCAL where every writer offers it,
+# recorder.request_qos) takes from it what its killed predecessor had not yet written, and the
+# bag misses nothing (BagReader drops what it then holds twice). Every other reader requests
+# VOLATILE (LOCKSTEP) and gets nothing old: a respawned controller must not act on past cycles.
+LOCKSTEP_KEPT = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP.depth,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LOCKSTEP_KEPT_WATCHED = watched(LOCKSTEP_KEPT)
 LATCHED_WATCHED = watched(LATCHED)

@@ -7,6 +7,7 @@ Ctrl-C (or SIGTERM) also closes the bag cleanly.
 """
 from __future__ import annotations
 
+import os
 import struct
 import sys
 import threading
@@ -21,6 +22,7 @@ from . import qos
 from . import topics as T
 from . import numerics
 from .bag import BagError, BagWriter
+from .procgraph import SESSION_ENV
 from .bag.typesupport import cycle_reader, message_class
 from .bag.yamlfmt import qos_to_dict
 from .graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
@@ -40,17 +42,27 @@ PARAMS = (
     Param("linger_s", 1.0, "after the final measurement, keep recording until every other "
           "writer of the recorded topics has left, or this long at most", (0.0, 60.0)),
     Param("depth", 1000, "subscription queue depth (keep last)", (1, 100000)),
+    Param("session", "", "the recording this recorder belongs to: a recorder respawned with the "
+          "same session (and output) continues the bag it began and that was cut off, in a new "
+          "file (empty: $ENGINE_MPC_RECORDING_SESSION, which engine-mpc launch sets per launch; "
+          "neither: an existing output folder is refused)", read_only=True),
 )
 
 
-def request_qos(infos, depth: int) -> QoSProfile:
+def request_qos(infos, depth: int, topic: str = "", kept: bool = False) -> QoSProfile:
     """rosbag2's adapt_request_to_offers: reliable / transient local only if every publisher
-    offers it, so that the recorder connects to all of them."""
+    offers it, so that the recorder connects to all of them. On the loop's topics whose
+    writers keep their history for a respawned recorder (`topic`, topics.keeps_history),
+    transient local only where `kept` asks for that history: a transient local reader matches
+    no volatile writer, so a recorder that needs none (the first of a run) requests volatile
+    and hears every writer that comes later, a rogue one too."""
     q = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth)
     rel = [i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos]
     tl = [i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos]
     q.reliability = ReliabilityPolicy.RELIABLE if rel and all(rel) else ReliabilityPolicy.BEST_EFFORT
     q.durability = DurabilityPolicy.TRANSIENT_LOCAL if tl and all(tl) else DurabilityPolicy.VOLATILE
+    if T.keeps_history(topic) and not kept:
+        q.durability = DurabilityPolicy.VOLATILE
     return q
 
 
@@ -76,12 +88,14 @@ class BagRecorder(GraphNode):
             # the numerics fingerprint of the machine recording: a replay that differs names
             # what differs (engine_common.numerics)
             self.writer = BagWriter(out, custom_data=numerics.to_custom_data(
-                numerics.fingerprint()))
+                numerics.fingerprint()), session=p["session"] or os.environ.get(SESSION_ENV, ""))
         except BagError as exc:
             self.get_logger().error(str(exc))
             self.finish(2)
             return
         self.subs: dict[str, object] = {}
+        if self.writer.earlier:
+            self.resume()
         # every message is taken on the tap's thread (tap.py: the executor costs about 0.5 ms
         # of CPU per message); the lock orders it with the timers and the close
         self.lock = threading.RLock()
@@ -100,6 +114,28 @@ class BagRecorder(GraphNode):
         self.get_logger().info(f"recording to '{self.writer.dir}': "
                                f"{'all topics' if p['all'] else ', '.join(self.wanted)}")
         self.discover()
+
+    def resume(self) -> None:
+        """A respawned recorder: the bag goes on in a new file. The cycles between the last
+        measurement its predecessor wrote and the first this one hears count as missed
+        (CycleGaps); the writers' kept history (qos.LOCKSTEP_KEPT) normally leaves none."""
+        from .bag import BagReader
+        last = None
+        try:
+            read = cycle_reader("engine_interfaces/msg/EngineMeasurement")
+            for raw in BagReader(self.writer.earlier[-1]).raw_messages([T.MEASUREMENT]):
+                try:
+                    last = max(int(read(raw.data)), -1 if last is None else last)
+                except (AttributeError, BagError, TypeError, ValueError, struct.error):
+                    continue
+        except BagError as exc:
+            self.get_logger().warn(f"the cut-off file {self.writer.earlier[-1].name}: {exc}")
+        if last is not None:
+            self.gaps.heard(last)
+        self.get_logger().warn(
+            f"continuing the cut-off bag '{self.writer.dir}' in {self.writer.file.name} (its "
+            f"files so far: {', '.join(f.name for f in self.writer.earlier)}; last measurement "
+            f"written: {'none' if last is None else last})")
 
     # -- discovery -------------------------------------------------------------------------
     def discover(self) -> None:
@@ -141,7 +177,8 @@ class BagRecorder(GraphNode):
             # window ahead of that (one that records other topics only must not hold the loop up)
             self.pub_ack = self.create_publisher(Int64, T.RECORDED, qos.LOCKSTEP_WATCHED)
         self.subs[name] = self.tap.subscribe(
-            name, cls, request_qos(infos, self.p["depth"]), on_lost=self.on_lost)
+            name, cls, request_qos(infos, self.p["depth"], name, kept=bool(self.writer.earlier)),
+            on_lost=self.on_lost)
         self.get_logger().info(f"subscribed to {name} [{type_name}]")
 
     def on_lost(self, topic: str, ev) -> None:

@@ -30,6 +30,17 @@ def controller_command(controller: str) -> str:
     return f"/controller/{controller}/command"
 
 
+def keeps_history(name: str) -> bool:
+    """A topic of the loop whose writers keep their last samples for a reader that joins late
+    (qos.LOCKSTEP_KEPT: a respawned recorder takes what it missed from them): the measurement,
+    the reference, the commands (/engine/command, /controller/<name>/command), the estimator's
+    state, the controllers' and the supervisor's status (/<name>/status)."""
+    parts = [p for p in name.split("/") if p]
+    return (name in (MEASUREMENT, REFERENCE, COMMAND, NMPC_STATE, SUPERVISOR_STATUS)
+            or (len(parts) == 3 and parts[0] == "controller" and parts[2] == "command")
+            or (len(parts) == 2 and parts[1] == "status" and parts[0] != "engine"))
+
+
 def hidden(name: str) -> bool:
     """A hidden topic or node name (a part starting with '_'), as ros2cli and rosbag2 treat it."""
     return any(part.startswith("_") for part in name.split("/") if part)

@@ -189,6 +189,9 @@ launch:
     pkg: engine_common
     exec: bag_recorder
     name: bag_recorder
+    # killed, it is respawned and continues the bag in a new file; a lockstep plant waits
+    respawn: "true"
+    respawn_delay: "0.5"
     param:
     - {name: output, value: $(var bag)}
     - name: topics

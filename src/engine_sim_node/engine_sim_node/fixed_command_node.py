@@ -61,10 +61,10 @@ class FixedCommandNode(LockstepNode):
         self.source = p["source"]
         # straight to the plant (its checks are what this node exercises); a supervised graph
         # remaps it to /controller/fixed/command, where liveliness is watched
-        self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP_WATCHED)
+        self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP_KEPT_WATCHED)
         # a controller's answer is its command and its status (the supervisor waits for both)
         self.pub_status = self.create_publisher(ControllerStatus,
-                                                topics.controller_status(self.source), qos.LOCKSTEP)
+                                                topics.controller_status(self.source), qos.LOCKSTEP_KEPT)
         self.start_lockstep()
 
     @property

@@ -39,6 +39,10 @@ PARAMS = (
           "long, hold the last command and count a miss (0: wait forever)", (0.0, 3600.0)),
     Param("resend_period_s", 1.0, "lockstep: re-send the last measurement after this silence",
           (0.05, 60.0)),
+    Param("recorder_wait_s", 10.0, "lockstep: a recorder that loses liveliness mid-run holds "
+          "the run this long for a respawned one to continue the bag, which then misses "
+          "nothing; past it the run goes on without (0: at once)", (0.0, 3600.0),
+          read_only=True),
     Param("stall_warn_s", 5.0, "lockstep: warn, naming the awaited node, this often", (0.1, 600.0)),
     Param("startup_timeout_s", 30.0, "abort when the graph is not ready after this long",
           (0.5, 3600.0)),
@@ -108,7 +112,7 @@ class EngineSimNode(GraphNode):
         self.last_measurement = None
 
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
-        self.pub_meas = self.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
+        self.pub_meas = self.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP_KEPT)
         self.pub_status = self.create_publisher(RunStatus, topics.RUN_STATUS, qos.LATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
@@ -119,7 +123,8 @@ class EngineSimNode(GraphNode):
                                          qos.LOCKSTEP, on_malformed=self.on_malformed_command)
         self.create_checked_subscription(TorqueReference, topics.REFERENCE, self.on_reference,
                                          qos.LOCKSTEP)
-        self.recorder = RecorderGate()
+        self.recorder = RecorderGate(wait_s=p["recorder_wait_s"])
+        self.recorder_wait = Alarm(self, self.on_recorder_wait_over)
         if self.lockstep:   # real time waits for nobody
             self.create_subscription(
                 Int64, topics.RECORDED, self.on_recorded, qos.LOCKSTEP_WATCHED,
@@ -263,11 +268,31 @@ class EngineSimNode(GraphNode):
             self.try_step()
 
     def on_recorder_liveliness(self, alive_count: int) -> None:
-        was = self.recorder.alive
-        self.recorder.alive = alive_count > 0
-        if was and not self.recorder.alive and self.running and not self.done:
-            self.get_logger().warn(f"the recorder lost liveliness at cycle {self.core.cycle}: "
-                                   "the run goes on without waiting for it")
+        was, now = self.recorder.alive, time.monotonic()
+        self.recorder.set_alive(alive_count > 0, now)
+        if not self.running or self.done:
+            return
+        if was and not self.recorder.alive:
+            if self.recorder.waiting(now):
+                self.get_logger().warn(
+                    f"the recorder lost liveliness at cycle {self.core.cycle}: holding the run "
+                    f"up to {self.recorder.wait_s:g} s for a respawned one")
+                self.recorder_wait.at(now + self.recorder.wait_s)
+            else:
+                self.get_logger().warn(f"the recorder lost liveliness at cycle "
+                                       f"{self.core.cycle}: the run goes on without it")
+            self.try_step()
+        elif self.recorder.alive and not was and self.recorder_wait.when is not None:
+            self.recorder_wait.cancel()
+            self.get_logger().info(f"a recorder is back at cycle {self.core.cycle} (written up "
+                                   f"to {self.recorder.recorded}): the run goes on with it")
+            self.try_step()
+
+    def on_recorder_wait_over(self) -> None:
+        if self.running and not self.done and not self.recorder.alive:
+            self.get_logger().warn(f"no recorder came back within {self.recorder.wait_s:g} s: "
+                                   f"the run goes on at cycle {self.core.cycle} without one, "
+                                   "and the bag misses what comes now")
             self.try_step()
 
     # -- the supervisor --------------------------------------------------------------------
@@ -336,7 +361,8 @@ class EngineSimNode(GraphNode):
     # -- stepping ------------------------------------------------------------------------
     def try_step(self) -> None:
         k1 = self.core.expected_cycle
-        if self.core.has_command and k1 in self.refs and self.recorder.open_for(k1):
+        if self.core.has_command and k1 in self.refs and \
+                self.recorder.open_for(k1, time.monotonic()):
             self.step(self.refs[k1].speed_rpm)
 
     def step(self, speed_rpm: float) -> None:
@@ -381,7 +407,10 @@ class EngineSimNode(GraphNode):
         if k1 not in self.refs:
             pubs = sorted({i.node_name for i in self.get_publishers_info_by_topic(topics.REFERENCE)})
             parts.append(f"reference {k1} from {', '.join(pubs) or 'no publisher'}")
-        if not self.recorder.open_for(k1):
+        if self.recorder.waiting(time.monotonic()):
+            parts.append("a respawned recorder (the last one lost liveliness; written up to "
+                         f"measurement {self.recorder.recorded})")
+        elif not self.recorder.open_for(k1, time.monotonic()):
             parts.append(f"the recorder's acknowledgement of measurement "
                          f"{k1 - 1 - self.recorder.window} "
                          f"(last: {self.recorder.recorded})")

@@ -40,7 +40,7 @@ class ReferenceNode(GraphNode):
         self.join = LockstepJoin({"measurement": 1})
         self.sent: dict[int, TorqueReference] = {}
         self.readers = 0   # readers of /reference matched when the last references went out
-        self.pub = self.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
+        self.pub = self.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP_KEPT)
         self.create_checked_subscription(EngineMeasurement, topics.MEASUREMENT,
                                          self.on_measurement, qos.LOCKSTEP)
         self.announcer = ReadyAnnouncer(self, "reference", [topics.MEASUREMENT])

@@ -39,7 +39,7 @@ class StateEstimatorNode(LockstepNode):
             self.get_logger().warn(model.note)
         self.core = LstmEstimator(model, p["bias_filter"])
         self.model_id = art.identity
-        self.pub = self.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP_WATCHED)
+        self.pub = self.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP_KEPT_WATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.diag_rate = msgs.DiagnosticsRate()
