@@ -107,10 +107,18 @@ SCENARIOS: list[Scenario] = [
              "and counted by the nodes that read it, none dies; those on /engine/command count "
              "as rejected commands", Expect("degraded", fallback=False, rejected=True),
              action="malformed"),
-    Scenario("kill_recorder", "kill -9 of the bag recorder, then `bag reindex`: the run goes "
-             "on, the bag keeps all but its last second", Expect("done", fallback=False,
-                                                                 lost=None),
-             controller="ecu", action="kill:bag_recorder"),
+    Scenario("kill_recorder", "kill -9 of the bag recorder, respawned as `engine-mpc run` "
+             "respawns it: it continues the bag in a new file and takes what it missed from "
+             "the writers' kept history, the plant waiting for it; nothing is lost", CLEAN,
+             action="kill:bag_recorder"),
+    Scenario("kill_recorder_rt", "kill -9 of the bag recorder (real time, half speed), "
+             "respawned: nothing waits for it, and it takes the cycles it missed from the kept "
+             "history; nothing is lost (its catch-up may cost the NMPC a late answer, covered)",
+             Expect("done|degraded", fallback=None, misses=None), mode="realtime",
+             action="kill:bag_recorder"),
+    Scenario("net_split", "two hosts (plant side a, estimator and NMPC on b), no fault: the "
+             "reference of the network scenarios, every measurement equal to the one-host run",
+             CLEAN, action="net:split"),
     Scenario("net_link_down", "two hosts (plant side a, estimator and NMPC on b): the link "
              "down 2 s: the ECU bridges, the NMPC takes the engine back and holds the last 100 "
              "cycles, nothing is lost", DEGRADED, action="net:down", cycles=3000),
@@ -131,6 +139,16 @@ SCENARIOS: list[Scenario] = [
              Expect("aborted", misses=None, lost=None, reason="start-up timeout"),
              action="corrupt_model", plant={"startup_timeout_s": 5.0}),
 ]
+# outside the default suite (`--long`): engine_mpc.faults_soak
+LONG: list[Scenario] = [
+    Scenario("soak", "20 paper_1500 profiles back to back in lockstep (29,520 cycles): every "
+             "node's memory flat after warm-up (<= 5 % growth), no file descriptor leaked, the "
+             "bag complete", CLEAN, action="soak"),
+    Scenario("soak_rt", "10 minutes at 1x real time: at most 0.1 % of the cycles missed, the "
+             "ECU covering the NMPC's late answers, memory and file descriptors as in `soak`",
+             Expect("done|degraded", fallback=None, misses=None), action="soak",
+             mode="realtime"),
+]
 
 
 @dataclass
@@ -149,6 +167,7 @@ class Result:
     notes: list[str] = field(default_factory=list)
     verdict: str = ""
     wall_s: float = 0.0
+    samples: list = field(default_factory=list)   # the long scenarios' /proc samples
 
 
 def judge(s: Scenario, r: Result) -> list[str]:
@@ -185,13 +204,17 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
                  fault_at: int = FAULT_AT) -> Result:
     """Run one scenario; `cycles` and `fault_at` shorten it (the tests' quick form; the
     torque window is then not the suite's)."""
+    if s.action == "soak":
+        from .faults_soak import run_soak
+        return run_soak(s, domain, work)
     if s.action.startswith("net:"):
         from .faults_net import run_net_scenario
         return run_net_scenario(s, domain, work, cycles, fault_at)
     from engine_common import qos, topics
     from engine_common.bag import BagReader
     from engine_common.bag.tools import reindex
-    from engine_common.loopgraph import PLANT, closed_loop_graph
+    from engine_common.loopgraph import (PLANT, RECORDER, RECORDER_RESPAWN_DELAY_S,
+                                         closed_loop_graph)
     from engine_common.monitor import Collector
     from engine_common.procgraph import ProcessGraph
     from engine_interfaces.msg import EngineMeasurement, RunStatus, TorqueReference
@@ -225,6 +248,7 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
                                  lambda m: final.append(m) if m.done else None, qos.LATCHED)
     pg = ProcessGraph(graph.nodes, domain, log_dir=work / "logs" / s.name)
     kill_time = None
+    kind, _, target = s.action.partition(":")
     try:
         pg.start()
         plant_proc = pg.procs[PLANT]
@@ -234,12 +258,15 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
             return m[-1].cycle if m else -1
         ended = lambda: plant_proc.poll() is not None   # noqa: E731
         mon.spin_until(lambda: cycle() >= fault_at or ended(), 120)
-        kind, _, target = s.action.partition(":")
         if kind in ("kill", "stop") and not ended():
             pid = pg.procs[target].pid
             if kind == "kill":
                 kill_time = time.monotonic()
                 os.kill(pid, signal.SIGKILL)
+                if target == RECORDER:     # respawned, as the launch of `engine-mpc run` does
+                    pg.procs[target].wait()
+                    mon.spin_until(lambda: False, RECORDER_RESPAWN_DELAY_S)
+                    pg.start_node(target)
             else:
                 os.kill(pid, signal.SIGSTOP)
                 mon.spin_until(lambda: False, STOP_S)
@@ -257,11 +284,13 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
         mon.close()
     status = final[-1] if final else None
     read_status(res, status)
-    # the bag: repaired first when its recorder was killed
+    # the bag: repaired first where no recorder closed it (a killed one is respawned and
+    # must close it itself)
     if not (bag / "metadata.yaml").exists() and bag.exists():
         try:
             reindex(bag)
-            res.notes.append("bag reindexed")
+            res.notes.append("FAIL: no recorder closed the bag: reindexed"
+                             if target == RECORDER else "bag reindexed")
         except Exception as exc:  # noqa: BLE001 (reported as a failure of the scenario)
             res.notes.append(f"FAIL: bag reindex: {exc}")
     try:
@@ -284,14 +313,10 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
                        if (m.fq_mg, m.soi_cad_atdc, m.vgt_pct) == ROGUE_COMMAND]
             res.notes.append(f"rogue commands applied: {len(applied)}" if not applied else
                              f"FAIL: rogue commands applied at cycles {applied[:5]}")
-        if kill_time is not None and target == "bag_recorder":
-            # what the recorder had heard more than 1.5 s before its death must be in the bag
-            arrivals = zip(mon.messages[topics.MEASUREMENT], mon.arrival[topics.MEASUREMENT])
-            due = {m.cycle for m, t in arrivals if t < kill_time - 1.5}
-            missing = sorted(due - set(meas))
-            res.notes.append(f"bag keeps cycles 0..{max(meas)} of {ran - 1}" if not missing
-                             else f"FAIL: cycles {missing[:5]} heard > 1.5 s before the kill "
-                                  "are not in the bag")
+        if kill_time is not None and target == RECORDER:
+            res.notes.append(f"the bag continued in {len(r.files)} files: "
+                             + ", ".join(f.name for f in r.files) if len(r.files) > 1 else
+                             "FAIL: the respawned recorder did not continue the bag")
     except Exception as exc:  # noqa: BLE001
         if s.expect.lost is not None:
             res.notes.append(f"FAIL: bag unreadable: {exc}")
@@ -423,7 +448,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="engine-mpc faults", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", action="append", default=[], metavar="NAME",
                     help="run only this scenario (repeatable; default: all). Known: "
-                         + ", ".join(s.name for s in SCENARIOS))
+                         + ", ".join(s.name for s in SCENARIOS + LONG))
+    ap.add_argument("--long", action="store_true",
+                    help="also run the long scenarios (" + ", ".join(s.name for s in LONG)
+                         + "): about 15 min more")
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--out", default=None, help="keep the bags and logs here (default: a "
                     "temporary folder, removed)")
@@ -433,7 +461,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--domain-id", type=int, default=None,
                     help="ROS domain of the runs (default: one from the pid)")
     args = ap.parse_args(argv)
-    known = {s.name: s for s in SCENARIOS}
+    known = {s.name: s for s in SCENARIOS + LONG}
     unknown = [n for n in args.scenario if n not in known]
     if unknown:
         print(f"engine-mpc faults: error: unknown scenario(s) {', '.join(unknown)} (known: "
@@ -445,6 +473,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     chosen = [known[n] for n in args.scenario] or SCENARIOS
+    if args.long:
+        chosen = chosen + [s for s in LONG if s not in chosen]
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = args.domain_id if args.domain_id is not None else default_domain()
     work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="engine_mpc_faults_"))

@@ -1,8 +1,8 @@
 """Network faults of the fault suite: the closed loop split over two hosts (two network
 namespaces joined by a veth pair, engine_common.netns), the plant, reference, supervisor, ECU
 and recorder on host a, the state estimator and the NMPC on host b, and the link between them
-cut for 2 s, made to drop 10 % of its packets each way, delayed, or host b taken off the
-network for good.
+left alone (`net_split`, the others' reference), cut for 2 s, made to drop 10 % of its packets
+each way, delayed, or host b taken off the network for good.
 
 The fault is injected from outside the graph, as a bench engineer would, at the cycle a small
 watcher process on host a reports (`python -m engine_mpc.faults_net watch`): the runner itself
@@ -126,7 +126,7 @@ def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
                                  cycles=cycles, bag=str(path), plant=plant,
                                  monitors=list(monitors))
     one_host = None
-    if kind in ("loss", "delay") and s.mode == "lockstep":
+    if kind in ("split", "loss", "delay") and s.mode == "lockstep":
         # the same run on one host, to compare with value for value
         one_host = work / f"{s.name}_one_host"
         shutil.rmtree(one_host, ignore_errors=True)
