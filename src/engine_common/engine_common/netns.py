@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+from contextlib import contextmanager
 
 
 class LinkError(RuntimeError):
@@ -35,22 +36,30 @@ def loss_unavailable() -> str:
     return ""
 
 
+@contextmanager
+def _scratch_namespace(prefix: str):
+    """A namespace that lives for one probe only (LinkError: none can be made)."""
+    name = f"{prefix}{os.getpid() % 100000}"
+    _ip("netns", "add", name)
+    try:
+        yield name
+    finally:
+        subprocess.run(["ip", "netns", "del", name], capture_output=True)
+
+
 def delay_unavailable() -> str:
     """Why `Link.delay` cannot run here ('' when it can): it needs the kernel's netem."""
     if shutil.which("tc") is None:
         return "iproute2's 'tc' is not installed"
-    name = f"emtc{os.getpid() % 100000}"
     try:
-        _ip("netns", "add", name)
+        with _scratch_namespace("emtc") as name:
+            try:
+                _ip("-n", name, "link", "set", "lo", "up")
+                _ip_tc(name, "qdisc", "add", "dev", "lo", "root", "netem", "delay", "1ms")
+            except LinkError as exc:
+                return f"this kernel has no netem ({exc})"
     except LinkError as exc:
         return f"network namespaces cannot be made here ({exc})"
-    try:
-        _ip("-n", name, "link", "set", "lo", "up")
-        _ip_tc(name, "qdisc", "add", "dev", "lo", "root", "netem", "delay", "1ms")
-    except LinkError as exc:
-        return f"this kernel has no netem ({exc})"
-    finally:
-        subprocess.run(["ip", "netns", "del", name], capture_output=True)
     return ""
 
 
@@ -60,12 +69,11 @@ def unavailable() -> str:
         return "iproute2 ('ip') is not installed"
     if os.geteuid() != 0:
         return "network namespaces need root (or CAP_NET_ADMIN)"
-    name = f"emck{os.getpid() % 100000}"
     try:
-        _ip("netns", "add", name)
+        with _scratch_namespace("emck"):
+            pass
     except LinkError as exc:
         return f"network namespaces cannot be made here ({exc})"
-    subprocess.run(["ip", "netns", "del", name], capture_output=True)
     return ""
 
 
