@@ -9,6 +9,7 @@ scenarios are held by the tests that assert them in more detail:
 - bad_commands: test_plant_graph.py::test_bad_commands_are_handled_and_the_graph_stays_up;
 - corrupt model files (NaN weight, truncated weights): here, and tests/unit/test_artifact_checks.py;
 - the aborted run: here (kill_ecu_alone), and test_launch_graph.py (Ctrl-C: the bag says aborted);
+- net_split: test_two_hosts.py (the two-host run equals the one-host run, value for value);
 - soak, soak_rt (`--long`, outside the default suite): the soak's quick form here; the full
   ones by hand (BENCHMARKS.md).
 
@@ -28,7 +29,7 @@ CYCLES, FAULT_AT = 70, 30
 SCENARIOS = {s.name: s for s in faults.SCENARIOS}
 
 
-NET = ("net_split", "net_link_down", "net_loss", "net_delay", "net_host_gone")
+NET = ("net_link_down", "net_loss", "net_delay", "net_host_gone")
 NET_REALTIME = ("net_loss_rt",)
 REALTIME = ("kill_recorder_rt",)
 
@@ -37,9 +38,12 @@ def check(name, domain_id, tmp_path):
     s = SCENARIOS[name]
     if s.action.startswith("net:") and (why := faults_net.why_not(s.action[4:])):
         pytest.skip(why)
-    # the ECU alone runs a cycle in about a millisecond: nothing holds the plant for the
-    # injector, so the run is made long enough that it cannot end before the fault lands
-    cycles = 4 * CYCLES if s.controller == "ecu" else CYCLES
+    # nothing holds a lockstep plant for the injector: where the run goes on fast after the
+    # fault cycle (the ECU alone, about a millisecond a cycle; the recorder's kill, which the
+    # controllers do not feel), it is made long enough that it cannot end before the fault
+    # lands (a recorder killed after the run has closed its bag continues nothing)
+    fast = s.controller == "ecu" or s.action == "kill:bag_recorder"
+    cycles = 4 * CYCLES if fast and s.mode == "lockstep" else CYCLES
     r = faults.run_scenario(s, domain_id, tmp_path, cycles=cycles, fault_at=FAULT_AT)
     assert r.verdict == "pass", r
     assert r.outcome in s.expect.outcome.split("|")
@@ -54,10 +58,8 @@ def test_scenario_keeps_its_expected_outcome(name, domain_id, tmp_path):
     r = check(name, domain_id, tmp_path)
     if name == "kill_recorder":        # continued in a second file, every cycle in the bag
         assert r.lost_cycles == 0 and any("continued in 2 files" in n for n in r.notes), r
-    if name in ("net_split", "net_loss"):
-        # the loss (none in net_split) crossed the link both ways, and changed nothing
-        dropped = any(n.startswith("packets dropped on the link") for n in r.notes)
-        assert dropped == (name == "net_loss"), r.notes
+    if name == "net_loss":     # the loss crossed the link both ways, and changed nothing
+        assert any(n.startswith("packets dropped on the link") for n in r.notes), r.notes
         assert any(n.startswith("every measurement equals the one-host") for n in r.notes)
 
 

@@ -52,14 +52,15 @@ def test_whole_run_ends_cleanly_with_the_bag_closed(domain_id, tmp_path):
 
 def test_killed_node_ends_the_launch_naming_it_and_its_bag_is_repaired(domain_id, tmp_path):
     bag = tmp_path / "killed"
-    proc = launch(domain_id, f"bag:={bag}")     # the whole 1476-cycle profile: long enough
+    # the whole 1476-cycle profile: long enough; the plant holds the run 2 s for a recorder
+    proc = launch(domain_id, f"bag:={bag}", "--set", "engine_sim_node.recorder_wait_s=2.0")
     try:
         pid = child_pid(proc.pid, "bag_recorder")
         wait_for_file(bag / "killed_0.mcap", 40_000)   # several chunks written
         os.kill(pid, signal.SIGKILL)
         # not respawned (the demo's launch file does not ask for it): the lockstep plant holds
-        # the run its recorder_wait_s for one, then goes on to its end without, as ros2
-        # launch, and says so
+        # the run its recorder_wait_s for one, then goes on to its end without it, and the
+        # launch says so, as ros2 launch
         out, err = proc.communicate(timeout=240)
     finally:
         if proc.poll() is None:
@@ -68,8 +69,8 @@ def test_killed_node_ends_the_launch_naming_it_and_its_bag_is_repaired(domain_id
     assert proc.returncode == 1
     assert "bag_recorder" in err and "SIGKILL" in err, err
     assert "[launch] node 'bag_recorder' died: killed by SIGKILL" in out
-    assert "holding the run up to 10 s for a respawned one" in out + err
-    assert "no recorder came back within 10 s" in out + err
+    assert "holding the run up to 2 s for a respawned one" in out + err
+    assert "no recorder came back within 2 s" in out + err
     r = BagReader(bag)
     assert not r.complete and r.message_count > 0
     cycles = [m.msg.cycle for m in r.messages([topics.MEASUREMENT])]
