@@ -451,7 +451,7 @@ def main(argv: list[str] | None = None) -> int:
                          + ", ".join(s.name for s in SCENARIOS + LONG))
     ap.add_argument("--long", action="store_true",
                     help="also run the long scenarios (" + ", ".join(s.name for s in LONG)
-                         + "): about 15 min more")
+                         + "): about 12 min more")
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--out", default=None, help="keep the bags and logs here (default: a "
                     "temporary folder, removed)")
