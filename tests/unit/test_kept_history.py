@@ -1,5 +1,6 @@
 """The loop's topics whose writers keep their history for a respawned recorder
-(qos.LOCKSTEP_KEPT), and those that do not: `topic echo` and `topic hz` take the former live only."""
+(qos.LOCKSTEP_KEPT), and those that do not: `topic echo` and `topic hz` take the former live
+only."""
 from engine_common import qos, topics
 from rclpy.qos import DurabilityPolicy
 

@@ -101,7 +101,8 @@ class LockstepController(LockstepNode):
         self._last_log = None
         self.pub_command = None   # created by start_lockstep: see there
         self.pub_status = self.create_publisher(ControllerStatus,
-                                                topics.controller_status(controller), qos.LOCKSTEP_KEPT)
+                                                topics.controller_status(controller),
+                                                qos.LOCKSTEP_KEPT)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.diag_rate = msgs.DiagnosticsRate()

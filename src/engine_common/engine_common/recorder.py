@@ -122,12 +122,15 @@ class BagRecorder(GraphNode):
         from .bag import BagReader
         last = None
         try:
-            read = cycle_reader("engine_interfaces/msg/EngineMeasurement")
-            for raw in BagReader(self.writer.earlier[-1]).raw_messages([T.MEASUREMENT]):
-                try:
-                    last = max(int(read(raw.data)), -1 if last is None else last)
-                except (AttributeError, BagError, TypeError, ValueError, struct.error):
-                    continue
+            cut = BagReader(self.writer.earlier[-1])
+            if T.MEASUREMENT in cut.topics:
+                read = cycle_reader(cut.topics[T.MEASUREMENT].type)
+                for raw in cut.raw_messages([T.MEASUREMENT]):
+                    try:
+                        cycle = int(read(raw.data))
+                    except (AttributeError, BagError, TypeError, ValueError, struct.error):
+                        continue     # malformed bytes, kept as recorded
+                    last = cycle if last is None else max(last, cycle)
         except BagError as exc:
             self.get_logger().warn(f"the cut-off file {self.writer.earlier[-1].name}: {exc}")
         if last is not None:

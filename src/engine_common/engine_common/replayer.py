@@ -63,7 +63,8 @@ class BagReplayer(GraphNode):
         self.feed = Feed(self.inputs.cycles)
         self.command_topic = topics.controller_command(p["controller"])
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
-        self.pub_meas = self.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP_KEPT)
+        self.pub_meas = self.create_publisher(EngineMeasurement, topics.MEASUREMENT,
+                                              qos.LOCKSTEP_KEPT)
         self.pub_ref = self.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP_KEPT)
         self.pub_status = self.create_publisher(RunStatus, topics.RUN_STATUS, qos.LATCHED)
         self.create_checked_subscription(ActuatorCommand, self.command_topic, self.on_command,

@@ -37,8 +37,8 @@ def keeps_history(name: str) -> bool:
     state, the controllers' and the supervisor's status (/<name>/status)."""
     parts = [p for p in name.split("/") if p]
     return (name in (MEASUREMENT, REFERENCE, COMMAND, NMPC_STATE, SUPERVISOR_STATUS)
-            or (len(parts) == 3 and parts[0] == "controller" and parts[2] == "command")
-            or (len(parts) == 2 and parts[1] == "status" and parts[0] != "engine"))
+            or (len(parts) == 3 and name == controller_command(parts[1]))
+            or (len(parts) == 2 and name == controller_status(parts[0])))
 
 
 def hidden(name: str) -> bool:

@@ -247,7 +247,7 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
     mon.node.create_subscription(RunStatus, topics.RUN_STATUS,
                                  lambda m: final.append(m) if m.done else None, qos.LATCHED)
     pg = ProcessGraph(graph.nodes, domain, log_dir=work / "logs" / s.name)
-    kill_time = None
+    killed = False
     kind, _, target = s.action.partition(":")
     try:
         pg.start()
@@ -261,7 +261,7 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
         if kind in ("kill", "stop") and not ended():
             pid = pg.procs[target].pid
             if kind == "kill":
-                kill_time = time.monotonic()
+                killed = True
                 os.kill(pid, signal.SIGKILL)
                 if target == RECORDER:     # respawned, as the launch of `engine-mpc run` does
                     pg.procs[target].wait()
@@ -313,7 +313,7 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
                        if (m.fq_mg, m.soi_cad_atdc, m.vgt_pct) == ROGUE_COMMAND]
             res.notes.append(f"rogue commands applied: {len(applied)}" if not applied else
                              f"FAIL: rogue commands applied at cycles {applied[:5]}")
-        if kill_time is not None and target == RECORDER:
+        if killed and target == RECORDER:
             res.notes.append(f"the bag continued in {len(r.files)} files: "
                              + ", ".join(f.name for f in r.files) if len(r.files) > 1 else
                              "FAIL: the respawned recorder did not continue the bag")

@@ -184,8 +184,8 @@ def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
         if min(dropped.values()) == 0:
             res.notes.append("FAIL: the loss did not cross the link both ways")
     if "cycle" in injected:
-        res.notes.append(f"{'link down ' + str(faults.STOP_S) + ' s' if kind == 'down' else 'host b removed'}"
-                         f" at cycle {injected['cycle']}")
+        what = f"link down {faults.STOP_S} s" if kind == "down" else "host b removed"
+        res.notes.append(f"{what} at cycle {injected['cycle']}")
     try:
         r = BagReader(bag)
         with warnings.catch_warnings():

@@ -64,7 +64,8 @@ class FixedCommandNode(LockstepNode):
         self.pub = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP_KEPT_WATCHED)
         # a controller's answer is its command and its status (the supervisor waits for both)
         self.pub_status = self.create_publisher(ControllerStatus,
-                                                topics.controller_status(self.source), qos.LOCKSTEP_KEPT)
+                                                topics.controller_status(self.source),
+                                                qos.LOCKSTEP_KEPT)
         self.start_lockstep()
 
     @property

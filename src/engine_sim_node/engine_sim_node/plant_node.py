@@ -112,7 +112,8 @@ class EngineSimNode(GraphNode):
         self.last_measurement = None
 
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
-        self.pub_meas = self.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP_KEPT)
+        self.pub_meas = self.create_publisher(EngineMeasurement, topics.MEASUREMENT,
+                                              qos.LOCKSTEP_KEPT)
         self.pub_status = self.create_publisher(RunStatus, topics.RUN_STATUS, qos.LATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)

@@ -101,7 +101,8 @@ class SupervisorNode(GraphNode):
             self.get_logger().warn(f"{auth.KEY_ENV} is not set: commands go out unsigned, and a "
                                    "plant that holds a key will reject them")
         self.realtime = p["mode"] == "realtime"
-        self.pub_cmd = self.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP_KEPT_WATCHED)
+        self.pub_cmd = self.create_publisher(ActuatorCommand, topics.COMMAND,
+                                             qos.LOCKSTEP_KEPT_WATCHED)
         self.pub_status = self.create_publisher(SupervisorStatus, topics.SUPERVISOR_STATUS,
                                                 qos.LOCKSTEP_KEPT_WATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,

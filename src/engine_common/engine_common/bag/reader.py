@@ -3,7 +3,7 @@ short (a writer killed mid-run): everything up to the last complete record is re
 from __future__ import annotations
 
 import warnings
-
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
@@ -85,19 +85,17 @@ class Repeats:
     repeat and is dropped. (Two equal messages within one file are both kept, as recorded.)"""
 
     def __init__(self, window: int = 8192):
-        from collections import deque
         self.window = window
-        self._deque = deque
-        self.tail: dict[str, object] = {}       # topic -> deque of the last digests
+        self.tail: dict[str, deque] = {}        # topic -> the last digests
         self.before: dict[str, set] = {}        # topic -> digests of the earlier files' tails
 
     def again(self, topic: str, data: bytes) -> bool:
-        digest = hash(bytes(data))
+        digest = hash(data)
         if digest in self.before.get(topic, ()):
             return True
         tail = self.tail.get(topic)
         if tail is None:
-            tail = self.tail[topic] = self._deque(maxlen=self.window)
+            tail = self.tail[topic] = deque(maxlen=self.window)
         tail.append(digest)
         return False
 
@@ -138,6 +136,29 @@ class BagReader:
         self.undecodable: dict[str, int] = {}
         self._scan()
 
+    def _walk(self, want: set[str] | None = None, summary: bool = True) -> Iterator:
+        """(file index, record, channel) for every record of every file in order: a message
+        with its channel (ids are per file), other records with None. Left out: a message a
+        later file holds again (Repeats), and with `want` those of other topics. `summary`
+        False stops each file at the end of its data."""
+        repeats = Repeats() if len(self.files) > 1 else None
+        for i, f in enumerate(self.files):
+            channels: dict[int, Channel] = {}
+            for rec in _records(f):
+                ch = None
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None or (want is not None and ch.topic not in want) or \
+                            (repeats is not None and repeats.again(ch.topic, rec.data)):
+                        continue
+                elif not summary and isinstance(rec, (DataEnd, Footer)):
+                    break
+                yield i, rec, ch
+            if repeats is not None:
+                repeats.next_file()
+
     def _scan(self) -> None:
         self.schemas: dict[int, Schema] = {}      # by id, as the first file that has it says
         self.channels: dict[int, Channel] = {}
@@ -145,45 +166,34 @@ class BagReader:
         self._schema_of: dict[str, Schema] = {}   # topic -> its schema (ids are per file)
         counts: dict[str, int] = {}
         first: dict[str, tuple[Channel, Schema | None]] = {}
-        self.complete = True
-        self.message_count = 0
-        self.start_ns, self.end_ns = None, 0
-        self.file_stats: list[dict] = []          # per file: path, start_ns, end_ns, count
-        repeats = Repeats() if len(self.files) > 1 else None
-        for f in self.files:
-            footer = False
-            schemas: dict[int, Schema] = {}
-            channels: dict[int, Channel] = {}
-            stats = {"path": f.name, "start_ns": None, "end_ns": 0, "count": 0}
-            for rec in _records(f):
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                    self.schemas.setdefault(rec.id, rec)
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                    self.channels.setdefault(rec.id, rec)
-                    if rec.topic not in first:
-                        first[rec.topic] = (rec, schemas.get(rec.schema_id))
-                elif isinstance(rec, Message):
-                    ch = channels.get(rec.channel_id)
-                    if ch is None or (repeats is not None and repeats.again(ch.topic, rec.data)):
-                        continue
-                    counts[ch.topic] = counts.get(ch.topic, 0) + 1
-                    self.message_count += 1
-                    t = rec.log_time
-                    self.start_ns = t if self.start_ns is None else min(self.start_ns, t)
-                    self.end_ns = max(self.end_ns, t)
-                    stats["count"] += 1
-                    stats["start_ns"] = t if stats["start_ns"] is None else min(stats["start_ns"], t)
-                    stats["end_ns"] = max(stats["end_ns"], t)
-                elif isinstance(rec, Metadata):
-                    self.mcap_metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Footer):
-                    footer = True
-            if repeats is not None:
-                repeats.next_file()
-            self.complete = self.complete and footer
-            self.file_stats.append(stats)
+        schemas: list[dict[int, Schema]] = [{} for _ in self.files]
+        # per file: path, start_ns, end_ns, count (the bag's totals follow from them)
+        stats = [{"path": f.name, "start_ns": None, "end_ns": 0, "count": 0} for f in self.files]
+        footers = [False] * len(self.files)
+        for i, rec, ch in self._walk():
+            if isinstance(rec, Schema):
+                schemas[i][rec.id] = rec
+                self.schemas.setdefault(rec.id, rec)
+            elif isinstance(rec, Channel):
+                self.channels.setdefault(rec.id, rec)
+                if rec.topic not in first:
+                    first[rec.topic] = (rec, schemas[i].get(rec.schema_id))
+            elif isinstance(rec, Message):
+                counts[ch.topic] = counts.get(ch.topic, 0) + 1
+                st, t = stats[i], rec.log_time
+                st["count"] += 1
+                st["start_ns"] = t if st["start_ns"] is None else min(st["start_ns"], t)
+                st["end_ns"] = max(st["end_ns"], t)
+            elif isinstance(rec, Metadata):
+                self.mcap_metadata[rec.name] = dict(rec.metadata)
+            elif isinstance(rec, Footer):
+                footers[i] = True
+        self.complete = all(footers)
+        self.file_stats = stats
+        self.message_count = sum(st["count"] for st in stats)
+        starts = [st["start_ns"] for st in stats if st["start_ns"] is not None]
+        self.start_ns = min(starts) if starts else None
+        self.end_ns = max(st["end_ns"] for st in stats)
         self.topics: dict[str, TopicInfo] = {}
         for topic, (ch, schema) in first.items():
             self._schema_of[topic] = schema
@@ -228,24 +238,10 @@ class BagReader:
 
     def raw_messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
         want = set(topics) if topics is not None else None
-        repeats = Repeats() if len(self.files) > 1 else None
-        for f in self.files:
-            channels: dict[int, Channel] = {}
-            for rec in _records(f):
-                if isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Message):
-                    ch = channels.get(rec.channel_id)
-                    if ch is None or (want is not None and ch.topic not in want):
-                        continue
-                    if repeats is not None and repeats.again(ch.topic, rec.data):
-                        continue
-                    yield RawMessage(ch.topic, rec.data, rec.log_time, rec.publish_time,
-                                     self.topics[ch.topic].type, rec.sequence)
-                elif isinstance(rec, (DataEnd, Footer)):
-                    break
-            if repeats is not None:
-                repeats.next_file()
+        for _, rec, ch in self._walk(want, summary=False):
+            if ch is not None:
+                yield RawMessage(ch.topic, rec.data, rec.log_time, rec.publish_time,
+                                 self.topics[ch.topic].type, rec.sequence)
 
     def older_definitions(self) -> list[str]:
         """Topics recorded with another version of their message definition than the one

@@ -9,7 +9,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from .errors import BagError
-from .reader import BagReader, _records
+from .reader import MAGIC, BagReader, _records
 from .writer import CUSTOM_RECORD, LIBRARY
 from .yamlfmt import ROS_DISTRO, bag_metadata, dump, dump_metadata_file, load_qos_profiles
 
@@ -90,7 +90,6 @@ def write_metadata_file(path: Path, custom_data: dict | None = None) -> dict:
 
 def has_footer(f: Path) -> bool:
     """Does the file end in an MCAP footer and magic (it was closed, not cut off)?"""
-    from .reader import MAGIC
     try:
         with open(f, "rb") as fh:
             fh.seek(0, os.SEEK_END)
