@@ -9,9 +9,15 @@ from engine_lstm.numpy_model import NumpyLstm
 from helpers import random_artifact
 from nmpc_node import acados_solver
 from nmpc_node.config import ConfigError, NmpcConfig
-from nmpc_node.ocp import NmpcCore
+from nmpc_node.core import NmpcCore
 
 U0 = np.array([46.0, 2.0, 85.0])
+
+
+def acados_core(art, variant, progress=None):
+    """The NMPC core on acados' `variant` (MX code)."""
+    return NmpcCore(art, NmpcConfig(), solver=acados_solver.AcadosSolver(
+        art, NmpcConfig(), variant, progress=progress))
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +31,7 @@ def test_acados_answers_the_problem_ipopt_answers(tiny, variant):
     why = acados_solver.setup_env()
     assert why is None, f"acados should be set up by scripts/setup.sh: {why}"
     said = []
-    ac = acados_solver.AcadosCore(tiny, NmpcConfig(), variant, progress=said.append)
+    ac = acados_core(tiny, variant, said.append)
     ipopt = NmpcCore(tiny, NmpcConfig(solver="ipopt"))
     x0 = NumpyLstm(tiny).steady_state(U0)[0]
     cfg = NmpcConfig()
@@ -40,8 +46,8 @@ def test_acados_answers_the_problem_ipopt_answers(tiny, variant):
         assert r.iterations >= 1 and r.solve_time_ms > 0 and len(r.predicted_nox_ppm) == 5
     # a second solver of the same (model, settings, formulation) loads the cached build
     again = []
-    ac2 = acados_solver.AcadosCore(tiny, NmpcConfig(), variant, progress=again.append)
-    assert again == [] and ac2.build_s == pytest.approx(ac.build_s) and ac.build_s > 0
+    ac2 = acados_core(tiny, variant, again.append)
+    assert again == [] and ac2.solver.build_s == pytest.approx(ac.solver.build_s) and ac.solver.build_s > 0
     assert len(said) <= 1
 
 
@@ -85,12 +91,12 @@ def test_bench_nmpc_lists_every_row_with_its_columns(capsys):
 def test_a_damaged_cached_solver_is_rebuilt(tiny, tmp_path, monkeypatch):
     """A truncated library in the cache (a killed build, a full disk) is rebuilt, not fatal."""
     monkeypatch.setattr(acados_solver, "CACHE", tmp_path)
-    ac = acados_solver.AcadosCore(tiny, NmpcConfig(), "param")
+    ac = acados_core(tiny, "param")
     lib = next(tmp_path.rglob("libacados_ocp_solver_*.so"))
     del ac
     lib.write_bytes(b"not an ELF file")
     said = []
-    again = acados_solver.AcadosCore(tiny, NmpcConfig(), "param", progress=said.append)
+    again = acados_core(tiny, "param", said.append)
     assert any("does not load" in m for m in said) and any("building" in m for m in said)
     x0 = NumpyLstm(tiny).steady_state(U0)[0]
     assert again.solve(x0, U0, [250.0] * 5).ok
@@ -99,13 +105,13 @@ def test_a_damaged_cached_solver_is_rebuilt(tiny, tmp_path, monkeypatch):
 def test_a_speed_aware_model_runs_in_acados():
     """A 4-input model (speed as an input): the speed is a stage parameter of the acados OCP."""
     art = random_artifact(5, Architecture(n_fc=4, n_lstm=4, speed_input=True), gain=1.0)[0]
-    ac = acados_solver.AcadosCore(art, NmpcConfig(), "param")
+    ac = acados_core(art, "param")
     ipopt = NmpcCore(art, NmpcConfig(solver="ipopt"))
     x0 = NumpyLstm(art).steady_state(np.r_[U0, 1700.0])[0]
     r = ac.solve(x0, U0, [250.0] * 5, (0.0, 0.0, 0.0), 1700.0)
     ref = ipopt.solve(x0, U0, [250.0] * 5, (0.0, 0.0, 0.0), 1700.0)
     assert r.ok and ref.ok and r.cost <= ref.cost * 1.01 + 1e-9
     # the speed reaches the model: another speed, another answer
-    other = acados_solver.AcadosCore(art, NmpcConfig(), "param").solve(
+    other = acados_core(art, "param").solve(
         x0, U0, [250.0] * 5, (0.0, 0.0, 0.0), 1200.0)
     assert not np.allclose(other.u, r.u)

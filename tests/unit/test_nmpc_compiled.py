@@ -11,7 +11,8 @@ from helpers import random_artifact
 from nmpc_node import csqp
 from nmpc_node.closed_loop import NmpcLoop
 from nmpc_node.config import NmpcConfig
-from nmpc_node.ocp import NmpcCore, OcpProblem
+from nmpc_node.core import NmpcCore
+from nmpc_node.ocp import OcpProblem
 
 U0 = np.array([40.0, 3.0, 85.0])
 pytestmark = pytest.mark.skipif(csqp.available() is not None,
@@ -110,7 +111,7 @@ def test_a_qp_failure_is_a_status_and_after_progress_keeps_the_point(paper):
     core.solver.inject_qp_failure_at = 1
     first = core.solve(x0, U0, [300.0], np.zeros(3), 1500.0)
     assert not first.ok and first.status == "failed" and "QP failed" in first.reason
-    assert core.solver.w_prev is None and np.all(np.isnan(first.u))
+    assert core.w_prev is None and np.all(np.isnan(first.u))
 
 
 def test_budget_stops_the_iterations(paper):

@@ -8,7 +8,7 @@ import pytest
 from helpers import random_artifact
 from nmpc_node.config import ConfigError, NmpcConfig
 from engine_lstm.numpy_model import NumpyLstm
-from nmpc_node.ocp import NmpcCore
+from nmpc_node.core import NmpcCore
 
 U0 = np.array([46.0, 2.0, 85.0])
 
@@ -105,12 +105,12 @@ def test_offset_free_prediction_is_the_exact_network_plus_the_bias(art, x0, beta
 def test_non_finite_state_fails_cleanly_and_resets_the_warm_start(art, x0):
     core = NmpcCore(art, NmpcConfig(compile="none"))
     assert core.solve(x0, U0, [250.0] * 5).ok
-    assert core.solver.w_prev is not None
+    assert core.w_prev is not None
     bad = x0.copy()
     bad[3] = math.nan
     r = core.solve(bad, U0, [250.0] * 5)
     assert not r.ok and r.status == "failed" and "non-finite" in r.reason
-    assert core.solver.w_prev is None
+    assert core.w_prev is None
 
 
 def test_solver_exception_is_a_failed_result(art, x0, monkeypatch):

@@ -10,7 +10,8 @@ from engine_lstm.artifact import load_artifact
 from engine_lstm.casadi_model import lstm_function
 from engine_lstm.artifact import DEFAULT_ARTIFACT
 from engine_lstm.numpy_model import NumpyLstm
-from nmpc_node.ocp import NmpcCore
+from nmpc_node.core import NmpcCore
+from nmpc_node.sqp import QpStep
 
 
 @pytest.fixture(scope="module")
@@ -115,13 +116,13 @@ def test_a_qp_failure_after_progress_keeps_the_point_reached(art, monkeypatch):
 
     def second_fails(*a):
         calls.append(1)
-        return real(*a) if len(calls) == 1 else "QP failed: injected"
+        return real(*a) if len(calls) == 1 else QpStep(failure="QP failed: injected")
 
     monkeypatch.setattr(core.solver, "_qp", second_fails)
     res = core.solve(x0, u, [300.0], np.zeros(3), 1500.0)    # a load step: the first QP moves
     assert res.ok and res.status == "qp_failed" and "injected" in res.reason
     assert res.u[0] > u[0] + 1.0                              # more fuel for the step
-    monkeypatch.setattr(core.solver, "_qp", lambda *a: "QP failed: injected")
+    monkeypatch.setattr(core.solver, "_qp", lambda *a: QpStep(failure="QP failed: injected"))
     core.reset_warm_start()
     first = core.solve(x0, u, [300.0], np.zeros(3), 1500.0)
     assert not first.ok and "injected" in first.reason

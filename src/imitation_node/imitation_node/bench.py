@@ -1,5 +1,5 @@
 """`engine-mpc bench imitation`: per-cycle execution time of the imitation node's core against the
-NMPC's (nmpc_node.ocp.NmpcCore, default NmpcConfig: horizon 5, control horizon 1, fast SQP), both
+NMPC's (nmpc_node.core.NmpcCore, default NmpcConfig: horizon 5, control horizon 1, fast SQP), both
 timed in one closed-loop run of the pure cores (ESM plant, LSTM estimator, NMPC driving) on the
 same inputs each cycle: the NMPC gets state k, the imitation core measurement k; both reference k+1.
 

@@ -24,7 +24,7 @@ def run(profile: str, cycles: int, warmup: int) -> dict:
     from nmpc_node.config import NmpcConfig
     from nmpc_node.controller import NmpcController
     from nmpc_node.estimator import LstmEstimator
-    from nmpc_node.ocp import NmpcCore
+    from nmpc_node.core import NmpcCore
 
     from .core import LpvConfig, LpvController, LpvEstimator, LpvMpcCore
     from .model import load_model

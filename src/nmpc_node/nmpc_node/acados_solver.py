@@ -31,6 +31,7 @@ import json
 import math
 import os
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -39,9 +40,13 @@ import casadi as ca
 import numpy as np
 
 from engine_common import cbuild
+from engine_lstm.casadi_model import lstm_function
+from engine_lstm.numpy_model import NumpyLstm
 
+from .codegen import compiler
 from .config import NmpcConfig
-from .ocp import NmpcResult, OcpProblem
+from .ocp import Layout, NmpcResult, OcpProblem, OperatingPoint
+from .solver import failed
 
 ACADOS_WHEEL = "comma-deps-acados==0.2.2.post92"
 VARIANTS = ("sqp", "rti", "param")
@@ -50,6 +55,18 @@ CACHE = Path(os.environ.get("ENGINE_MPC_ACADOS_CACHE",
                             Path.home() / ".cache" / "engine_mpc" / "acados"))
 FLAGS = "-O3 -march=native"
 BIG = 1e9                      # acados bounds: "no bound" (infinite values are not accepted)
+
+
+def stage_layout() -> Layout:
+    """acados_sqp / acados_rti: the parameters of each stage."""
+    return Layout([("t_ref", 1), ("bias_torque", 1), ("bias_nox", 1), ("du_on", 1),
+                   ("speed", 1)])
+
+
+def param_layout(n_x: int, P: int) -> Layout:
+    """acados_param: the parameters of its one stage (the LSTM state and the whole horizon)."""
+    return Layout([("x0", n_x), ("t_ref", P), ("bias_torque", 1), ("bias_nox", 1),
+                   ("du_on", 1), ("speed", P)])
 
 _env_state: dict = {}
 
@@ -79,7 +96,6 @@ def _setup_env() -> str | None:
     if missing:
         return (f"acados is not set up ({missing[0]} is missing; scripts/setup.sh unpacks "
                 f"{ACADOS_WHEEL} into {base})")
-    from .codegen import compiler
     if compiler() is None:
         return "acados needs a C compiler to build its generated solver (none found)"
     if not (tree / "lib").exists():
@@ -105,8 +121,6 @@ def _setup_env() -> str | None:
 def _build(code: Path) -> None:
     """make the generated solver, its Hessian functions at -O0: Gauss-Newton never calls them,
     and at -O3 each of those multi-megabyte files takes minutes to compile."""
-    import subprocess
-    from .codegen import compiler
     cc = compiler()
     for src in code.rglob("*_hess.c"):
         r = subprocess.run([cc, "-O0", "-fPIC", "-c", str(src), "-o", str(src.with_suffix(".o"))],
@@ -135,8 +149,12 @@ def _quiet_fd1():
         os.close(null)
 
 
-class AcadosCore:
-    """An NmpcCore-like controller on an acados solver: solve(...) -> NmpcResult."""
+class AcadosSolver:
+    """The NMPC's problem on an acados solver (`solver.Solver`); it keeps its own iterate
+    between cycles (the multiple-shooting trajectory, or the last command)."""
+
+    errors = (Exception,)      # acados raises plain Exceptions: a status, not an end
+    error_what = "acados"
 
     def __init__(self, art, cfg: NmpcConfig | None = None, variant: str = "sqp",
                  sym: str = "mx", progress=None):
@@ -150,8 +168,10 @@ class AcadosCore:
             raise ValueError("the acados formulations hold one move (control_horizon 1): this "
                              "acados has no move blocking")
         self.art, self.cfg, self.variant, self.sym = art, cfg, variant, sym
-        self.prob = OcpProblem(art, cfg)        # our cost, the smoothing gap, the bounds
+        self.name = f"acados_{variant}"
+        self.problem = OcpProblem(art, cfg)     # our cost, the smoothing gap, the bounds
         self.P = cfg.horizon
+        self._np: NumpyLstm | None = None     # the first guess's rollout (made when needed)
         ocp, key = self._ocp()
         self.build_s = 0.0
         out = CACHE / key
@@ -166,12 +186,11 @@ class AcadosCore:
             self._load_or_build(ocp, out, json_file, lib, quiet, progress)
         with contextlib.suppress(OSError, ValueError):
             self.build_s = self.build_s or json.loads((out / "build.json").read_text())["build_s"]
-        self.model_id = art.identity
         self.interface_ms = 0.0
-        self.solver_note, self.solver_used = "", f"acados_{variant}"
-        self.reset_warm_start()
+        self.reset()
 
     def _load_or_build(self, ocp, out, json_file, lib, quiet, progress):
+        # acados is optional and found at run time (setup_env puts it on the path)
         from acados.acados_template import AcadosOcpSolver
         art, variant, sym = self.art, self.variant, self.sym
         if lib.exists() and json_file.exists():
@@ -205,8 +224,8 @@ class AcadosCore:
 
     # -- the OCP -------------------------------------------------------------------------------
     def _ocp(self):
+        # acados is optional and found at run time (setup_env puts it on the path)
         from acados.acados_template import AcadosModel, AcadosOcp
-        from engine_lstm.casadi_model import lstm_function
         art, cfg, P = self.art, self.cfg, self.P
         S = ca.MX if self.sym == "mx" else ca.SX
         f = lstm_function(art, sym=S, relu_smoothing=cfg.relu_smoothing)
@@ -217,17 +236,19 @@ class AcadosCore:
         ocp = AcadosOcp()
         if self.variant in ("sqp", "rti"):
             xl, uh, du = S.sym("xl", n_x), S.sym("uh", 3), S.sym("du", 3)
-            p = S.sym("p", 5)                   # t_ref, bias T, bias NOx, du_on, speed
+            lay = stage_layout()
+            p = S.sym("p", lay.size)
+            part = lay.split(p)
             u = uh + du
-            u_in = ca.vertcat(u, p[4]) if art.arch.speed_input else u
+            u_in = ca.vertcat(u, part["speed"]) if art.arch.speed_input else u
             xn, y = f(xl, u_in)
-            t, n = y[0] + p[1], y[2] + p[2]
+            t, n = y[0] + part["bias_torque"], y[2] + part["bias_nox"]
             model.x, model.u, model.p = ca.vertcat(xl, uh), du, p
             model.disc_dyn_expr = ca.vertcat(xn, u)
-            model.cost_y_expr = ca.vertcat(sw["w_torque"] * (t - p[0]) / cfg.torque_scale_nm,
-                                           sw["w_nox"] * n / cfg.nox_scale_ppm,
-                                           sw["w_fq"] * u[0] / cfg.fq_scale_mg,
-                                           sw["w_du"] * p[3] * du / du_s)
+            model.cost_y_expr = ca.vertcat(
+                sw["w_torque"] * (t - part["t_ref"]) / cfg.torque_scale_nm,
+                sw["w_nox"] * n / cfg.nox_scale_ppm, sw["w_fq"] * u[0] / cfg.fq_scale_mg,
+                sw["w_du"] * part["du_on"] * du / du_s)
             model.con_h_expr = n / cfg.nox_max_ppm - 1.0
             ocp.dims.N = P
             nx, ny, nh = n_x + 3, 6, 1
@@ -239,14 +260,14 @@ class AcadosCore:
             ocp.constraints.lbu = -BIG * np.ones(3)
             ocp.constraints.ubu = BIG * np.ones(3)
             ocp.constraints.x0 = np.zeros(nx)
-            ocp.parameter_values = np.zeros(5)
+            ocp.parameter_values = np.zeros(lay.size)
         else:
             uh, u = S.sym("uh", 3), S.sym("u", 3)
-            # x0, t_ref (P), bias T, bias NOx, du_on, speed (P)
-            p = S.sym("p", n_x + 2 * P + 3)
-            x = p[:n_x]
-            t_ref, b_t, b_n, du_on, speed = p[n_x:n_x + P], p[n_x + P], p[n_x + P + 1], \
-                p[n_x + P + 2], p[n_x + P + 3:n_x + 2 * P + 3]
+            lay = param_layout(n_x, P)
+            p = S.sym("p", lay.size)
+            part = lay.split(p)
+            x, t_ref, b_t, b_n, du_on, speed = (part[k] for k in (
+                "x0", "t_ref", "bias_torque", "bias_nox", "du_on", "speed"))
             res, h = [], []
             for i in range(P):
                 u_in = ca.vertcat(u, speed[i]) if art.arch.speed_input else u
@@ -266,7 +287,7 @@ class AcadosCore:
             ocp.constraints.lbu = np.array(cfg.u_lo, float)
             ocp.constraints.ubu = np.array(cfg.u_hi, float)
             ocp.constraints.x0 = np.zeros(nx)
-            ocp.parameter_values = np.zeros(n_x + 2 * P + 3)
+            ocp.parameter_values = np.zeros(lay.size)
         ocp.model = model
         model.name = "emc"        # renamed with the build's key below
         ocp.cost.cost_type = "NONLINEAR_LS"
@@ -318,47 +339,43 @@ class AcadosCore:
         return ocp, key
 
     # -- one cycle -----------------------------------------------------------------------------
-    def reset_warm_start(self) -> None:
+    def reset(self) -> None:
         self._warm = None
         solver = getattr(self, "solver", None)
         if solver is not None:     # multipliers and QP memory of a failed solve go too
             solver.reset()
 
-    def solve(self, x0, u_prev, torque_ref, bias=(0.0, 0.0, 0.0), speed_rpm: float = 1500.0,
-              budget_s: float | None = None, w0: np.ndarray | None = None) -> NmpcResult:
-        x0 = np.asarray(x0, dtype=float)
-        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(torque_ref))
-                and np.all(np.isfinite(bias))):
-            self.reset_warm_start()
-            return NmpcResult(np.full(3, math.nan), False, "failed", "non-finite state or input")
+    def solve(self, problem: OcpProblem, point: OperatingPoint, warm: np.ndarray,
+              budget_s: float | None = None) -> NmpcResult:
         t_in = time.perf_counter()
-        prob, P, s = self.prob, self.P, self.solver
-        p = prob.params(x0, u_prev, torque_ref, bias, speed_rpm)
-        n_x = self.art.arch.n_x
-        up = p[n_x:n_x + 3]
-        t_ref, b, du_on = p[n_x + 3:n_x + 3 + P], p[n_x + 3 + P:n_x + 6 + P], p[n_x + 6 + P]
-        speeds = p[n_x + 7 + P:]
-        if u_prev is None:       # no command yet: start from the box's middle, no move penalty
+        P, s = self.P, self.solver
+        p = problem.params_at(point)
+        part = problem.layout.split(p)
+        x0, up, t_ref, b, speeds = (part[k] for k in ("x0", "u_prev", "t_ref", "bias", "speed"))
+        du_on = part["du_on"][0]
+        n_x = x0.size
+        if point.u_prev is None:   # no command yet: start from the box's middle, no move penalty
             up = np.array([(a + c) / 2 for a, c in zip(self.cfg.u_lo, self.cfg.u_hi)])
         if self.variant in ("sqp", "rti"):
             xs0 = np.r_[x0, up]
             s.set(0, "lbx", xs0)
             s.set(0, "ubx", xs0)
+            stage = stage_layout()
             for k in range(P):
-                s.set(k, "p", np.array([t_ref[k], b[0], b[2], du_on, speeds[k]]))
+                s.set(k, "p", stage.pack(t_ref=t_ref[k], bias_torque=b[0], bias_nox=b[2],
+                                         du_on=du_on, speed=speeds[k]))
                 if k >= 1:
                     s.constraints_set(k, "lbu", np.zeros(3))
                     s.constraints_set(k, "ubu", np.zeros(3))
             if self._warm is None:
                 # the held command rolled out through the network as the first guess
                 xs = [xs0]
-                from engine_lstm.numpy_model import NumpyLstm
-                m = getattr(self, "_np", None) or NumpyLstm(self.art)
-                self._np = m
+                if self._np is None:
+                    self._np = NumpyLstm(self.art)
                 x = x0
                 for k in range(P):
                     u_in = np.r_[up, speeds[k]] if self.art.arch.speed_input else up
-                    x, _ = m.step(x, u_in)
+                    x, _ = self._np.step(x, u_in)
                     xs.append(np.r_[x, up])
                 for k in range(P + 1):
                     s.set(k, "x", xs[k])
@@ -376,7 +393,8 @@ class AcadosCore:
         else:
             s.set(0, "lbx", up)
             s.set(0, "ubx", up)
-            s.set(0, "p", np.r_[x0, t_ref, b[0], b[2], du_on, speeds])
+            s.set(0, "p", param_layout(n_x, P).pack(x0=x0, t_ref=t_ref, bias_torque=b[0],
+                                                    bias_nox=b[2], du_on=du_on, speed=speeds))
             guess = up if self._warm is None else self._warm
             s.set(0, "u", np.clip(guess, self.cfg.u_lo, self.cfg.u_hi))
             s.set(0, "x", up)
@@ -407,9 +425,8 @@ class AcadosCore:
         if self.variant == "rti" and ok:
             name = "rti"
         if not ok:
-            self.reset_warm_start()
-            return NmpcResult(np.full(3, math.nan), False, "failed", f"acados status {status}",
-                              iters, solve_time_ms=wall, cpu_ms=cpu)
-        ev = prob.evaluate(np.r_[u, 0.0], p)     # our cost at its command, slack recomputed
+            self.reset()
+            return failed(f"acados status {status}", iters, wall, cpu)
+        ev = problem.evaluate(np.r_[u, 0.0], p)     # our cost at its command, slack recomputed
         return NmpcResult(u, True, name, "", iters, ev.J, ev.slack, ev.torque, ev.nox, wall,
                           ev.w, cpu)

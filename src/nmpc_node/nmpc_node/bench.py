@@ -42,16 +42,16 @@ def default_solver() -> str:
 
 def make_core(name: str, art, base, progress=None):
     """(core, build seconds, None) or (None, 0, why not) for one row of the table."""
+    from .core import NmpcCore
     spec = SOLVERS[name]
     t0 = time.perf_counter()
     if "acados" in spec:
-        from .acados_solver import AcadosCore
+        from .acados_solver import AcadosSolver
         try:
-            core = AcadosCore(art, base, spec["acados"], spec["sym"], progress=progress)
+            solver = AcadosSolver(art, base, spec["acados"], spec["sym"], progress=progress)
         except (RuntimeError, ValueError) as exc:
             return None, 0.0, str(exc)
-        return core, core.build_s, None
-    from .ocp import NmpcCore
+        return NmpcCore(art, base, solver=solver), solver.build_s, None
     core = NmpcCore(art, base.replace(**spec), progress=progress)
     if core.solver_note:
         return None, 0.0, core.solver_note
@@ -117,8 +117,8 @@ def run(profile: str, cycles: int, warmup: int, solvers: list[str], artifact: st
             if not r.ok:     # counted by kind: the numbers in a reason vary cycle to cycle
                 why = re.sub(r"\d[\d.e+-]*", "N", r.reason)
                 rec[name]["why"][why] = rec[name]["why"].get(why, 0) + 1
-            if name in others and hasattr(others[name], "interface_ms"):
-                rec[name]["iface"].append(others[name].interface_ms)
+            if name in others and hasattr(others[name].solver, "interface_ms"):
+                rec[name]["iface"].append(others[name].solver.interface_ms)
         if progress and k1 % 50 == 0:
             print(f"bench nmpc: cycle {k1}/{prof.cycles} ({time.monotonic() - t0:.0f} s)",
                   file=sys.stderr)

@@ -16,7 +16,7 @@ from engine_lstm.clstm import model_form
 from .config import NmpcConfig
 from .controller import NmpcController
 from .estimator import LstmEstimator
-from .ocp import NmpcCore
+from .core import NmpcCore
 
 
 @dataclass

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:   # CasADi loads with the core, not with `nmpc_node --help`
-    from .ocp import NmpcCore, NmpcResult
+    from .core import NmpcCore
+    from .ocp import NmpcResult
 
 
 @dataclass

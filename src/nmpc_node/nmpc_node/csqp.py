@@ -1,4 +1,4 @@
-"""`solver: sqp_compiled`: the Gauss-Newton SQP of `ocp.SqpSolver` as one compiled C call.
+"""`solver: sqp_compiled`: the Gauss-Newton SQP of `sqp.SqpSolver` as one compiled C call.
 
 The C source (`csrc/csqp.c`, with the model's step from engine_lstm's csrc/lstm_model.h) is built
 once per (source and headers, compiler flags, CasADi) with the machine's C compiler, for the
@@ -20,6 +20,9 @@ import numpy as np
 
 from engine_common import cbuild
 from engine_lstm.clstm import CSRC as LSTM_CSRC, pack_model
+
+from .ocp import Point
+from .solver import Iterate, ParametricSolver
 
 SOURCE = Path(__file__).parent / "csrc" / "csqp.c"
 # --exclude-libs: DAQP's symbols stay private to this object (CasADi's own DAQP plugin may be
@@ -109,14 +112,15 @@ def _pack(prob) -> tuple[np.ndarray, np.ndarray]:
             np.concatenate([np.asarray(data, float), mdata]))
 
 
-class CompiledSqp:
-    """Drop-in for `ocp.SqpSolver` (Gauss-Newton): the same interface, state and statuses."""
+class CompiledSqp(ParametricSolver):
+    """`sqp.SqpSolver` (Gauss-Newton) in C: the same iterations, state and statuses."""
 
+    name = "sqp_compiled"
     RADIUS_MAX = 1.0
+    params_with_gap = False      # csqp_solve adds the smoothing gap itself
 
     def __init__(self, prob, rti: bool = False, progress=None):
-        from .ocp import Point
-        self._Point = Point
+        super().__init__(prob)
         self.prob, self.rti = prob, rti
         self.lib = library(progress)
         dims, data = _pack(prob)
@@ -127,10 +131,7 @@ class CompiledSqp:
         self._io = np.zeros(3, np.intc)
         self._fo = np.zeros(4)
         self._tq, self._nx = np.zeros(P), np.zeros(P)
-        self.w_prev: np.ndarray | None = None
-        self.last_eval = None
         self.radius = self.RADIUS_MAX
-        self.params_with_gap = False      # csqp_solve adds the smoothing gap itself
         self.inject_qp_failure_at = 0     # tests: the QP of this iteration fails (0: none)
 
     def __del__(self):
@@ -140,10 +141,10 @@ class CompiledSqp:
             self._h = None
 
     def reset(self) -> None:
-        self.w_prev = None
         self.radius = self.RADIUS_MAX
 
-    def solve(self, p: np.ndarray, w0: np.ndarray, max_iter: int, budget_s: float | None = None):
+    def iterate(self, p: np.ndarray, w0: np.ndarray, max_iter: int,
+                budget_s: float | None = None) -> Iterate:
         p = np.ascontiguousarray(p, float)
         w = np.array(w0, float).ravel()
         # the C side reads exactly these lengths: anything else is refused here, not overrun
@@ -168,8 +169,8 @@ class CompiledSqp:
                     2: "QP failed: non-finite step (the QP solver reported success, status 1)",
                     3: f"QP failed: its step violates the linearised NOx limit by {fo[3]:.2g}"}[why]
             reason = what if status == "failed" else f"stopped at iteration {iters}: {what}"
-        self.last_eval = self._Point(w, float(fo[2]), self._tq.copy(), self._nx.copy())
-        return w, iters, status, reason
+        return Iterate(w, iters, status, reason,
+                       Point(w, float(fo[2]), self._tq.copy(), self._nx.copy()))
 
     # for tests: the C problem against the CasADi one
     def linearize(self, w, p):
@@ -181,7 +182,7 @@ class CompiledSqp:
         tq, nx, J = np.zeros(P), np.zeros(P), np.zeros(1)
         self.lib.csqp_linearize(self._h, _ptr(np.ascontiguousarray(p, float)), _ptr(w), _ptr(r),
                                 _ptr(g), _ptr(Jr), _ptr(Jg), _ptr(tq), _ptr(nx), _ptr(J))
-        return self._Point(w, float(J[0]), tq, nx, r, Jr, g, Jg)
+        return Point(w, float(J[0]), tq, nx, r, Jr, g, Jg)
 
     def output(self, x0, u, speed_rpm: float = 1500.0, beta: float = -1.0) -> np.ndarray:
         y = np.zeros(3)

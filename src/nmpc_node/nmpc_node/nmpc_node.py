@@ -52,7 +52,7 @@ class NmpcNode(LockstepController):
             "state": Stream(topics.NMPC_STATE, LstmState, 1),
             "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)}, what="LSTM-NMPC")
-        from .ocp import NmpcCore
+        from .core import NmpcCore
         self._core_cls = NmpcCore
         p = declare_params(self, PARAMS)
         self.p = p
