@@ -367,3 +367,85 @@ def test_engine_common_install_requires_lists_exactly_its_pip_imports():
              for name in sorted(listed - set(wanted) - ALLOWED_EXTRA_REQUIRES)]
     assert not missing + extra, report(
         f"{GROUND}/setup.py install_requires differs from its imports", missing + extra)
+
+
+# ---------------------------------------------------------------------------------- modules
+
+def module_names(pkg_root: Path) -> dict[str, Path]:
+    """Every module of a package folder (src/<pkg>/<pkg>): dotted name -> file."""
+    out = {}
+    for py in sorted(pkg_root.rglob("*.py")):
+        parts = py.relative_to(pkg_root.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = py
+    return out
+
+
+def import_edges(tree: ast.AST, name: str, is_package: bool, modules: set[str],
+                 projects: set[str]) -> set[str]:
+    """The project modules that module `name` references, wherever the reference is: an
+    import at the top, in a function, under `if TYPE_CHECKING:` or in a try (all the same), a
+    relative import resolved, `from pkg import sub` as the submodule, a lazy "pkg.mod[:f]"
+    string or import_module call."""
+    def owner(dotted: str) -> str | None:
+        while dotted and dotted not in modules:
+            dotted = dotted.rpartition(".")[0]
+        return dotted or None
+
+    here = name if is_package else name.rpartition(".")[0]
+    targets: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            for a in node.names:
+                sub = f"{mod}.{a.name}"
+                targets.add(sub if sub in modules else mod)
+    refs = module_refs(tree, Path(name), projects)
+    targets |= {r.module for r in refs}
+    return {t for t in (owner(t) for t in targets) if t and t != name}
+
+
+@functools.lru_cache(maxsize=None)
+def module_graph() -> dict[str, set[str]]:
+    projects = project_names()
+    files: dict[str, Path] = {}
+    for name in projects:
+        files.update(module_names(SRC / name / name))
+    graph = {}
+    for name, py in files.items():
+        tree = ast.parse(py.read_text(), str(py))
+        graph[name] = import_edges(tree, name, py.name == "__init__.py", set(files), projects)
+    return graph
+
+
+def test_the_module_analyser_sees_function_local_relative_and_type_checking_imports():
+    modules = {"p", "p.a", "p.b", "p.c", "p.sub", "p.sub.d", "q.x"}
+    source = ("from typing import TYPE_CHECKING\n"
+              "from . import b\n"
+              "from .sub import d\n"
+              "if TYPE_CHECKING:\n"
+              "    from .c import Thing\n"
+              "def f():\n"
+              "    from q.x import y\n"
+              "LAZY = 'p.sub.d:main'\n")
+    edges = import_edges(ast.parse(source), "p.a", False, modules, {"p", "q"})
+    assert edges == {"p.b", "p.c", "p.sub.d", "q.x"}
+    # in a package's __init__, "." is the package itself
+    assert import_edges(ast.parse("from .a import x\n"), "p.sub", True, modules | {"p.sub.a"},
+                        {"p"}) == {"p.sub.a"}
+    assert find_cycles({"p.a": {"p.b"}, "p.b": {"p.a"}}) == [["p.a", "p.b", "p.a"]]
+
+
+def test_no_module_imports_itself_round_a_cycle():
+    """Between the modules of every package, no import cycle: one module's import, in a
+    function or not, never leads back to it. A cycle is what a function-local import hides
+    until the day the order of imports changes."""
+    graph = module_graph()
+    assert len(graph) >= 100 and sum(map(len, graph.values())) >= 300, "discovery is empty"
+    cycles = find_cycles(graph)
+    assert not cycles, report("import cycles between modules", [" -> ".join(c) for c in cycles])

@@ -20,6 +20,8 @@ import time
 import warnings
 from pathlib import Path
 
+from . import fault_scenarios
+
 ON_B = {"state_estimator_node", "nmpc_node"}
 WATCHER = "fault_injector"
 LOSS_PCT = 10
@@ -94,27 +96,26 @@ def _same_measurements(a, b, cycles: int) -> list[str]:
 
 
 def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
-    """Run one network scenario (`s.action` is `net:KIND`) and judge it (faults.judge)."""
+    """Run one network scenario (`s.action` is `net:KIND`) and judge it (fault_scenarios.judge)."""
     from engine_common import netns, topics
     from engine_common.bag import BagReader
     from engine_common.loopgraph import FALLBACK, PLANT, closed_loop_graph
     from engine_common.procgraph import ProcessGraph
     from engine_sim_node.reference import load
 
-    from . import faults
     from .runner import start_point
     t0 = time.monotonic()
-    res = faults.Result(s.name, s.mode, s.what)
+    res = fault_scenarios.Result(s.name, s.mode, s.what)
     kind = s.action.partition(":")[2]
     why = why_not(kind)
     if why:
         res.outcome, res.verdict = "skipped", f"skipped: {why}"
         return res
     cycles = s.cycles or cycles
-    profile = faults.PROFILE
+    profile = fault_scenarios.PROFILE
     if cycles > load(profile).cycles:
         profile = str(work / f"{s.name}_profile.csv")
-        load(faults.PROFILE).repeated(cycles).to_csv(profile)
+        load(fault_scenarios.PROFILE).repeated(cycles).to_csv(profile)
     bag = work / s.name
     shutil.rmtree(bag, ignore_errors=True)
     plant = {"mode": s.mode}
@@ -155,7 +156,7 @@ def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
         injected["cycle"] = int(line.split()[1])
         if kind == "down":
             link.set_up(False)
-            time.sleep(faults.STOP_S)
+            time.sleep(fault_scenarios.STOP_S)
             link.set_up(True)
         else:
             link.remove_host("b")
@@ -184,7 +185,7 @@ def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
         if min(dropped.values()) == 0:
             res.notes.append("FAIL: the loss did not cross the link both ways")
     if "cycle" in injected:
-        what = f"link down {faults.STOP_S} s" if kind == "down" else "host b removed"
+        what = f"link down {fault_scenarios.STOP_S} s" if kind == "down" else "host b removed"
         res.notes.append(f"{what} at cycle {injected['cycle']}")
     try:
         r = BagReader(bag)
@@ -196,14 +197,14 @@ def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
             refs = r.by_cycle(topics.REFERENCE)
     except Exception as exc:  # noqa: BLE001 (reported as a failure of the scenario)
         res.notes.append(f"FAIL: bag unreadable: {exc}")
-        res.verdict = "FAIL: " + "; ".join(faults.judge(s, res))
+        res.verdict = "FAIL: " + "; ".join(fault_scenarios.judge(s, res))
         return res
-    faults.read_status(res, statuses[-1] if statuses and statuses[-1].done else None)
+    fault_scenarios.read_status(res, statuses[-1] if statuses and statuses[-1].done else None)
     ran = statuses[-1].cycles if statuses else 0
     res.lost_cycles = ran - len([c for c in meas if c < ran])
     at = injected.get("cycle", fault_at)
     devs = [abs(meas[c].torque_nm - refs[c].torque_ref_nm)
-            for c in range(at + faults.WINDOW[0], at + faults.WINDOW[1] + 1)
+            for c in range(at + fault_scenarios.WINDOW[0], at + fault_scenarios.WINDOW[1] + 1)
             if c in meas and c in refs]
     res.max_torque_dev_nm = round(max(devs), 1) if devs else None
     if kind == "down":
@@ -228,7 +229,7 @@ def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
         bad = _same_measurements(BagReader(one_host), r, ran)
         res.notes.append(f"every measurement equals the one-host run's ({ran} cycles)" if not bad
                          else f"FAIL: {len(bad)} fields differ from the one-host run: {bad[:3]}")
-    bad = faults.judge(s, res)
+    bad = fault_scenarios.judge(s, res)
     res.verdict = "pass" if not bad else "FAIL: " + "; ".join(bad)
     res.wall_s = round(time.monotonic() - t0, 1)
     return res

@@ -21,6 +21,8 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import fault_scenarios
+
 SOAK_PROFILES = 20
 RT_SECONDS = 600.0
 START_CYCLE = 100
@@ -94,7 +96,7 @@ def soak_cycles(mode: str, profile_cycles: int, speed_rpm: float, profiles: int)
 
 
 def run_soak(s, domain: int, work: Path, profiles: int = SOAK_PROFILES):
-    """Run one long scenario and judge it (faults.judge plus the growth and bag checks).
+    """Run one long scenario and judge it (fault_scenarios.judge plus the growth and bag checks).
     `profiles` shortens the lockstep soak (the tests' form)."""
     from engine_common import topics
     from engine_common.bag import BagReader
@@ -104,11 +106,10 @@ def run_soak(s, domain: int, work: Path, profiles: int = SOAK_PROFILES):
     from engine_interfaces.msg import EngineMeasurement
     from engine_sim_node.reference import load
 
-    from . import faults
     from .runner import start_point
     t0 = time.monotonic()
-    res = faults.Result(s.name, s.mode, s.what)
-    base = load(faults.PROFILE)
+    res = fault_scenarios.Result(s.name, s.mode, s.what)
+    base = load(fault_scenarios.PROFILE)
     cycles = soak_cycles(s.mode, base.cycles, float(base.speed_rpm[0]), profiles)
     work.mkdir(parents=True, exist_ok=True)
     profile = str(work / f"{s.name}_profile.csv")
@@ -154,7 +155,7 @@ def run_soak(s, domain: int, work: Path, profiles: int = SOAK_PROFILES):
         mon.close()
     steal1 = steal_jiffies()
     steal_share = (steal1[0] - steal0[0]) / max(1, steal1[1] - steal0[1])
-    faults.read_status(res, mon.run_status)
+    fault_scenarios.read_status(res, mon.run_status)
     ran = mon.run_status.cycles if mon.run_status is not None else 0
     res.notes.append(f"{ran} cycles in {time.monotonic() - t0:.0f} s; the VM's steal time "
                      f"{100 * steal_share:.2f} % of the CPU time over the run")
@@ -183,7 +184,7 @@ def run_soak(s, domain: int, work: Path, profiles: int = SOAK_PROFILES):
             f"{n} {end.fds[n]}" for n in sorted(end.fds)))
         res.notes += [f"FAIL: {b}" for b in growth_verdicts(warm, end)]
     res.samples = [vars(x) for x in samples]
-    bad = faults.judge(s, res)
+    bad = fault_scenarios.judge(s, res)
     res.verdict = "pass" if not bad else "FAIL: " + "; ".join(bad)
     res.wall_s = round(time.monotonic() - t0, 1)
     return res

@@ -23,11 +23,10 @@ import numpy as np
 from engine_common import topics
 from engine_common.bag import BagError, BagReader
 from engine_common.procgraph import default_domain
-from engine_common.units import cycle_period_s
 
 from .features import FEATURE_NAMES, OUTPUT_NAMES, features
+from .segments import START, profile_for_seconds
 
-START = (40.0, 4.0, 85.0)       # the plant's initial steady state, as the NMPC graph tests use
 # The teacher gets what the policy gets: reference k+1 only (no preview). With a preview the NMPC
 # moves up to 4 cycles before a torque step, which no function of the policy's inputs can
 # reproduce (docs/imitation.md: the clone's error concentrates there).
@@ -46,23 +45,6 @@ def recorded(teacher: str = "nmpc") -> list[str]:
             topics.controller_command(teacher), topics.controller_status(teacher),
             topics.RUN_STATUS, topics.SUPERVISOR_STATUS]
 TABLE = "imitation_table.npz"
-
-
-def profile_for_seconds(seconds: float, seed: int, search: int = 80):
-    """The `random` profile (seed) whose cycles add up to `seconds` of engine time.
-
-    The profile's draws depend on its length, so the cycle counts near seconds / (mean period)
-    are tried and the one whose engine time comes closest wins."""
-    from engine_sim_node.reference import load
-
-    def duration(n):
-        prof = load("random", cycles=n, seed=seed)
-        return prof, float(np.sum(120.0 / prof.speed_rpm[1:]))
-    prof, dur = duration(max(1, int(round(seconds / cycle_period_s(1500.0)))))
-    n0 = max(1, int(round(seconds / (dur / prof.cycles))))
-    best = min((duration(n) for n in range(max(1, n0 - search), n0 + search + 1)),
-               key=lambda pd: abs(pd[1] - seconds))
-    return best
 
 
 def graph_specs(bag_dir: Path, cycles: int, seed: int, speed0: float, artifact: str = "",

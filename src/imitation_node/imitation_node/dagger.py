@@ -21,6 +21,7 @@ import numpy as np
 from engine_common import metrics
 
 from .features import features
+from .segments import START, profile_for_seconds
 
 # the random profiles of round r, segment i: seeds no round-0 segment uses (those are seed + i
 # and their retries seed + i + 1000 j)
@@ -85,7 +86,6 @@ def run_rounds(table_path: Path, out: Path, rounds: int, lstm_art, seconds: floa
                train_kwargs: dict, log=print) -> list[dict]:
     """The DAgger rounds after round 0 (table_path); writes each round's table and policy under
     `out` and the final policy to policy_out; returns the per-round report."""
-    from .collect import START, profile_for_seconds
     from .policy import PolicyArchitecture
     from .train import train
     d = np.load(table_path, allow_pickle=False)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from engine_common import metrics, topics
 from engine_common.loopgraph import closed_loop_graph
 
-from .collect import START
+from .segments import START
 
 
 def run_metrics(meas: dict, refs: dict, status: dict, n: int) -> dict:

@@ -5,15 +5,15 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from mcap.records import Message, Metadata
 from mcap.writer import CompressionType, Writer
 
 from .errors import BagError
+from .reader import _records, file_order
+from .records import CUSTOM_RECORD, LIBRARY, SESSION_RECORD
+from .repair import has_footer, repair_file, write_metadata_file
 from .typesupport import SCHEMA_ENCODING, full_type, schema, type_hash
 from .yamlfmt import ROS_DISTRO, bag_metadata, dump, dump_metadata_file, dump_qos_profiles
-
-LIBRARY = "engine-mpc bag writer (rosbag2 Jazzy compatible)"
-CUSTOM_RECORD = "rosbag2_custom_data"
-SESSION_RECORD = "engine_mpc_recording"     # {"session": ...}: which recording wrote the file
 
 
 def mcap_name(bag_dir: Path, index: int = 0) -> str:
@@ -23,9 +23,6 @@ def mcap_name(bag_dir: Path, index: int = 0) -> str:
 def resumable(path: Path, session: str) -> list[Path] | str:
     """The files of a bag in `path` that the recording `session` began and that was cut off
     (its writer killed: no metadata.yaml), to continue in a new file; else why not."""
-    from mcap.records import Message, Metadata
-
-    from .reader import _records, file_order
     if not session:
         return f"output folder '{path}' already exists"
     if (path / "metadata.yaml").exists():
@@ -156,7 +153,6 @@ class BagWriter:
         self._stream.close()
         self.closed = True
         if self.earlier:
-            from .tools import has_footer, repair_file, write_metadata_file
             for f in self.earlier:
                 if not has_footer(f):
                     repair_file(f)
