@@ -1,22 +1,14 @@
-"""The fault suite (`engine-mpc faults`): each scenario below runs as `engine-mpc faults
---scenario NAME` does and must keep its expected outcome (docs/reliability.md). The suite's other
-scenarios are held by the tests that assert them in more detail:
-
-- kill_nmpc, stop_nmpc_rt, kill_nmpc_rt: test_supervisor.py (the kill with respawn in lockstep;
-  the real-time stop then kill, no deadline missed), stop_nmpc here;
-- rogue_publisher: test_supervisor.py::test_rogue_publisher_applies_no_command;
-- kill_ecu_fallback: test_supervisor.py (a dead fallback is said, the run goes on);
-- bad_commands: test_plant_graph.py::test_bad_commands_are_handled_and_the_graph_stays_up;
-- corrupt model files (NaN weight, truncated weights): here, and tests/unit/test_artifact_checks.py;
-- the aborted run: here (kill_ecu_alone), and test_launch_graph.py (Ctrl-C: the bag says aborted);
-- net_split: test_two_hosts.py (the two-host run equals the one-host run, value for value);
-- soak, soak_rt (`--long`, outside the default suite): the soak's quick form here; the full
-  ones by hand (BENCHMARKS.md).
+"""The fault suite (`engine-mpc faults`): each scenario of HERE, NET and the real-time lists runs
+as `engine-mpc faults --scenario NAME` does and must keep its expected outcome
+(docs/reliability.md). The suite's other scenarios are held by the tests of HELD_ELSEWHERE, which
+assert them in more detail.
 
 The network scenarios run on two network namespaces (root and iproute2; the lossy link also
 nftables, the delayed one the kernel's netem): where one cannot run, it is skipped with the
 reason the suite gives.
 """
+from pathlib import Path
+
 import pytest
 
 from engine_mpc import faults, faults_net
@@ -32,6 +24,27 @@ SCENARIOS = {s.name: s for s in faults.SCENARIOS}
 NET = ("net_link_down", "net_loss", "net_delay", "net_host_gone")
 NET_REALTIME = ("net_loss_rt",)
 REALTIME = ("kill_recorder_rt",)
+# scenario: the test (file under tests/, name) that holds it in more detail
+_SUP = "integration/test_supervisor.py"
+_KILL_RT = (_SUP, "test_realtime_stop_is_bridged_and_a_kill_ends_on_the_ecu_missing_no_deadline")
+# the soak's quick form; the full ones by hand (`engine-mpc faults --long`, BENCHMARKS.md)
+_SOAK = ("integration/test_faults.py", "test_the_soak_samples_every_node_and_reads_its_bag_whole")
+HELD_ELSEWHERE = {
+    "nominal": ("integration/test_nmpc_graph.py", "test_nmpc_closed_loop_on_paper_1500"),
+    "kill_nmpc": (_SUP, "test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_"
+                        "returns"),
+    "stop_nmpc_rt": _KILL_RT,
+    "kill_nmpc_rt": _KILL_RT,
+    "rogue_publisher": (_SUP, "test_rogue_publisher_applies_no_command"),
+    "kill_ecu_fallback": (_SUP, "test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_"
+                                "in_the_safe_state"),
+    "bad_commands": ("integration/test_plant_graph.py",
+                     "test_bad_commands_are_handled_and_the_graph_stays_up"),
+    "net_split": ("integration/test_two_hosts.py",
+                  "test_the_closed_loop_across_two_hosts_equals_the_one_host_run"),
+    "soak": _SOAK,
+    "soak_rt": _SOAK,
+}
 
 
 def check(name, domain_id, tmp_path):
@@ -73,10 +86,17 @@ def test_real_time_scenario_keeps_its_expected_outcome(name, domain_id, tmp_path
 
 
 def test_every_scenario_is_held_by_a_test():
-    documented = __doc__
+    """Each scenario runs here or is held by a test that exists (by its file and name)."""
+    here = set(HERE + NET + NET_REALTIME + REALTIME)
+    tests = Path(__file__).resolve().parents[1]
     for s in faults.SCENARIOS + faults.LONG:
-        assert (s.name in HERE + NET + NET_REALTIME + REALTIME or s.name in documented
-                or s.name == "nominal"), s.name
+        if s.name in here:
+            continue
+        assert s.name in HELD_ELSEWHERE, f"{s.name}: no test holds it"
+        file, name = HELD_ELSEWHERE[s.name]
+        assert f"def {name}(" in (tests / file).read_text(), HELD_ELSEWHERE[s.name]
+    known = {s.name for s in faults.SCENARIOS + faults.LONG}
+    assert here | set(HELD_ELSEWHERE) <= known, sorted(here | set(HELD_ELSEWHERE) - known)
 
 
 def test_the_suite_refuses_an_unknown_scenario(capsys):

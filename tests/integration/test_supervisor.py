@@ -309,7 +309,7 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
 
 def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_state(
         domain_id, new_domain, tmp_path):
-    from engine_common.limits import SAFE_COMMAND
+    from engine_common.limits import PLANT_SAFE_STATE
     # the fallback ECU dies while the primary (imitation) is healthy: the run goes on. Its death
     # is seen within the 1 s liveliness lease, so the run must outlast that: the imitation loop
     # ran 500 cycles a second on a 2-core AMD EPYC, and a run of 900 cycles once ended inside
@@ -338,7 +338,7 @@ def test_a_dead_fallback_is_said_and_a_dead_supervisor_ends_the_run_in_the_safe_
     meas = r.by_cycle(topics.MEASUREMENT)
     last = max(meas)
     assert 30 < last < 400 and sorted(meas) == list(range(last + 1))
-    assert (meas[last].fq_mg, meas[last].soi_cad_atdc, meas[last].vgt_pct) == SAFE_COMMAND
+    assert (meas[last].fq_mg, meas[last].soi_cad_atdc, meas[last].vgt_pct) == PLANT_SAFE_STATE
     assert meas[last].command_source == "safe" and "safe state" in meas[last].reason
     status = run_status(r)
     assert status.done and status.reason.startswith("aborted in the safe state")

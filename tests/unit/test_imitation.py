@@ -207,3 +207,21 @@ def test_the_compiled_policy_is_the_numpy_policy_and_without_a_compiler_numpy_ru
     assert ImitationCore(art, backend="numpy").step(250.0, 400.0, 1.9e5, 255.0, 1500.0).u == \
         fallback.step(250.0, 400.0, 1.9e5, 255.0, 1500.0).u
     cpolicy._load.cache_clear()      # the next test finds the compiled form again
+
+
+def test_the_teachers_identity_is_what_it_does(monkeypatch):
+    """collect-imitation keeps a recorded segment only for the same teacher: its identity is the
+    hash of its commands on a fixed loop, the same on every call, another for another model or
+    other settings (no list of source files to keep by hand)."""
+    from imitation_node import collect
+    paper = collect.teacher_identity()
+    assert paper == collect.teacher_identity() and len(paper["nmpc_behaviour_sha256"]) == 16
+    speed = collect.teacher_identity(teacher="nmpc_speed")
+    assert speed["controller"] == "nmpc_speed"
+    assert speed["lstm"] != paper["lstm"]
+    assert speed["nmpc_behaviour_sha256"] != paper["nmpc_behaviour_sha256"]
+    real = collect.NmpcConfig
+    monkeypatch.setattr(collect, "NmpcConfig", lambda **kw: real(w_nox=2 * real().w_nox, **kw))
+    retuned = collect.teacher_identity()
+    assert retuned["lstm"] == paper["lstm"]
+    assert retuned["nmpc_behaviour_sha256"] != paper["nmpc_behaviour_sha256"]

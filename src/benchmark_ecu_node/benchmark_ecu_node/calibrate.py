@@ -41,8 +41,9 @@ class Settings:
     vgt_candidates_pct: tuple[float, ...] = _arange(70.0, 100.0, 5.0)
     torque_step_nm: float = 20.0
     nox_limit_ppm: float = NOX_LIMIT_PPM
-    #: the optimiser aims below the limit, as a calibrator leaves margin for interpolation
-    nox_target_ppm: float = 475.0
+    #: the optimiser aims 5 % below the limit (475 ppm), as a calibrator leaves margin for
+    #: interpolation
+    nox_target_ppm: float = NOX_LIMIT_PPM * (1.0 - 0.05)
     lambda_min: float = 1.4
     smoothing_passes: int = 1
     torque_tol_nm: float = 0.02

@@ -17,8 +17,26 @@ from typing import Any
 from engine_interfaces.msg import ActuatorCommand, ControllerStatus
 
 from . import msgs, qos, topics
-from .graph import GraphNode, ReadyAnnouncer
+from .graph import GraphNode, Param, ReadyAnnouncer
+from .levels import Level
+from .limits import CONTROLLER_SAFE_COMMAND, FQ_MG, SOI_CAD_ATDC, VGT_PCT
 from .lockstep import LockstepJoin
+
+
+def safe_command_params(live: bool = True) -> tuple[Param, Param, Param]:
+    """A controller's safe_* parameters: the command it sends while it has no good one of its
+    own yet (limits.CONTROLLER_SAFE_COMMAND unless set)."""
+    fq, soi, vgt = CONTROLLER_SAFE_COMMAND
+    return (Param("safe_fq_mg", fq, "safe command sent when no good one exists yet: FQ",
+                  (FQ_MG.lo, FQ_MG.hi), live=live),
+            Param("safe_soi_cad_atdc", soi, "safe command: SOI", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi),
+                  live=live),
+            Param("safe_vgt_pct", vgt, "safe command: VGT", (VGT_PCT.lo, VGT_PCT.hi), live=live))
+
+
+def safe_command(p: dict) -> tuple[float, float, float]:
+    """The safe command a node's parameters (safe_command_params) say."""
+    return (p["safe_fq_mg"], p["safe_soi_cad_atdc"], p["safe_vgt_pct"])
 
 
 @dataclass(frozen=True)
@@ -73,7 +91,7 @@ class Control:
     values of its /diagnostics status."""
 
     u: tuple[float, float, float]
-    level: int = ControllerStatus.OK
+    level: int = Level.OK
     reason: str = ""
     status: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
@@ -148,9 +166,9 @@ class LockstepController(LockstepNode):
             return
         self._last_log = key
         # rclpy fixes a call site's severity: one call site per level
-        if c.level >= ControllerStatus.ERROR:
+        if c.level >= Level.ERROR:
             self.get_logger().error(f"cycle {cycle}: {c.reason}")
-        elif c.level == ControllerStatus.WARN:
+        elif c.level == Level.WARN:
             self.get_logger().warn(f"cycle {cycle}: {c.reason}")
         else:
             self.get_logger().info(f"cycle {cycle}: {self.normal}")

@@ -33,7 +33,11 @@ NOX_LIMIT_PPM = 500.0
 # The plant's safe state, where it ends a run that lost its command supervisor (no controller's
 # command can reach it any more): least fuel, vanes fully open, SOI mid-range: torque, boost and
 # peak pressure fall, nothing is left to over-fuel or over-boost the engine.
-SAFE_COMMAND = (FQ_MG.lo, 4.0, VGT_PCT.lo)
+PLANT_SAFE_STATE = (FQ_MG.lo, 4.0, VGT_PCT.lo)
+# A controller's safe command, what it sends while it has no good command of its own yet (a
+# failed first solve, a refused first state): a moderate part load, SOI retarded for low NOx,
+# vanes mid-range. Each controller's safe_* parameters default to it.
+CONTROLLER_SAFE_COMMAND = (30.0, 6.0, 85.0)
 
 # Pilot injection: fixed quantity, fixed offset before the main SOI (paper, section ESM).
 PILOT_FQ_MG = 9.0

@@ -10,6 +10,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                    TorqueReference)
 
+from .levels import Level
+
 # EngineMeasurement fields filled from the plant's per-cycle outputs (same names as the ESM's).
 MEASUREMENT_PHYSICS_FIELDS = (
     "torque_nm", "p_man_pa", "nox_ppm", "p_exh_pa", "t_man_k", "t_exh_k", "turbo_speed_rpm",
@@ -74,7 +76,7 @@ def reference(cycle: int, torque_ref_nm: float, speed_rpm: float, final: bool, p
     return msg
 
 
-def controller_status(cycle: int, controller: str, status: int = ControllerStatus.OK,
+def controller_status(cycle: int, controller: str, status: int = Level.OK,
                       reason: str = "", t_s: float = 0.0, **fields) -> ControllerStatus:
     msg = ControllerStatus(cycle=int(cycle), controller=controller, status=status, reason=reason)
     msg.header.stamp = stamp(t_s)
@@ -83,7 +85,8 @@ def controller_status(cycle: int, controller: str, status: int = ControllerStatu
     return msg
 
 
-_LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
+_LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
+           Level.ERROR: DiagnosticStatus.ERROR}
 
 
 class DiagnosticsRate:

@@ -10,9 +10,19 @@ it and `compare` that refuses what is not a clean run (docs/reliability.md).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
-RUNNING, DONE, DEGRADED, ABORTED = "running", "done", "degraded", "aborted"
-OUTCOMES = (RUNNING, DONE, DEGRADED, ABORTED)
+
+class Outcome(StrEnum):
+    """RunStatus.outcome's values (a string on the wire: a StrEnum is its value)."""
+    RUNNING = "running"
+    DONE = "done"
+    DEGRADED = "degraded"
+    ABORTED = "aborted"
+
+
+RUNNING, DONE, DEGRADED, ABORTED = Outcome
+OUTCOMES = tuple(Outcome)
 FINAL_REASON = "final reference reached"   # the plant's reason of a run that reached its end
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from engine_common import outcome
+from engine_common.outcome import Outcome
 
 PROFILE = "paper_1500"
 CYCLES = 180
@@ -22,7 +23,7 @@ ROGUE_COMMAND = (70.0, -2.0, 100.0)   # far above the demand, as a wrong source 
 class Expect:
     """The outcome a scenario must have; None: not judged."""
 
-    outcome: str                      # or several, "done|degraded"
+    outcome: str                      # an Outcome, or several: DONE_OR_DEGRADED
     fallback: bool | None = None      # some cycles on the fallback (True) or none (False)
     misses: int | None = 0
     lost: int | None = 0              # cycles missing from the bag
@@ -49,8 +50,10 @@ def _both(name, what, expect, **kw):
             Scenario(name + "_rt", what + " (real time, half speed)", expect, mode="realtime", **kw)]
 
 
-DEGRADED = Expect("degraded", fallback=True)
-CLEAN = Expect("done", fallback=False)
+# an outcome of several allowed
+DONE_OR_DEGRADED = f"{Outcome.DONE}|{Outcome.DEGRADED}"
+DEGRADED = Expect(Outcome.DEGRADED, fallback=True)
+CLEAN = Expect(Outcome.DONE, fallback=False)
 SCENARIOS: list[Scenario] = [
     Scenario("nominal", "no fault (the reference)", CLEAN),
     *_both("kill_nmpc", "kill -9 of the NMPC: the ECU takes over", DEGRADED, action="kill:nmpc_node"),
@@ -69,29 +72,29 @@ SCENARIOS: list[Scenario] = [
     Scenario("stop_ecu_fallback", "SIGSTOP 2 s of the ECU, the NMPC's fallback", CLEAN,
              action="stop:benchmark_ecu_node"),
     Scenario("kill_ecu_alone", "kill -9 of the ECU as the only controller: safe state, aborted",
-             Expect("aborted", fallback=False, reason="safe state"), controller="ecu",
+             Expect(Outcome.ABORTED, fallback=False, reason="safe state"), controller="ecu",
              action="kill:benchmark_ecu_node"),
     Scenario("stop_ecu_alone", "SIGSTOP 2 s of the ECU as the only controller: past its 1 s "
              "lease it counts dead, no source is left: safe state, aborted",
-             Expect("aborted", fallback=False, reason="safe state"), controller="ecu",
+             Expect(Outcome.ABORTED, fallback=False, reason="safe state"), controller="ecu",
              action="stop:benchmark_ecu_node"),
     Scenario("solver_failures", "NMPC solver failures injected at 10 cycles", DEGRADED,
              node_params=lambda at: {"nmpc_node": {"fail_cycles": [str(c) for c in
                                                                      range(at, at + 10)]}}),
     Scenario("bad_commands", "NaN, inf, out-of-range, stale, future and conflicting commands "
              "straight to the plant: rejected or clamped, counted, the last valid one held",
-             Expect("degraded", fallback=False, rejected=True), controller="fixed",
+             Expect(Outcome.DEGRADED, fallback=False, rejected=True), controller="fixed",
              supervised=False, node_params=lambda at: {"fixed_command_node": {"inject": [
                  f"{at + 2 * i}:{k}" for i, k in enumerate(
                      ("nan", "inf", "out_of_range", "stale", "future", "conflicting"))]}}),
     Scenario("rogue_publisher", "a rogue publisher on /engine/command: none of its commands "
-             "applied, each rejected and counted", Expect("degraded", fallback=False,
+             "applied, each rejected and counted", Expect(Outcome.DEGRADED, fallback=False,
                                                            rejected=True),
              controller="ecu", action="rogue"),
     Scenario("malformed_cdr", "malformed bytes (CDR that does not decode) on /engine/command, "
              "/reference and both controllers' command topics for 30 cycles: every one dropped "
              "and counted by the nodes that read it, none dies; those on /engine/command count "
-             "as rejected commands", Expect("degraded", fallback=False, rejected=True),
+             "as rejected commands", Expect(Outcome.DEGRADED, fallback=False, rejected=True),
              action="malformed"),
     Scenario("kill_recorder", "kill -9 of the bag recorder, respawned as `engine-mpc run` "
              "respawns it: it continues the bag in a new file and takes what it missed from "
@@ -100,7 +103,7 @@ SCENARIOS: list[Scenario] = [
     Scenario("kill_recorder_rt", "kill -9 of the bag recorder (real time, half speed), "
              "respawned: nothing waits for it, and it takes the cycles it missed from the kept "
              "history; nothing is lost (its catch-up may cost the NMPC a late answer, covered)",
-             Expect("done|degraded", fallback=None, misses=None), mode="realtime",
+             Expect(DONE_OR_DEGRADED, fallback=None, misses=None), mode="realtime",
              action="kill:bag_recorder"),
     Scenario("net_split", "two hosts (plant side a, estimator and NMPC on b), no fault: the "
              "reference of the network scenarios, every measurement equal to the one-host run",
@@ -113,7 +116,7 @@ SCENARIOS: list[Scenario] = [
              "the one-host run", CLEAN, action="net:loss"),
     Scenario("net_loss_rt", "two hosts, 10 % loss each way, real time at half speed: no "
              "deadline missed, the ECU covers the NMPC's late answers", Expect(
-                 "done|degraded", fallback=None), action="net:loss", mode="realtime"),
+                 DONE_OR_DEGRADED, fallback=None), action="net:loss", mode="realtime"),
     Scenario("net_delay", "two hosts, every packet over the link delayed 10 ms (netem): "
              "lockstep completes, no fallback, equal to the one-host run", CLEAN,
              action="net:delay"),
@@ -122,7 +125,7 @@ SCENARIOS: list[Scenario] = [
              DEGRADED, action="net:gone"),
     Scenario("corrupt_model", "a truncated LSTM weights file: refused before the graph starts; "
              "launched anyway, its nodes refuse it and the run aborts at start-up",
-             Expect("aborted", misses=None, lost=None, reason="start-up timeout"),
+             Expect(Outcome.ABORTED, misses=None, lost=None, reason="start-up timeout"),
              action="corrupt_model", plant={"startup_timeout_s": 5.0}),
 ]
 # outside the default suite (`--long`): engine_mpc.faults_soak
@@ -132,7 +135,7 @@ LONG: list[Scenario] = [
              "bag complete", CLEAN, action="soak"),
     Scenario("soak_rt", "10 minutes at 1x real time: at most 0.1 % of the cycles missed, the "
              "ECU covering the NMPC's late answers, memory and file descriptors as in `soak`",
-             Expect("done|degraded", fallback=None, misses=None), action="soak",
+             Expect(DONE_OR_DEGRADED, fallback=None, misses=None), action="soak",
              mode="realtime"),
 ]
 

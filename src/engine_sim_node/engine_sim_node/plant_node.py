@@ -9,7 +9,7 @@ Command authority: with the run's key in its environment (engine_common.auth) th
 only commands whose tag verifies, and rejects, counts and logs the rest; publishers of
 /engine/command other than the supervisor are reported. With `supervisor` set it watches the
 supervisor's status: if the supervisor dies or has no command left to give, the plant runs one
-last cycle in the safe state (limits.SAFE_COMMAND) and ends the run with an error status.
+last cycle in the safe state (limits.PLANT_SAFE_STATE) and ends the run with an error status.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from engine_common import auth, msgs, outcome, qos, topics
 from engine_common.graph import (Alarm, GraphNode, Param, ReadinessMonitor, declare_params,
                                  publish_clock, run_node)
-from engine_common.limits import FQ_MG, SAFE_COMMAND, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
+from engine_common.limits import FQ_MG, PLANT_SAFE_STATE, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
 from engine_common.lockstep import (LogBudget, RecorderGate, SilenceWatchdog, missing_nodes,
                                     missing_roles)
 from engine_common.units import cycle_period_s
@@ -350,7 +350,7 @@ class EngineSimNode(GraphNode):
         """One last cycle in the safe state, on the record, then the run ends with an error."""
         if self.done:
             return
-        self.core.force(SAFE_COMMAND, "safe", f"safe state: {reason}")
+        self.core.force(PLANT_SAFE_STATE, "safe", f"safe state: {reason}")
         k1 = self.core.expected_cycle
         ref = self.refs.get(k1)
         self.final_cycle = None       # this cycle ends the run as aborted, not as done

@@ -4,7 +4,7 @@ and export the policy's training table from the bags.
 
 The run is cut into segments of `--segment-seconds` engine time, one bag each, each from the
 plant's steady state: a segment whose bag is complete and was recorded by the same teacher (LSTM
-hash, NMPC source hash, preview) is kept on a re-run (resumable; `collect.json` is written after
+hash, the hash of the NMPC's commands on a fixed loop, preview) is kept on a re-run (resumable; `collect.json` is written after
 every segment). A segment whose graph fails is re-run on another seed (`--retries`), and the
 failure is recorded. Rows are split by engine time: the first 80 % (1600 of 2000 s) train, the
 rest validate, as in the paper.
@@ -12,6 +12,7 @@ rest validate, as in the paper.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import shutil
 import sys
@@ -23,6 +24,10 @@ import numpy as np
 from engine_common import topics
 from engine_common.bag import BagError, BagReader
 from engine_common.procgraph import default_domain
+from engine_lstm.artifact import ArtifactError, load_artifact
+from engine_sim_node.reference import load as load_profile
+from nmpc_node.closed_loop import NmpcLoop
+from nmpc_node.config import NmpcConfig
 
 from .features import FEATURE_NAMES, OUTPUT_NAMES, features
 from .segments import START, profile_for_seconds
@@ -168,34 +173,31 @@ def export_table(bags: list[Path], train_seconds: float,
                 validation=val, held=np.concatenate(HELD))
 
 
-# What shapes the NMPC's commands: the OCP, its settings and fault policy, the estimator, the two
-# nodes that map messages onto them, the controller scaffold and limits, and the model's numpy
-# and CasADi forms (not benches, CLIs or training)
-TEACHER_CODE = {"nmpc_node": ("ocp.py", "config.py", "controller.py", "estimator.py",
-                              "estimator_node.py", "nmpc_node.py"),
-                "engine_common": ("controller.py", "limits.py"),
-                "engine_lstm": ("artifact.py", "casadi_model.py", "numpy_model.py")}
+# The teacher's identity is what it does: its commands on this closed loop (pure cores, the
+# `random` profile, speed changes included, from START) stand for everything that computes them
+IDENTITY_CYCLES = 60
+IDENTITY_SEED = 20261224
 
 
 def teacher_identity(artifact: str = "", teacher: str = "nmpc") -> dict:
-    """What the recorded commands depend on: the LSTM model and the source of what computes the
-    NMPC's commands (a re-run with the same identity records the same data: the lockstep graph
-    is deterministic)."""
-    import hashlib
-    import importlib.util
-
-    from engine_lstm.artifact import load_artifact
-    h = hashlib.sha256()
-    for pkg, files in TEACHER_CODE.items():
-        root = Path(importlib.util.find_spec(pkg).origin).parent
-        for name in files:
-            h.update(f"{pkg}/{name}".encode())
-            h.update((root / name).read_bytes())
+    """What the recorded commands depend on: the LSTM model's identity and a hash of the NMPC's
+    commands over a fixed closed loop (`nmpc_node.closed_loop.NmpcLoop`: the node's core, fault
+    policy and estimator on the engine model, the settings the graph runs, reference k+1 only).
+    A change of anything that computes them (the problem, a solver, the model's arithmetic, the
+    plant) changes the hash; a file moved or a comment edited does not. A re-run with the same
+    identity records the same data: the lockstep graph is deterministic (docs/design.md,
+    "Numerics")."""
     try:
-        lstm = load_artifact(artifact or TEACHER_MODELS[teacher]).identity
+        art = load_artifact(artifact or TEACHER_MODELS[teacher])
     except ValueError:
-        lstm = ""
-    out = {"lstm": lstm, "nmpc_source_sha256": h.hexdigest()[:16]}
+        out = {"lstm": "", "nmpc_behaviour_sha256": ""}
+    else:
+        prof = load_profile("random", cycles=IDENTITY_CYCLES, seed=IDENTITY_SEED)
+        log = NmpcLoop(art, NmpcConfig(use_preview=False), prof, initial=START).run()
+        h = hashlib.sha256()
+        for part in (log.label, log.held, log.status):
+            h.update(repr([np.asarray(v).tolist() for v in part]).encode())
+        out = {"lstm": art.identity, "nmpc_behaviour_sha256": h.hexdigest()[:16]}
     if teacher != "nmpc":
         out["controller"] = teacher
     return out
@@ -247,7 +249,6 @@ def main(argv: list[str] | None = None) -> int:
     if a.dagger < 0 or (a.dagger and not a.policy_out):
         print("error: --dagger N needs N >= 0 and --policy-out DIR", file=sys.stderr)
         return 2
-    from engine_lstm.artifact import ArtifactError, load_artifact
     try:
         lstm_art = load_artifact(a.artifact or TEACHER_MODELS[a.teacher])
     except ArtifactError as exc:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from engine_common.limits import ACTUATORS
+from engine_common.limits import ACTUATORS, CONTROLLER_SAFE_COMMAND
 
 from .features import OUTPUT_NAMES, features
 from .policy import NumpyPolicy, PolicyArtifact
@@ -25,7 +25,7 @@ class ImitationResult:
 class ImitationCore:
     """`step(measurement k, reference k+1)` -> command k+1."""
 
-    def __init__(self, art: PolicyArtifact, safe=(30.0, 6.0, 85.0), backend: str = "auto"):
+    def __init__(self, art: PolicyArtifact, safe=CONTROLLER_SAFE_COMMAND, backend: str = "auto"):
         """backend: 'compiled' (cpolicy, C), 'numpy', or 'auto': compiled where it builds here,
         else numpy with the reason in `backend_note`."""
         self.backend_note = ""

@@ -9,10 +9,11 @@ from __future__ import annotations
 import time
 
 from engine_common import topics
-from engine_common.controller import Control, LockstepController, Stream
+from engine_common.controller import (Control, LockstepController, Stream, safe_command,
+                                      safe_command_params)
 from engine_common.graph import Param, declare_params, run_node
-from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
-from engine_interfaces.msg import ControllerStatus, EngineMeasurement, TorqueReference
+from engine_common.levels import Level
+from engine_interfaces.msg import EngineMeasurement, TorqueReference
 
 from .policy import PolicyError, load_policy
 
@@ -20,10 +21,7 @@ PARAMS = (
     Param("policy", "", "imitation policy artifact folder (empty: the committed policy)",
           read_only=True),
     Param("source", "imitation", "source field of the commands", read_only=True),
-    Param("safe_fq_mg", 30.0, "safe command sent on a non-finite input before any good one",
-          (FQ_MG.lo, FQ_MG.hi)),
-    Param("safe_soi_cad_atdc", 6.0, "safe command: SOI", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi)),
-    Param("safe_vgt_pct", 85.0, "safe command: VGT", (VGT_PCT.lo, VGT_PCT.hi)),
+    *safe_command_params(live=False),
 )
 
 
@@ -44,8 +42,7 @@ class ImitationNode(LockstepController):
             self.get_logger().error(f"policy refused: {exc}")
             self.finish(2)
             return
-        self.core = ImitationCore(art, (p["safe_fq_mg"], p["safe_soi_cad_atdc"],
-                                        p["safe_vgt_pct"]))
+        self.core = ImitationCore(art, safe_command(p))
         # the source names the controller unless set: the speed-aware clone's is its own
         self.source = self.CONTROLLER if p["source"] == "imitation" else p["source"]
         self.calibration = self.core.identity
@@ -61,7 +58,7 @@ class ImitationNode(LockstepController):
         t0 = time.perf_counter()
         r = self.core.step(m.torque_nm, m.nox_ppm, m.p_man_pa, ref.torque_ref_nm, ref.speed_rpm)
         exec_ms = 1e3 * (time.perf_counter() - t0)
-        level = ControllerStatus.WARN if (r.held or r.clipped) else ControllerStatus.OK
+        level = Level.WARN if (r.held or r.clipped) else Level.OK
         return Control(r.u, level, r.reason, dict(held=r.held, clipped=r.clipped,
                                                   solve_time_ms=exec_ms, iterations=0),
                        {"solve_time_ms": f"{exec_ms:.4f}"})

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from engine_common.limits import CONTROLLER_SAFE_COMMAND
 from engine_common.metrics import closed_loop_summary
 from engine_sim_node.esm import EngineModel
 from engine_sim_node.reference import Profile, ReferencePlayer
@@ -15,7 +16,7 @@ from .model import LpvArx
 
 class LpvLoop:
     def __init__(self, model: LpvArx, cfg: LpvConfig, profile: Profile, initial,
-                 safe=(30.0, 6.0, 85.0)):
+                 safe=CONTROLLER_SAFE_COMMAND):
         self.cfg, self.profile = cfg, profile
         self.player = ReferencePlayer(profile, preview=cfg.horizon - 1)
         self.plant = EngineModel()

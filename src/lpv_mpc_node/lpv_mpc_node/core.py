@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
+from engine_common.limits import CONTROLLER_SAFE_COMMAND, FQ_MG, SOI_CAD_ATDC, VGT_PCT
 from nmpc_node.config import ConfigError, NmpcConfig, Settings, conic_options
 
 from .model import LpvArx
@@ -279,7 +279,7 @@ class LpvController:
     """The core plus its fault policy (the NMPC's): on a refused history or a failed QP, send
     the last good command (the safe one before any) and say why."""
 
-    def __init__(self, core: LpvMpcCore, safe=(30.0, 6.0, 85.0), fail_cycles=()):
+    def __init__(self, core: LpvMpcCore, safe=CONTROLLER_SAFE_COMMAND, fail_cycles=()):
         self.core = core
         self.safe = np.asarray(safe, float)
         self.fail_cycles = {int(c) for c in fail_cycles}

@@ -16,10 +16,11 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 
 from engine_common import topics
-from engine_common.controller import Control, LockstepController, Stream
+from engine_common.controller import (Control, LockstepController, Stream, safe_command,
+                                      safe_command_params)
 from engine_common.graph import Param, declare_params, run_node
-from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
-from engine_interfaces.msg import ControllerStatus, EngineMeasurement, TorqueReference
+from engine_common.levels import Level
+from engine_interfaces.msg import EngineMeasurement, TorqueReference
 
 from .core import ConfigError, LpvConfig, LpvController, LpvEstimator, LpvMpcCore
 from .model import DEFAULT_MODEL, LpvModelError, load_model
@@ -29,11 +30,7 @@ CONFIG_PARAMS = tuple(Param(f.name, getattr(_DEFAULT, f.name), f.metadata["doc"]
                             f.metadata["range"], live=True) for f in fields(LpvConfig))
 PARAMS = (
     Param("lpv_model", "", "LPV model folder (empty: the committed model)", read_only=True),
-    Param("safe_fq_mg", 30.0, "safe command sent when no good one exists yet", (FQ_MG.lo, FQ_MG.hi),
-          live=True),
-    Param("safe_soi_cad_atdc", 6.0, "safe command: SOI", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi),
-          live=True),
-    Param("safe_vgt_pct", 85.0, "safe command: VGT", (VGT_PCT.lo, VGT_PCT.hi), live=True),
+    *safe_command_params(live=True),
     Param("fail_cycles", [], "fault injection for tests: make the QP fail at these cycles"),
 ) + CONFIG_PARAMS
 
@@ -66,7 +63,7 @@ class LpvMpcNode(LockstepController):
                                f"{self.cfg.horizon}/{self.cfg.control_horizon}")
 
     def _safe(self):
-        return (self.p["safe_fq_mg"], self.p["safe_soi_cad_atdc"], self.p["safe_vgt_pct"])
+        return safe_command(self.p)
 
     def on_set_parameters(self, params) -> SetParametersResult:
         names = {f.name for f in fields(LpvConfig)}
@@ -96,7 +93,7 @@ class LpvMpcNode(LockstepController):
         d = self.ctrl.step(cycle, hist, t_ref, applied=applied)
         # the whole cycle's compute: history, prediction, QP
         d.solve_time_ms = 1e3 * (time.perf_counter() - t0)
-        level = ControllerStatus.WARN if d.warn else ControllerStatus.OK
+        level = Level.WARN if d.warn else Level.OK
         return Control(tuple(float(v) for v in d.u), level, d.reason,
                        LpvController.status_fields(d),
                        {"solve_time_ms": f"{d.solve_time_ms:.3f}",

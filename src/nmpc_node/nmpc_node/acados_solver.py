@@ -45,7 +45,7 @@ from engine_lstm.numpy_model import NumpyLstm
 
 from .codegen import compiler
 from .config import NmpcConfig
-from .ocp import Layout, NmpcResult, OcpProblem, OperatingPoint
+from .ocp import Layout, NmpcResult, OcpProblem, OperatingPoint, SolveStatus
 from .solver import failed
 
 ACADOS_WHEEL = "comma-deps-acados==0.2.2.post92"
@@ -421,9 +421,10 @@ class AcadosSolver:
         u = np.clip(u, self.cfg.u_lo, self.cfg.u_hi)
         # status 0 success, 2 max iterations (our SQP's max_iter), 3 minimal step, others fail
         ok = status in (0, 2, 3) and np.all(np.isfinite(u))
-        name = {0: "converged", 2: "max_iter", 3: "stalled"}.get(status, "failed")
+        name = {0: SolveStatus.CONVERGED, 2: SolveStatus.MAX_ITER,
+                3: SolveStatus.STALLED}.get(status, SolveStatus.FAILED)
         if self.variant == "rti" and ok:
-            name = "rti"
+            name = SolveStatus.RTI
         if not ok:
             self.reset()
             return failed(f"acados status {status}", iters, wall, cpu)

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from engine_common.limits import CONTROLLER_SAFE_COMMAND
 from engine_sim_node.esm import EngineModel
 from engine_sim_node.reference import Profile, ReferencePlayer
 
@@ -42,7 +43,7 @@ class NmpcLoop:
     """Steps plant, estimator and controller; `on_cycle` may look at every solve."""
 
     def __init__(self, art: Artifact, cfg: NmpcConfig, profile: Profile,
-                 initial=(40.0, 4.0, 85.0), safe=(30.0, 6.0, 85.0)):
+                 initial=(40.0, 4.0, 85.0), safe=CONTROLLER_SAFE_COMMAND):
         self.art, self.cfg, self.profile = art, cfg, profile
         self.player = ReferencePlayer(profile, preview=cfg.horizon - 1)
         self.plant = EngineModel()

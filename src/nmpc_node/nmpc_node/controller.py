@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from engine_common.limits import CONTROLLER_SAFE_COMMAND
+
 if TYPE_CHECKING:   # CasADi loads with the core, not with `nmpc_node --help`
     from .core import NmpcCore
     from .ocp import NmpcResult
@@ -33,7 +35,7 @@ class Decision:
 
 
 class NmpcController:
-    def __init__(self, core: NmpcCore, safe=(30.0, 6.0, 85.0), budget_ms: float = 0.0,
+    def __init__(self, core: NmpcCore, safe=CONTROLLER_SAFE_COMMAND, budget_ms: float = 0.0,
                  fail_cycles=()):
         self.core = core
         self.safe = np.asarray(safe, float)

@@ -21,14 +21,14 @@ import numpy as np
 from engine_common import cbuild
 from engine_lstm.clstm import CSRC as LSTM_CSRC, pack_model
 
-from .ocp import Point
+from .ocp import Point, SolveStatus
 from .solver import Iterate, ParametricSolver
 
 SOURCE = Path(__file__).parent / "csrc" / "csqp.c"
 # --exclude-libs: DAQP's symbols stay private to this object (CasADi's own DAQP plugin may be
 # loaded in the same process)
 LINK = ("-Wl,--exclude-libs,ALL", "-Wl,-Bsymbolic", "-lm")
-STATUS = ("max_iter", "converged", "stalled", "budget", "qp_failed", "failed", "rti")
+STATUS = tuple(SolveStatus)     # csqp_solve's status codes, in their order
 
 _lib: ctypes.CDLL | None = None
 _why_not: str | None = None
@@ -168,7 +168,7 @@ class CompiledSqp(ParametricSolver):
             what = {1: f"QP failed: {int(fo[3])}",
                     2: "QP failed: non-finite step (the QP solver reported success, status 1)",
                     3: f"QP failed: its step violates the linearised NOx limit by {fo[3]:.2g}"}[why]
-            reason = what if status == "failed" else f"stopped at iteration {iters}: {what}"
+            reason = what if status == SolveStatus.FAILED else f"stopped at iteration {iters}: {what}"
         return Iterate(w, iters, status, reason,
                        Point(w, float(fo[2]), self._tq.copy(), self._nx.copy()))
 

@@ -16,10 +16,11 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 
 from engine_common import topics
-from engine_common.controller import Control, LockstepController, Stream
+from engine_common.controller import (Control, LockstepController, Stream, safe_command,
+                                      safe_command_params)
 from engine_common.graph import Param, declare_params, run_node
-from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
-from engine_interfaces.msg import ControllerStatus, EngineMeasurement, LstmState, TorqueReference
+from engine_common.levels import Level
+from engine_interfaces.msg import EngineMeasurement, LstmState, TorqueReference
 from engine_lstm.artifact import ArtifactError, load_artifact
 
 from .config import ConfigError, NmpcConfig
@@ -33,11 +34,7 @@ PARAMS = (
           read_only=True),
     Param("budget_ms", 0.0, "real-time mode: wall-clock budget per solve, 0 for none "
           "(lockstep runs are capped by max_sqp_iter only)", (0.0, 10_000.0), live=True),
-    Param("safe_fq_mg", 30.0, "safe command sent when no good one exists yet", (FQ_MG.lo, FQ_MG.hi),
-          live=True),
-    Param("safe_soi_cad_atdc", 6.0, "safe command: SOI", (SOI_CAD_ATDC.lo, SOI_CAD_ATDC.hi),
-          live=True),
-    Param("safe_vgt_pct", 85.0, "safe command: VGT", (VGT_PCT.lo, VGT_PCT.hi), live=True),
+    *safe_command_params(live=True),
     Param("fail_cycles", [], "fault injection for tests: make the solver fail at these cycles"),
 ) + CONFIG_PARAMS
 
@@ -77,7 +74,7 @@ class NmpcNode(LockstepController):
                                f"{self.cfg.control_horizon}")
 
     def _safe(self):
-        return (self.p["safe_fq_mg"], self.p["safe_soi_cad_atdc"], self.p["safe_vgt_pct"])
+        return safe_command(self.p)
 
     # -- live tuning: validate on a copy, swap only when the whole change is good -----------
     def on_set_parameters(self, params) -> SetParametersResult:
@@ -111,7 +108,7 @@ class NmpcNode(LockstepController):
         bias = (state.torque_bias_nm, state.p_man_bias_pa, state.nox_bias_ppm)
         d = self.ctrl.step(cycle, state.x, t_ref, bias, speed, state.refused,
                            state.reason, state.cycle, applied=applied)
-        level = ControllerStatus.WARN if d.warn else ControllerStatus.OK
+        level = Level.WARN if d.warn else Level.OK
         return Control(tuple(d.u), level, d.reason, NmpcController.status_fields(d),
                        {"solve_time_ms": f"{d.solve_time_ms:.3f}",
                         "iterations": d.result.iterations if d.result else 0,

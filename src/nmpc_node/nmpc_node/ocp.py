@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import casadi as ca
 import numpy as np
@@ -20,11 +21,22 @@ from engine_lstm.artifact import Artifact
 from engine_lstm.casadi_model import lstm_function
 
 
+class SolveStatus(StrEnum):
+    """How a solve ended (NmpcResult.status; csqp.c's codes are their order in STATUS there)."""
+    MAX_ITER = "max_iter"          # at max_sqp_iter (the fixed cap of lockstep runs)
+    CONVERGED = "converged"        # the step is below sqp_tol and the trust region did not cut it
+    STALLED = "stalled"            # no decrease even in the smallest trust region
+    BUDGET = "budget"              # the wall-clock budget ran out (real time)
+    QP_FAILED = "qp_failed"        # a later QP failed: the point reached is kept, with a WARN
+    FAILED = "failed"              # no usable command
+    RTI = "rti"                    # one real-time iteration, always taken
+
+
 @dataclass
 class NmpcResult:
     u: np.ndarray                  # command for the next cycle (fq, soi, vgt)
     ok: bool
-    status: str                    # converged | max_iter | budget | stalled | qp_failed | rti | failed
+    status: str                    # a SolveStatus
     reason: str = ""
     iterations: int = 0
     cost: float = math.nan

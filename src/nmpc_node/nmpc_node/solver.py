@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .ocp import NmpcResult, OcpProblem, OperatingPoint, Point
+from .ocp import NmpcResult, OcpProblem, OperatingPoint, Point, SolveStatus
 
 
 class Solver(Protocol):
@@ -38,7 +38,7 @@ class Solver(Protocol):
 def failed(reason: str, iterations: int = 0, solve_time_ms: float = 0.0,
            cpu_ms: float = 0.0) -> NmpcResult:
     """No command: a NaN one, which no caller may send."""
-    return NmpcResult(np.full(3, math.nan), False, "failed", reason, iterations,
+    return NmpcResult(np.full(3, math.nan), False, SolveStatus.FAILED, reason, iterations,
                       solve_time_ms=solve_time_ms, cpu_ms=cpu_ms)
 
 
@@ -78,7 +78,7 @@ class ParametricSolver:
         t0, c0 = time.perf_counter(), time.thread_time()
         p = problem.params_at(point, with_gap=self.params_with_gap)
         it = self.iterate(p, warm, problem.cfg.max_sqp_iter, budget_s)
-        if it.status == "failed" or not np.all(np.isfinite(it.w)):
+        if it.status == SolveStatus.FAILED or not np.all(np.isfinite(it.w)):
             return failed(it.reason or "non-finite solution", it.iterations,
                           1e3 * (time.perf_counter() - t0))
         # the SQP's last accepted point is at w already (slack lifted)

@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 
 from .config import conic_options
-from .ocp import OcpProblem, Point
+from .ocp import OcpProblem, Point, SolveStatus
 from .solver import Iterate, ParametricSolver
 
 
@@ -105,7 +105,7 @@ class SqpSolver(ParametricSolver):
         prob, tol = self.prob, self.prob.cfg.sqp_tol
         t0 = time.perf_counter()
         pt = prob.linearize(np.clip(w0, prob.lbw, prob.ubw), p)
-        status = "max_iter"
+        status = SolveStatus.MAX_ITER
         lam = np.zeros(prob.cfg.horizon)
         # a new cycle may need longer steps than the last one ended with: never start below a
         # tenth of each range (a radius shrunk in one transient would stall the next cycles)
@@ -123,16 +123,16 @@ class SqpSolver(ParametricSolver):
                     step = self._qp(pt, H, grad, radius)
                 if step.failure:
                     if it == 0:
-                        return Iterate(pt.w, iters, "failed", step.failure, pt)
+                        return Iterate(pt.w, iters, SolveStatus.FAILED, step.failure, pt)
                     # the point reached is feasible and better than the warm start: keep it
-                    return Iterate(pt.w, iters, "qp_failed",
+                    return Iterate(pt.w, iters, SolveStatus.QP_FAILED,
                                    f"stopped at iteration {iters}: {step.failure}", pt)
             dw, lam_new = step.dw, step.lam
             size = float(np.max(np.abs(dw[:-1]) / prob.w_scale[:-1]))
             # a short step is convergence only where the trust region did not cut it short
             free = size < 0.5 * radius
             if size < tol and free:
-                status = "converged"          # a KKT point of the model: nothing left to take
+                status = SolveStatus.CONVERGED  # a KKT point of the model: nothing left to take
                 break
             trial = prob.linearize(np.clip(pt.w + dw, prob.lbw, prob.ubw), p)
             predicted = -float(grad @ dw + 0.5 * dw @ H @ dw)
@@ -149,14 +149,14 @@ class SqpSolver(ParametricSolver):
                 pt = trial
                 lam, H = lam_new, None
             elif radius <= self.RADIUS_MIN:
-                status = "stalled"            # no decrease even in the smallest region
+                status = SolveStatus.STALLED    # no decrease even in the smallest region
                 break
             if budget_s is not None and time.perf_counter() - t0 > budget_s:
-                status = "budget"
+                status = SolveStatus.BUDGET
                 break
         self.radius = radius
         if self.rti:
-            status = "rti"
+            status = SolveStatus.RTI
         return Iterate(pt.w, iters, status, "", pt)
 
 
@@ -185,5 +185,5 @@ class IpoptSolver(ParametricSolver):
         # IPOPT relaxes bounds by ~1e-8: clip so that commands lie in the box exactly
         w = np.clip(sol["x"].full().ravel(), prob.lbw, prob.ubw)
         ok = st.get("success", False) or st.get("return_status") == "Solved_To_Acceptable_Level"
-        return Iterate(w, int(st.get("iter_count", 0)), "converged" if ok else "failed",
+        return Iterate(w, int(st.get("iter_count", 0)), SolveStatus.CONVERGED if ok else SolveStatus.FAILED,
                        "" if ok else f"IPOPT: {st.get('return_status')}")

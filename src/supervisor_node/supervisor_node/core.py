@@ -21,6 +21,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from engine_common.levels import Level
 from engine_common.limits import ACTUATORS, SPEED_RPM
 from engine_common.units import cycle_period_s
 
@@ -56,7 +57,7 @@ class Answer:
             return "no status"
         if self.held:
             return f"held ({self.reason or 'no reason given'})"
-        if self.status_level >= 2:
+        if self.status_level >= Level.ERROR:
             return f"error status ({self.reason or 'no reason given'})"
         return ""
 
@@ -93,7 +94,7 @@ class Forward:
     cycle: int
     u: Command | None
     source: str
-    level: int                 # 0 OK (primary), 1 WARN (fallback, or primary's held command), 2 ERROR
+    level: int                 # OK (primary), WARN (fallback, or primary's held command), ERROR
     reason: str
     rate_limited: bool = False
     switched: bool = False
@@ -284,7 +285,7 @@ class SupervisorCore:
             self._bad_torque = self._bad_nox = 0
         ans = answers.get(self.active, Answer(source=self.active))
         active_why = p_why if self.active == p else f_why
-        u, level, reason = ans.u, (0 if self.active == p else 1), self.reason
+        u, level, reason = ans.u, (Level.OK if self.active == p else Level.WARN), self.reason
         if active_why:
             # neither source has a usable answer: forward the active one's own command as it
             # is (the plant clamps or rejects it and holds, as without a supervisor); with no
@@ -295,10 +296,10 @@ class SupervisorCore:
                 other = next((a for a in answers.values() if a.u is not None), None)
                 ans = other or ans
             if ans.u is not None:
-                u, level = ans.u, 2
+                u, level = ans.u, Level.ERROR
                 reason = f"{why}: forwarding {ans.source}'s own command"
             else:
-                u, level = None, 2
+                u, level = None, Level.ERROR
                 reason = why if any(self.alive.values()) else f"no live source: {why}"
         limited = False
         if u is not None and self._ramping:

@@ -19,6 +19,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 
 from engine_common import auth, msgs, qos, topics
 from engine_common.graph import Alarm, GraphNode, Param, ReadyAnnouncer, declare_params, run_node
+from engine_common.levels import Level
 from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement,
                                    SupervisorStatus, TorqueReference)
 
@@ -303,9 +304,9 @@ class SupervisorNode(GraphNode):
             self.last_key = key
             text = f"cycle {f.cycle}: {st.active or 'no source'} ({f.reason})"
             # rclpy fixes a call site's severity: one call site per level
-            if f.level >= 2:
+            if f.level >= Level.ERROR:
                 self.get_logger().error(text)
-            elif f.level == 1:
+            elif f.level == Level.WARN:
                 self.get_logger().warn(text)
             else:
                 self.get_logger().info(text)
