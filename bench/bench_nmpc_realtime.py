@@ -22,6 +22,8 @@ from engine_common.monitor import Collector
 from engine_common.procgraph import ProcessGraph
 from engine_interfaces.msg import ControllerStatus, EngineMeasurement
 
+NMPC_STATUS = topics.controller_status("nmpc")
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -45,13 +47,13 @@ def main() -> int:
                                   node_params={"nmpc_node": dict(
                                       budget_ms=a.budget_ms,
                                       **({"solver": a.solver} if a.solver else {}))}).nodes
-        listen = {topics.MEASUREMENT: EngineMeasurement, topics.NMPC_STATUS: ControllerStatus}
+        listen = {topics.MEASUREMENT: EngineMeasurement, NMPC_STATUS: ControllerStatus}
         with Collector(a.domain_id, "bench", listen) as mon, ProcessGraph(specs, a.domain_id):
             status = mon.wait_done(60.0 + 3.0 * a.cycles * 120.0 / a.speed_rpm / a.rtf)
     if status is None:
         print("error: the run did not finish")
         return 1
-    st = mon.by_cycle(topics.NMPC_STATUS)
+    st = mon.by_cycle(NMPC_STATUS)
     ex = exec_time_ms([s.solve_time_ms for s in st.values()])
     out = {"solver": a.solver or "default", "speed_rpm": a.speed_rpm, "real_time_factor": a.rtf, "period_ms":
            1e3 * 120.0 / a.speed_rpm / a.rtf, "budget_ms": a.budget_ms, "cycles": a.cycles,

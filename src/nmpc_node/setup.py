@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "nmpc_node"
@@ -10,6 +12,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        # the controller's part of the closed-loop graph (closed_loop.launch.yaml includes it)
+        ("share/" + package_name + "/launch", glob("launch/*.launch.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

@@ -8,6 +8,8 @@ from engine_common.metrics import load_error_pct
 from imitation_node.graphs import run_graph
 from imitation_node.policy import DEFAULT_POLICY, load_policy
 
+IMITATION_STATUS = topics.controller_status("imitation")
+
 CYCLES = 200
 
 
@@ -37,7 +39,7 @@ def test_imitation_graph_runs_with_commands_in_bounds(domain_id, policy):
     m, by, run = run_graph("imitation", "paper_1500", CYCLES, domain_id, timeout_s=300.0,
                            policy=str(folder))
     assert run.misses == 0 and run.rejected == 0 and run.cycles == CYCLES + 1
-    cmds, status = by[topics.COMMAND], by[topics.IMITATION_STATUS]
+    cmds, status = by[topics.COMMAND], by[IMITATION_STATUS]
     assert sorted(cmds) == list(range(1, CYCLES + 1)) == sorted(status)
     for c in cmds.values():
         assert c.source == "imitation"
@@ -66,14 +68,14 @@ def test_node_holds_on_a_nan_measurement_answers_duplicates_and_stays_up(domain_
                                        TorqueReference)
     folder = random_policy(tmp_path / "p")
     CMD = topics.controller_command("imitation")     # its own topic (the supervisor forwards it)
-    listen = {topics.IMITATION_STATUS: ControllerStatus, CMD: ActuatorCommand}
+    listen = {IMITATION_STATUS: ControllerStatus, CMD: ActuatorCommand}
     node = NodeSpec("imitation_node", "imitation_node", dict(policy=str(folder)))
     with Collector(domain_id, "mon", listen, needs=[]) as mon, ProcessGraph([node], domain_id) as g:
         n = mon.node
         pub_m = n.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
         pub_r = n.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
         # matched both ways (a volatile sample sent before a match is lost)
-        theirs = [s for s in n.subscriptions if s.topic_name in (CMD, topics.IMITATION_STATUS)]
+        theirs = [s for s in n.subscriptions if s.topic_name in (CMD, IMITATION_STATUS)]
         assert mon.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (pub_m, pub_r))
                               and len(theirs) == 2
                               and all(s.get_publisher_count() > 0 for s in theirs), 30.0)
@@ -85,7 +87,7 @@ def test_node_holds_on_a_nan_measurement_answers_duplicates_and_stays_up(domain_
             pub_r.publish(msgs.reference(k + 1, 260.0, 1500.0, False, "t"))
 
         def status(k1):
-            got = lambda: [s for s in mon.messages[topics.IMITATION_STATUS]  # noqa: E731
+            got = lambda: [s for s in mon.messages[IMITATION_STATUS]  # noqa: E731
                            if s.cycle == k1]
             cmd = lambda: [c for c in mon.messages[CMD] if c.cycle == k1]  # noqa: E731
             # the two topics arrive in either order: wait for both

@@ -1,7 +1,8 @@
 """A controller added as docs/design.md ("Adding a controller") says: its own package (a pure
 core, a node on LockstepController, a ControllerSpec in the entry-point group
-`engine-mpc.controllers`) and its block in closed_loop.launch.yaml. It runs in the closed loop,
-is recorded, and `compare` tabulates it under its label."""
+`engine-mpc.controllers`, the launch file of its nodes in its share), and no file outside it
+changed: closed_loop.launch.yaml runs it as it is. It runs in the closed loop, is recorded, and
+`compare` tabulates it under its label."""
 import importlib
 import json
 import subprocess
@@ -63,13 +64,16 @@ TOY = ControllerSpec(name="toy", label="Toy P-controller", package="toyctl",
                      nodes=(ControllerNode("toy_controller_node", "toy_controller_node"),),
                      in_main_job=False, order=50)
 '''
-YAML_BLOCK = '''
+FRAGMENT = '''
+launch:
+- arg: {name: respawn, default: "false"}
+- arg: {name: respawn_delay, default: "0"}
 - node:
     pkg: toyctl
     exec: toy_controller_node
     name: toy_controller_node
-    if: "$(eval \\"'$(var controller)' == 'toy'\\")"
     respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
 '''
 
 
@@ -99,15 +103,13 @@ def toy_installed(tmp_path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", str(site))
     monkeypatch.setenv("PATH", f"{bin_dir}:{Path(sys.executable).parent}:/usr/bin:/bin")
     importlib.invalidate_caches()
-    # the documented edit of the launch file: the node block and the controller's roles
-    text = launch_file().read_text()
-    text = text.replace("'fixed': ['controller']}", "'fixed': ['controller'], 'toy': ['controller']}")
-    text = text.replace("{value: fixed}]", "{value: fixed}, {value: toy}]")
-    marker = "# the benchmark ECU: the primary"
-    assert marker in text and "'toy': ['controller']" in text
-    yaml_file = tmp_path / "closed_loop.launch.yaml"
-    yaml_file.write_text(text.replace(marker, YAML_BLOCK.strip() + "\n\n" + marker))
-    return yaml_file
+    # its share, as colcon or pip lays it out: package.xml and the launch file of its nodes
+    share = tmp_path / "prefix" / "share" / "toyctl"
+    (share / "launch").mkdir(parents=True)
+    (share / "package.xml").write_text("<package format=\"3\"><name>toyctl</name></package>\n")
+    (share / "launch" / "toy.launch.yaml").write_text(FRAGMENT)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "prefix"))
+    return launch_file()
 
 
 def test_a_new_controller_runs_in_the_closed_loop_and_is_compared(toy_installed, tmp_path,

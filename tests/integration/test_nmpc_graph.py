@@ -17,6 +17,9 @@ from engine_common.procgraph import NodeSpec, ProcessGraph
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                    LstmState, TorqueReference)
 from engine_lstm.artifact import DEFAULT_ARTIFACT
+from nmpc_node.names import STATE
+
+NMPC_STATUS = topics.controller_status("nmpc")
 
 pytestmark = pytest.mark.skipif(not (DEFAULT_ARTIFACT / "model.json").exists(),
                                 reason="no committed LSTM artifact")
@@ -44,11 +47,11 @@ def test_estimator_predictions_track_the_plant(domain_id):
              NodeSpec("reference_node", "reference_node", dict(profile="paper_1500", cycles=cycles)),
              NodeSpec("fixed_command_node", "fixed_command_node", dict(aprbs_seed=7)),
              NodeSpec("state_estimator_node", "state_estimator_node")]
-    listen = {topics.MEASUREMENT: EngineMeasurement, topics.NMPC_STATE: LstmState}
+    listen = {topics.MEASUREMENT: EngineMeasurement, STATE: LstmState}
     with Collector(domain_id, "mon", listen) as mon, ProcessGraph(specs, domain_id) as g:
         status = mon.wait_done(180.0, alive(g))
         assert status is not None, g.output["engine_sim_node"][-5:]
-    meas, states = mon.by_cycle(topics.MEASUREMENT), mon.by_cycle(topics.NMPC_STATE)
+    meas, states = mon.by_cycle(topics.MEASUREMENT), mon.by_cycle(STATE)
     assert sorted(states) == sorted(meas) == list(range(cycles + 1))   # one state per measurement
     assert states[0].initialized and not any(states[k].initialized for k in range(1, cycles + 1))
     assert all(len(s.x) == 104 and not s.refused for s in states.values())
@@ -63,7 +66,7 @@ def test_estimator_predictions_track_the_plant(domain_id):
 def test_nmpc_closed_loop_on_paper_1500(domain_id):
     specs = closed_loop_graph("nmpc", "paper_1500", (1500.0, *START), monitors=["mon"]).nodes
     listen = {topics.MEASUREMENT: EngineMeasurement, topics.REFERENCE: TorqueReference,
-              topics.COMMAND: ActuatorCommand, topics.NMPC_STATUS: ControllerStatus}
+              topics.COMMAND: ActuatorCommand, NMPC_STATUS: ControllerStatus}
     with Collector(domain_id, "mon", listen) as mon, ProcessGraph(specs, domain_id) as g:
         status = mon.wait_done(300.0, alive(g))
         assert status is not None, g.output["nmpc_node"][-10:]
@@ -91,7 +94,7 @@ class FakeUpstream:
 
     def __init__(self, mon: Collector):
         n = mon.node
-        self.state = n.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP)
+        self.state = n.create_publisher(LstmState, STATE, qos.LOCKSTEP)
         self.ref = n.create_publisher(TorqueReference, topics.REFERENCE, qos.LOCKSTEP)
         self.meas = n.create_publisher(EngineMeasurement, topics.MEASUREMENT, qos.LOCKSTEP)
         self.mon = mon
@@ -100,7 +103,7 @@ class FakeUpstream:
         """Every one of our writers matched to the NMPC's reader, and our readers of its command
         and status to its writers: a volatile sample sent before a match is lost (seeing the
         node's endpoints in the graph is not enough)."""
-        theirs = [s for s in self.mon.node.subscriptions if s.topic_name in (CMD, topics.NMPC_STATUS)]
+        theirs = [s for s in self.mon.node.subscriptions if s.topic_name in (CMD, NMPC_STATUS)]
         return len(theirs) == 2 and all(s.get_publisher_count() > 0 for s in theirs) and \
             all(p.get_subscription_count() > 0 for p in (self.state, self.ref, self.meas))
 
@@ -119,7 +122,7 @@ class FakeUpstream:
         return got()[0]
 
     def status(self, k1: int, timeout=30.0) -> ControllerStatus:
-        got = lambda: [s for s in self.mon.messages[topics.NMPC_STATUS] if s.cycle == k1]  # noqa
+        got = lambda: [s for s in self.mon.messages[NMPC_STATUS] if s.cycle == k1]  # noqa
         assert self.mon.spin_until(lambda: bool(got()), timeout), f"no status for {k1}"
         return got()[0]
 
@@ -139,7 +142,7 @@ def set_param(mon: Collector, name: str, value: float, timeout=20.0):
 def test_nmpc_faults_keep_the_node_up_and_say_why(domain_id):
     from engine_lstm import NumpyLstm, load_artifact
     x0, _ = NumpyLstm(load_artifact(DEFAULT_ARTIFACT)).steady_state(np.array(START))
-    listen = {topics.NMPC_STATUS: ControllerStatus, CMD: ActuatorCommand}
+    listen = {NMPC_STATUS: ControllerStatus, CMD: ActuatorCommand}
     with Collector(domain_id, "mon", listen, needs=[]) as mon, ProcessGraph(
             [NodeSpec("nmpc_node", "nmpc_node", dict(fail_cycles=["3"]))], domain_id) as g:
         up = FakeUpstream(mon)
@@ -182,13 +185,13 @@ def _real_time_run(domain_id, prof):
     specs = closed_loop_graph("nmpc", str(prof), (1800.0, *START), monitors=["mon"],
                               plant=dict(mode="realtime", real_time_factor=1.0),
                               node_params={"nmpc_node": dict(budget_ms=30.0)}).nodes
-    listen = {topics.MEASUREMENT: EngineMeasurement, topics.NMPC_STATUS: ControllerStatus}
+    listen = {topics.MEASUREMENT: EngineMeasurement, NMPC_STATUS: ControllerStatus}
     with Collector(domain_id, "mon", listen) as mon, ProcessGraph(specs, domain_id) as g:
         status = mon.wait_done(120.0, alive(g))
         assert status is not None, g.output["engine_sim_node"][-5:]
     assert status.mode == "realtime" and status.cycles == 251
     missed = [m.cycle for m in mon.messages[topics.MEASUREMENT] if "deadline" in m.reason]
-    held = [s.reason for s in mon.messages[topics.NMPC_STATUS] if s.held]
+    held = [s.reason for s in mon.messages[NMPC_STATUS] if s.held]
     return status.misses, missed, held
 
 

@@ -21,6 +21,8 @@ from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, NodeReady,
 from engine_sim_node.reference import load
 from procs import child_pid
 
+NMPC_STATUS = topics.controller_status("nmpc")
+
 ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = ROOT / "ros_ws" / "launch" / "closed_loop.launch.yaml"
 BIN = Path(sys.executable).parent
@@ -144,7 +146,7 @@ def test_kill_nmpc_in_lockstep_the_ecu_takes_over_and_the_respawned_nmpc_returns
         assert abs(meas[c].fq_mg - meas[c - 1].fq_mg) <= 4.0 + 1e-9
         assert abs(meas[c].vgt_pct - meas[c - 1].vgt_pct) <= 5.0 + 1e-9
     # the restarted NMPC answers again and takes over within 50 cycles of its first answer
-    nmpc = r.by_cycle(topics.NMPC_STATUS)
+    nmpc = r.by_cycle(NMPC_STATUS)
     first_answer = min(c for c in nmpc if c > first_ecu)
     # the hand-back, from the applied commands: the recorder may match the respawned node's
     # writers a little later than the supervisor does (DDS discovery is per pair of processes),

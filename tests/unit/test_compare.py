@@ -12,11 +12,14 @@ from engine_common.bag import BagWriter
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                    RunStatus, TorqueReference)
 
+NMPC_STATUS = topics.controller_status("nmpc")
+ECU_STATUS = topics.controller_status("ecu")
+
 TYPES = {topics.MEASUREMENT: "engine_interfaces/msg/EngineMeasurement",
          topics.REFERENCE: "engine_interfaces/msg/TorqueReference",
          topics.COMMAND: "engine_interfaces/msg/ActuatorCommand",
-         topics.ECU_STATUS: "engine_interfaces/msg/ControllerStatus",
-         topics.NMPC_STATUS: "engine_interfaces/msg/ControllerStatus",
+         ECU_STATUS: "engine_interfaces/msg/ControllerStatus",
+         NMPC_STATUS: "engine_interfaces/msg/ControllerStatus",
          topics.RUN_STATUS: "engine_interfaces/msg/RunStatus"}
 CLEAN = dict(done=True, outcome="done", reason="final reference reached")
 
@@ -33,7 +36,7 @@ def write_bag(path, run, duplicates=True, topics_=None, final=True, status=True,
     duplicates: every 10th measurement re-sent with garbage (only the first counts); `end`: the
     fields of the plant's final run status (None: no run status)."""
     names = topics_ or [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.RUN_STATUS]
-    st = topics.ECU_STATUS if run["source"] == "ecu" else topics.NMPC_STATUS
+    st = ECU_STATUS if run["source"] == "ecu" else NMPC_STATUS
     if status:
         names = names + [st]
     t = [0]

@@ -12,10 +12,12 @@ from imitation_node.features import features
 from imitation_node.policy import NumpyPolicy, PolicyArchitecture, load_policy
 from imitation_node.train import load_table, train
 
+NMPC_STATUS = topics.controller_status("nmpc")
+
 TYPES = {topics.MEASUREMENT: "engine_interfaces/msg/EngineMeasurement",
          topics.REFERENCE: "engine_interfaces/msg/TorqueReference",
          topics.COMMAND: "engine_interfaces/msg/ActuatorCommand",
-         topics.NMPC_STATUS: "engine_interfaces/msg/ControllerStatus"}
+         NMPC_STATUS: "engine_interfaces/msg/ControllerStatus"}
 
 
 def synthetic_bag(path, n, seed, duplicates=True):
@@ -45,7 +47,7 @@ def synthetic_bag(path, n, seed, duplicates=True):
             put(w, topics.REFERENCE, msgs.reference(k + 1, ref[k + 1], speed, k + 1 == n, "r"))
             fq = 10.0 + 0.15 * ref[k + 1] + 0.05 * (ref[k + 1] - torque)
             put(w, topics.COMMAND, msgs.command(k + 1, fq, 5.0 + 0.01 * torque, 80.0, "nmpc"))
-            put(w, topics.NMPC_STATUS, ControllerStatus(cycle=k + 1, held=(k == 3)))
+            put(w, NMPC_STATUS, ControllerStatus(cycle=k + 1, held=(k == 3)))
             torque = 0.5 * torque + 0.5 * (fq - 10.0) / 0.15
             t += 0.08
     return path

@@ -3,10 +3,11 @@
 only."""
 from engine_common import qos, topics
 from rclpy.qos import DurabilityPolicy
+from nmpc_node.names import STATE
 
 
 def test_the_loop_topics_keep_history_and_the_latched_ones_do_not():
-    kept = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, topics.NMPC_STATE,
+    kept = [topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND, STATE,
             topics.SUPERVISOR_STATUS, topics.controller_command("nmpc"),
             topics.controller_status("ecu"), topics.controller_status("imitation")]
     assert all(topics.keeps_history(t) for t in kept)

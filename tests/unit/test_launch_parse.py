@@ -206,3 +206,76 @@ def test_only_and_without_pick_the_part_of_a_graph_one_machine_runs(monkeypatch)
     assert plant_host.nodes[0].spec.params["expected_roles"].count("estimator") == 1
     with pytest.raises(LaunchError, match="no node\\(s\\) ghost"):
         select_nodes(load(loop, {"controller": "nmpc"}), ["ghost"], [])
+
+
+CHILD = """launch:
+- arg: {name: who, default: child-default}
+- arg: {name: size, default: "1"}
+- arg: {name: as, default: inner}
+- node: {pkg: p, exec: inner, name: $(var as), param: [{name: who, value: $(var who)}, {name: size, value: $(var size)}]}
+"""
+
+
+def test_an_include_sees_the_parents_configurations_and_its_own_args_alone(tmp_path):
+    """As ros2 launch: the included file sees what the including file set; the include's own
+    args win there, and only there; its arg defaults apply where nothing set the name."""
+    write(tmp_path, CHILD, "child.launch.yaml")
+    parent = write(tmp_path, """launch:
+- arg: {name: who, default: parent}
+- include: {file: "$(dirname)/child.launch.yaml"}
+- include:
+    file: child.launch.yaml
+    arg: [{name: size, value: "7"}, {name: as, value: second}]
+- node: {pkg: p, exec: outer, name: outer, param: [{name: who, value: $(var who)}]}
+""")
+    desc = load(parent, {})
+    got = [(n.spec.executable, n.spec.params) for n in desc.nodes]
+    assert got[0] == ("inner", {"who": "parent", "size": 1})
+    assert got[1] == ("inner", {"who": "parent", "size": 7})
+    assert got[2] == ("outer", {"who": "parent"})
+    # the command line reaches the included file too, and an arg only it declares is known
+    desc = load(parent, {"who": "cli", "size": "3"})
+    assert [n.spec.params.get("size") for n in desc.nodes] == [3, 7, None]
+    assert desc.nodes[0].spec.params["who"] == "cli"
+
+
+def test_an_include_with_a_false_condition_is_not_read_and_a_missing_one_is_named(tmp_path):
+    p = write(tmp_path, """launch:
+- include: {file: /nowhere/x.launch.yaml, if: "false"}
+- include: {file: /nowhere/y.launch.yaml, unless: "true"}
+""")
+    assert load(p, {}).nodes == []
+    bad = write(tmp_path, "launch:\n- include: {file: /nowhere/z.launch.yaml}\n", "bad.launch.yaml")
+    with pytest.raises(LaunchError, match=r"bad.launch.yaml:2: cannot read the included file "
+                                          r"'/nowhere/z.launch.yaml'"):
+        load(bad, {})
+    loop = write(tmp_path, "launch:\n- include: {file: self.launch.yaml}\n", "self.launch.yaml")
+    with pytest.raises(LaunchError, match="nested deeper than"):
+        load(loop, {})
+    with pytest.raises(LaunchError, match="unknown launch argument"):
+        load(p, {"nobody_declares": "1"})
+
+
+def test_eval_takes_modules_as_ros2_launch_does(tmp_path):
+    p = write(tmp_path, """launch:
+- node:
+    pkg: p
+    exec: e
+    param:
+    - {name: floor, value: "$(eval \\"floor(2.5)\\")"}
+    - {name: mod, value: "$(eval \\"json.dumps([1, 2])\\" json)"}
+    - {name: two, value: "$(eval \\"importlib.import_module('math').pi > 3 and os.sep\\" importlib,os)"}
+""")
+    params = load(p, {}).nodes[0].spec.params
+    assert params == {"floor": 2, "mod": [1, 2], "two": "/"}
+    bad = write(tmp_path, """launch:\n- node: {pkg: p, exec: e, param: [{name: x, value: "$(eval \\"json.dumps(1)\\")"}]}\n""",
+                "bad.launch.yaml")
+    with pytest.raises(LaunchError, match="cannot evaluate"):      # json was not given
+        load(bad, {})
+
+
+def test_the_closed_loop_file_names_an_unknown_controller_with_the_known_ones(monkeypatch):
+    monkeypatch.setenv("ENGINE_MPC_COMMAND_KEY", "ab" * 32)
+    loop = ROOT / "ros_ws" / "launch" / "closed_loop.launch.yaml"
+    with pytest.raises(LaunchError, match=r"unknown controller 'nope' \(known: ecu, lpv"):
+        load(loop, {"controller": "nope"})

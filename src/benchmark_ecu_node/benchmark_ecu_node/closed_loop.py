@@ -20,6 +20,8 @@ from .ecu import BenchmarkEcu
 from .maps import load_maps
 from .spec import ECU
 
+ECU_STATUS = ECU.status_topic
+
 
 def ecu_graph(profile: str, cycles: int, monitor: str, ecu_params: dict | None = None,
               plant_params: dict | None = None) -> list[NodeSpec]:
@@ -39,7 +41,7 @@ def ecu_graph(profile: str, cycles: int, monitor: str, ecu_params: dict | None =
 
 
 LISTEN = {topics.MEASUREMENT: EngineMeasurement, topics.REFERENCE: TorqueReference,
-          topics.COMMAND: ActuatorCommand, topics.ECU_STATUS: ControllerStatus}
+          topics.COMMAND: ActuatorCommand, ECU_STATUS: ControllerStatus}
 
 
 @dataclass
@@ -65,7 +67,7 @@ def run(domain_id: int, profile: str, cycles: int = 0, ecu_params: dict | None =
     with Collector(domain_id, monitor, listen=LISTEN,
                    # every topic it keeps: a fast run can end before a late match hears any
                    needs=[topics.MEASUREMENT, topics.REFERENCE, topics.COMMAND,
-                          topics.ECU_STATUS]) as mon, \
+                          ECU_STATUS]) as mon, \
             ProcessGraph(specs, domain_id) as graph:
         status = mon.wait_done(timeout, poll=lambda: _raise_if_dead(graph))
         # the last status may still be on its way when the run ends
@@ -74,7 +76,7 @@ def run(domain_id: int, profile: str, cycles: int = 0, ecu_params: dict | None =
         output = dict(graph.output)
         return RunResult(status, codes, output, mon.by_cycle(topics.MEASUREMENT),
                          mon.by_cycle(topics.REFERENCE), mon.by_cycle(topics.COMMAND),
-                         mon.by_cycle(topics.ECU_STATUS))
+                         mon.by_cycle(ECU_STATUS))
 
 
 def _raise_if_dead(graph: ProcessGraph) -> None:

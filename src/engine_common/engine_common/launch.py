@@ -3,8 +3,13 @@
 Implements the subset of `ros2 launch` YAML our graphs use, so that the same file runs under a full
 ROS 2 install: `arg` {name, default, description, choice}, `let` {name, value}, `node` {pkg, exec, name,
 namespace, param [{name, value} | {from: FILE}], remap [{from, to}], env [{name, value}], args,
-output, on_exit, respawn, respawn_delay, if, unless}; substitutions $(var N), $(env N [DEFAULT]),
-$(dirname), $(find-pkg-share P), $(eval EXPR).
+output, on_exit, respawn, respawn_delay, if, unless}, `include` {file, arg [{name, value}], if,
+unless}; substitutions $(var N), $(env N [DEFAULT]), $(dirname), $(find-pkg-share P),
+$(eval EXPR [MODULES]) (as ros2 launch: Python, with the comma-separated MODULES imported under
+their names; math's names by default).
+
+An included file sees the launch configurations of the file that includes it and the args its
+`include` gives, which it alone sees; its own `arg` defaults apply where neither sets the name.
 
 As with `ros2 launch`, a node with `on_exit: shutdown` ends the launch when it exits (the plant,
 at the end of the run); another node's death does not: it is reported, and the node is restarted
@@ -16,6 +21,7 @@ already has one) for the nodes whose `env` passes it on.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import re
 import signal
@@ -54,8 +60,8 @@ class LaunchDescription:
 
 
 class _Ctx:
-    def __init__(self, path: Path, given: dict[str, str]):
-        self.path, self.given, self.vars = path, dict(given), {}
+    def __init__(self, path: Path, given: dict[str, str], depth: int = 0):
+        self.path, self.given, self.vars, self.depth = path, dict(given), {}, depth
 
     def where(self, node) -> str:
         return f"{self.path}:{node.start_mark.line + 1}"
@@ -89,8 +95,16 @@ class _Ctx:
                 except PackageNotFound:
                     self.fail(node, f"package '{rest}' not found for $(find-pkg-share)")
             if kind == "eval":
+                expr, modules = _eval_parts(rest)
                 try:
-                    return str(eval(_unquote(rest), {"__builtins__": {}}, {}))   # noqa: S307
+                    # ros2 launch's PythonExpression: the modules by their names, math's names
+                    # bare; a launch file is code its user runs, as a .launch.py is
+                    names: dict = {}
+                    for m in (importlib.import_module(n) for n in modules):
+                        if m.__name__ == "math":
+                            names.update(vars(m))
+                        names[m.__name__] = m
+                    return str(eval(expr, {}, names))   # noqa: S307
                 except Exception as exc:
                     self.fail(node, f"cannot evaluate $(eval {rest}): {exc}")
             self.fail(node, f"unsupported substitution $({kind} ...)")
@@ -154,6 +168,18 @@ def _closing(text: str, i: int) -> int:
     return -1
 
 
+def _eval_parts(rest: str) -> tuple[str, list[str]]:
+    """$(eval EXPR [MODULES]): the expression (quoted, or the whole text) and the modules."""
+    rest = rest.strip()
+    if rest[:1] in ("'", '"'):
+        end = rest.find(rest[0], 1)
+        if end > 0:
+            tail = rest[end + 1:].strip()
+            return rest[1:end], [m.strip() for m in _unquote(tail).split(",") if m.strip()] \
+                if tail else ["math"]
+    return _unquote(rest), ["math"]
+
+
 def _unquote(s: str) -> str:
     s = s.strip()
     if len(s) >= 2 and s[0] == s[-1] and s[0] in "'\"":
@@ -188,6 +214,23 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
         line = mark.line + 1 if mark else 1
         raise LaunchError(f"{path}:{line}: not valid YAML: {exc.problem or exc.context}") from None
     ctx = _Ctx(path, given or {})
+    desc = LaunchDescription(path)
+    declared: list[str] = []
+    _actions(ctx, root, desc, declared)
+    unknown = sorted(set(ctx.given) - set(declared))
+    if unknown:
+        raise LaunchError(f"{path}: unknown launch argument(s) {', '.join(unknown)} "
+                          f"(the file declares: {', '.join(declared) or 'none'})")
+    return desc
+
+
+MAX_INCLUDE_DEPTH = 10
+
+
+def _actions(ctx: _Ctx, root, desc: LaunchDescription, declared: list[str]) -> None:
+    """The actions of one file into `desc` (an include's nodes at its place); `declared`
+    collects the args every file declares."""
+    path = ctx.path
     if root is None:
         raise LaunchError(f"{path}:1: empty launch file (expected 'launch:' with a list of actions)")
     top = _mapping(ctx, root, "the launch file")
@@ -196,12 +239,11 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
     actions = top["launch"][1]
     if not isinstance(actions, yaml.SequenceNode):
         ctx.fail(actions, "'launch:' must be a list of actions (- arg: ..., - node: ...)")
-    desc = LaunchDescription(path)
-    declared: list[str] = []
     for entry in actions.value:
         items = _mapping(ctx, entry, "an action")
         if len(items) != 1:
-            ctx.fail(entry, f"an action has one key (arg, let, node), got {sorted(items)}")
+            ctx.fail(entry, f"an action has one key (arg, let, node, include), got "
+                            f"{sorted(items)}")
         (kind, (knode, body)), = items.items()
         if kind == "arg":
             a = _mapping(ctx, body, "arg")
@@ -214,6 +256,8 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
             declared.append(name)
             if name in ctx.given:
                 ctx.vars[name] = ctx.given[name]
+            elif name in ctx.vars:       # set by the file that includes this one
+                pass
             elif "default" in a:
                 ctx.vars[name] = ctx.scalar(a["default"][1], f"default of {name}")
             else:
@@ -236,13 +280,44 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
                        for n in desc.nodes):
                     ctx.fail(body, f"two nodes named '{node.spec.name}'")
                 desc.nodes.append(node)
+        elif kind == "include":
+            _include(ctx, body, desc, declared)
         else:
-            ctx.fail(knode, f"unknown action '{kind}' (engine-mpc launch supports arg, let, node)")
-    unknown = sorted(set(ctx.given) - set(declared))
-    if unknown:
-        raise LaunchError(f"{path}: unknown launch argument(s) {', '.join(unknown)} "
-                          f"(the file declares: {', '.join(declared) or 'none'})")
-    return desc
+            ctx.fail(knode, f"unknown action '{kind}' (engine-mpc launch supports arg, let, "
+                            "node, include)")
+
+
+def _include(ctx: _Ctx, body, desc: LaunchDescription, declared: list[str]) -> None:
+    a = _mapping(ctx, body, "include")
+    for k, (kn, _) in a.items():
+        if k not in ("file", "arg", "if", "unless"):
+            ctx.fail(kn, f"unknown include attribute '{k}'")
+    if "if" in a and not ctx.truthy(a["if"][1], "if"):
+        return
+    if "unless" in a and ctx.truthy(a["unless"][1], "unless"):
+        return
+    if "file" not in a:
+        ctx.fail(body, "include needs a 'file'")
+    if ctx.depth >= MAX_INCLUDE_DEPTH:
+        ctx.fail(body, f"includes nested deeper than {MAX_INCLUDE_DEPTH} (a file including itself?)")
+    f = Path(ctx.scalar(a["file"][1], "include file"))
+    if not f.is_absolute():
+        f = ctx.path.parent / f
+    try:
+        text = f.read_text()
+    except OSError as exc:
+        ctx.fail(body, f"cannot read the included file '{f}': {exc.strerror}")
+    try:
+        root = yaml.compose(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        raise LaunchError(f"{f}:{mark.line + 1 if mark else 1}: not valid YAML: "
+                          f"{exc.problem or exc.context}") from None
+    own = _pairs(ctx, a["arg"][1], "include arg", "name", "value") if "arg" in a else {}
+    # the include's own args win over the command line's, in the included file alone
+    child = _Ctx(f, {k: v for k, v in ctx.given.items() if k not in own}, ctx.depth + 1)
+    child.vars = dict(ctx.vars, **own)
+    _actions(child, root, desc, declared)
 
 
 def _node(ctx: _Ctx, body) -> LaunchNode | None:

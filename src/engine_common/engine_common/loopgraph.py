@@ -15,6 +15,7 @@ from importlib.metadata import entry_points
 from typing import Callable
 
 from . import auth, topics
+from .ament import package_share
 from .procgraph import NodeSpec, resolve_executable
 
 GROUP = "engine-mpc.controllers"
@@ -58,6 +59,15 @@ class ControllerNode:
 
 
 @dataclass(frozen=True)
+class Baseline:
+    """A controller the others are compared against, in a table of their changes vs it."""
+
+    title: str       # the table's heading
+    short: str       # its name in the table's formulas ("BM")
+    csv: str         # the file of the table (compare --out)
+
+
+@dataclass(frozen=True)
 class ControllerSpec:
     """What the graph needs to know of a controller; the controller's package registers one."""
 
@@ -71,6 +81,12 @@ class ControllerSpec:
     in_main_job: bool = True          # part of `engine-mpc run`'s default set
     unavailable: Callable[[dict], str] | None = None   # options -> why it cannot run ('' if it can)
     watch: tuple[str, ...] = ()       # more topics whose publishers must stay alive (estimator)
+    # (option, help): what each of its nodes' options is, for `engine-mpc run --OPTION` and
+    # the launch files' args
+    option_help: tuple[tuple[str, str], ...] = ()
+    # the others' changes vs it make a table of `compare` (the paper's two: the benchmark ECU,
+    # the LPV-MPC); a baseline's own row is in the tables of the baselines before it alone
+    baseline: Baseline | None = None
 
     @property
     def status_topic(self) -> str:
@@ -79,6 +95,11 @@ class ControllerSpec:
     @property
     def command_topic(self) -> str:
         return topics.controller_command(self.name)
+
+    @property
+    def watch_topics(self) -> list[str]:
+        """The watched topics' names (a `watch` entry may be TOPIC=pkg/msg/Type)."""
+        return [w.partition("=")[0] for w in self.watch]
 
     @property
     def roles(self) -> list[str]:
@@ -117,6 +138,18 @@ def controllers() -> dict[str, ControllerSpec]:
             continue
         found.setdefault(spec.name, spec)
     return dict(sorted(found.items(), key=lambda kv: (kv[1].order, kv[0])))
+
+
+def all_options() -> dict[str, str]:
+    """Every registered controller's graph options, each with its help (the first spec that
+    gives one): `engine-mpc run`'s flags."""
+    out: dict[str, str] = {}
+    for spec in controllers().values():
+        helps = dict(spec.option_help)
+        for o in spec.options:
+            if not out.get(o):
+                out[o] = helps.get(o, "")
+    return out
 
 
 def controller(name: str) -> ControllerSpec:
@@ -207,6 +240,30 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
     return _graph(spec, nodes, extra)
 
 
+def launch_fragment(name: str) -> str:
+    """The launch file of a controller's own nodes, which its package ships:
+    share/<package>/launch/<name>.launch.yaml (closed_loop.launch.yaml includes it)."""
+    return str(package_share(controller(name).package) / "launch" / f"{name}.launch.yaml")
+
+
+def for_launch(name: str) -> dict:
+    """What closed_loop.launch.yaml needs to know of controller `name`, from its spec, so that
+    the file names no controller: its fragment and its fallback's, the roles the plant waits
+    for, its reference preview, the supervisor's watch and what the bag records (the same as
+    closed_loop_graph's, supervised and recorded)."""
+    spec = controller(name)
+    fallback = controller(FALLBACK) if spec.name != FALLBACK else None
+    return {"fragment": launch_fragment(spec.name),
+            "fallback": fallback.name if fallback else "",
+            "fallback_fragment": launch_fragment(fallback.name) if fallback else "",
+            "roles": ["reference"] + spec.roles + (fallback.roles if fallback else [])
+            + ["supervisor", "recorder"],
+            "preview": spec.preview,
+            "primary_topics": list(spec.watch),
+            "fallback_topics": list(fallback.watch) if fallback else [],
+            "recorded": recorded_topics(spec, fallback)}
+
+
 def live_port_problem(host: str, port: int) -> str:
     """Why the live view cannot serve on host:port ('' if it can): checked before any run
     starts, so a busy port is one line, not a failed run."""
@@ -267,7 +324,7 @@ def replay_graph(ctrl: ControllerSpec | str, bag: str, out_bag: str, *, cycles: 
         expected_roles=spec.roles + ["recorder"]), package="engine_common")]
     nodes += controller_nodes(spec, options, extra, spec.command_topic)
     want = [topics.MEASUREMENT, topics.REFERENCE, spec.command_topic, spec.status_topic,
-            *spec.watch, topics.RUN_STATUS]
+            *spec.watch_topics, topics.RUN_STATUS]
     nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(out_bag), topics=want,
                                                    final_topic=spec.status_topic),
                           package="engine_common"))

@@ -5,7 +5,6 @@ REFERENCE = "/reference"
 MEASUREMENT = "/engine/measurement"
 COMMAND = "/engine/command"
 RUN_STATUS = "/engine/run_status"
-NMPC_STATE = "/nmpc/state"
 DIAGNOSTICS = "/diagnostics"
 READY = "/lockstep/ready"
 # the recorder's acknowledgement: the last measurement cycle it wrote (std_msgs/Int64)
@@ -17,9 +16,13 @@ def controller_status(controller: str) -> str:
     return f"/{controller}/status"
 
 
-NMPC_STATUS = controller_status("nmpc")
-ECU_STATUS = controller_status("ecu")
-IMITATION_STATUS = controller_status("imitation")
+def controller_state(controller: str) -> str:
+    """A controller's own stream that its command depends on, where it has one (the NMPC's
+    estimator publishes the LSTM state here): /<name>/state. Its writers keep their history
+    (keeps_history), and the supervisor may watch it (ControllerSpec.watch)."""
+    return f"/{controller}/state"
+
+
 CONTROLLER_STATUS = "/controller/status"
 SUPERVISOR_STATUS = "/supervisor/status"
 
@@ -33,12 +36,14 @@ def controller_command(controller: str) -> str:
 def keeps_history(name: str) -> bool:
     """A topic of the loop whose writers keep their last samples for a reader that joins late
     (qos.LOCKSTEP_KEPT: a respawned recorder takes what it missed from them): the measurement,
-    the reference, the commands (/engine/command, /controller/<name>/command), the estimator's
-    state, the controllers' and the supervisor's status (/<name>/status)."""
+    the reference, the commands (/engine/command, /controller/<name>/command), a controller's
+    state (/<name>/state: the NMPC's estimator), the controllers' and the supervisor's status
+    (/<name>/status)."""
     parts = [p for p in name.split("/") if p]
-    return (name in (MEASUREMENT, REFERENCE, COMMAND, NMPC_STATE, SUPERVISOR_STATUS)
+    return (name in (MEASUREMENT, REFERENCE, COMMAND, SUPERVISOR_STATUS)
             or (len(parts) == 3 and name == controller_command(parts[1]))
-            or (len(parts) == 2 and name == controller_status(parts[0])))
+            or (len(parts) == 2 and name in (controller_status(parts[0]),
+                                              controller_state(parts[0]))))
 
 
 def hidden(name: str) -> bool:

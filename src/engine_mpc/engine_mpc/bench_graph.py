@@ -152,8 +152,11 @@ def analyse(bag: Path, t_launch_ns: int, sampler: CpuSampler, controller: str) -
                         for t in sorted(count)}
     res["messages_per_cycle"] = sum(v["messages"] for v in res["per_cycle"].values())
     chain = [("measurement k", topics.MEASUREMENT, 0)]
-    if topics.NMPC_STATE in pub and controller.startswith("nmpc"):
-        chain.append(("estimator state k", topics.NMPC_STATE, 0))
+    # a controller's state stream, which its command waits for (/<name>/state: the NMPC's
+    # estimator), by the topics' naming convention (older trees have no helper for it)
+    for t in sorted(pub):
+        if t.endswith("/state") and t.count("/") == 2:
+            chain.append((f"{t} k", t, 0))
     ctl = topics.controller_command(controller)
     if ctl in pub:
         chain.append((f"{controller} command k+1", ctl, 1))

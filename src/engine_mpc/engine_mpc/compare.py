@@ -20,7 +20,7 @@ import numpy as np
 from engine_common import metrics, outcome, topics
 from engine_common.bag import BagError, BagReader
 from engine_common.limits import NOX_LIMIT_PPM
-from engine_common.loopgraph import controllers
+from engine_common.loopgraph import FALLBACK, controllers
 
 # label, colour and table order of each controller come from its registered ControllerSpec; a
 # bag of a controller that is not installed here still compares, under its source name
@@ -177,18 +177,21 @@ def load_runs(bags: list[str | Path], allow_degraded: bool = False) -> list[Run]
     return sorted(runs, key=lambda r: (profiles.index(r.profile), _controller_key(r.controller)))
 
 
-# the paper's second baseline: its table "Proposed MPC and Imitative MPC results compared to
-# LPV-MPC" gives the learning-based controllers relative to it
-LPV = "lpv"
+def baselines() -> list[str]:
+    """The registered controllers the others are compared against (ControllerSpec.baseline),
+    in table order."""
+    return [n for n, spec in controllers().items() if spec.baseline is not None]
 
 
-def changes(runs: list[Run], baseline: str = "ecu") -> list[dict]:
-    """Change vs `baseline` (the benchmark ECU; or the LPV-MPC) of the same profile, for every
-    controller other than the ECU and the baseline."""
+def changes(runs: list[Run], baseline: str = FALLBACK) -> list[dict]:
+    """Change vs `baseline` (the benchmark ECU by default) of the same profile, for every
+    controller but the baseline and the baselines before it."""
+    order = baselines()
+    before = set(order[:order.index(baseline) + 1]) if baseline in order else {baseline}
     bm = {r.profile: r.summary for r in runs if r.controller == baseline}
     out = []
     for r in runs:
-        if r.controller not in (baseline, "ecu") and r.profile in bm:
+        if r.controller not in before and r.profile in bm:
             out.append(dict(controller=r.controller, profile=r.profile, label=r.label,
                             **metrics.change_vs_benchmark(r.summary, bm[r.profile])))
     return out
@@ -232,14 +235,10 @@ def markdown(runs: list[Run]) -> str:
         lines += ["Runs that were not clean, taken with --allow-degraded:", ""]
         lines += [f"- {r.label}, {r.profile}: {r.outcome_text} (`{r.bag}`)" for r in marked]
         lines.append("")
-    ch = changes(runs)
-    if ch:
-        lines += _change_table(ch, "### Change vs the benchmark ECU (Table \"Percentage of "
-                                   "improvement\")", "BM")
-    ch = changes(runs, LPV)
-    if ch:
-        lines += _change_table(ch, "### Change vs the LPV-MPC (Table \"Proposed MPC and "
-                                   "Imitative MPC results compared to LPV-MPC\")", "LPV")
+    for name in baselines():
+        b, ch = controllers()[name].baseline, changes(runs, name)
+        if ch:
+            lines += _change_table(ch, f"### {b.title}", b.short)
     return "\n".join(lines)
 
 
@@ -257,11 +256,11 @@ def write_csv(runs: list[Run], out: Path) -> list[Path]:
         w.writeheader()
         w.writerows(r.summary for r in runs)
     written = [p1]
-    for name, rows in (("change_vs_benchmark.csv", changes(runs)),
-                       ("change_vs_lpv.csv", changes(runs, LPV))):
-        if name == "change_vs_lpv.csv" and not rows:
-            continue      # no LPV-MPC run among the bags
-        p = out / name
+    for base in baselines():
+        rows = changes(runs, base)
+        if not rows and base != FALLBACK:
+            continue      # no run of this baseline among the bags
+        p = out / controllers()[base].baseline.csv
         with open(p, "w", newline="") as f:
             w = csv.DictWriter(f, ["controller", "profile", "nox_pct", "fq_pct",
                                    "load_error_points"], extrasaction="ignore")

@@ -47,6 +47,14 @@ class DegradedRun(Exception):
         self.bag = bag
 
 
+def option_value(v: str | None) -> str:
+    """An option as the run's nodes get it: a path that exists made absolute (the nodes may run
+    elsewhere), anything else as given (a committed model's name: paper, speed_aware)."""
+    if not v:
+        return ""
+    return str(Path(v).resolve()) if Path(v).exists() else v
+
+
 def unavailable(controller: str, options: dict | None = None) -> str:
     """Why a controller cannot run here ('' when it can)."""
     try:
@@ -157,8 +165,8 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     total = load(profile, cycles=cycles or None).cycles
     speed, fq, soi, vgt = start_point(profile, cycles, options.get("maps_file", ""))
     try:
+        spec = loopgraph.controller(controller)
         if launch_path is None:
-            spec = loopgraph.controller(controller)
             graph = closed_loop_graph(spec, profile, (speed, fq, soi, vgt), cycles=cycles,
                                       bag=str(bag), options={k: v for k, v in options.items()
                                                              if k in graph_options(spec)},
@@ -168,7 +176,8 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
             given = dict(controller=controller, profile=profile, cycles=str(cycles),
                          bag=str(bag), speed_rpm=repr(speed), fq_mg=repr(fq),
                          soi_cad_atdc=repr(soi), vgt_pct=repr(vgt),
-                         **{k: str(v) for k, v in options.items() if v})
+                         **{k: str(v) for k, v in options.items()
+                            if v and k in graph_options(spec)})
             if live is not None:
                 given.update(live="true", live_host=str(live["host"]), live_port=str(live["port"]))
             os.environ[auth.KEY_ENV] = auth.new_key()   # the file's $(env ...) reads it
@@ -244,8 +253,7 @@ def _run_parallel(args, profiles: list[str], chosen: list[str], domain: int,
     import subprocess
     exe = str(Path(sys.executable).parent / "engine-mpc")
     passed = []
-    for flag in ("cycles", "artifact", "speed_artifact", "policy", "speed_policy", "maps_file",
-                 "lpv_model", "launch_file"):
+    for flag in ("cycles", *loopgraph.all_options(), "launch_file"):
         v = getattr(args, flag)
         if v:
             passed += ["--" + flag.replace("_", "-"), str(v)]
@@ -293,16 +301,10 @@ def main(argv: list[str] | None = None) -> int:
                          f"{','.join(known)} that are available)")
     ap.add_argument("--out", default="bags/", help="folder of the bags (default: %(default)s)")
     ap.add_argument("--cycles", type=int, default=0, help="cycles per run (0: the whole profile)")
-    ap.add_argument("--artifact", default=None, help="LSTM model artifact (default: the committed one)")
-    ap.add_argument("--speed-artifact", default=None,
-                    help="LSTM model of the speed-aware NMPC (default: the committed one)")
-    ap.add_argument("--policy", default=None,
-                    help="imitation policy artifact (default: the committed one)")
-    ap.add_argument("--speed-policy", default=None,
-                    help="policy of the speed-aware clone (default: the committed one)")
-    ap.add_argument("--maps-file", default="", help="ECU map file (default: the committed maps)")
-    ap.add_argument("--lpv-model", default="", help="LPV model of the LPV-MPC (default: the "
-                    "committed one)")
+    # each controller's options, as its spec names and explains them
+    for opt, text in loopgraph.all_options().items():
+        ap.add_argument("--" + opt.replace("_", "-"), dest=opt, default=None,
+                        help=text or f"the {opt} option of the controllers that take it")
     ap.add_argument("--launch-file", default=None,
                     help="run this launch file instead of the built graph (default: the built "
                          "graph, the same as share/engine_mpc/launch/closed_loop.launch.yaml)")
@@ -330,15 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"engine-mpc run: error: domain {domain} with --jobs {args.jobs} leaves ROS' "
               "domains 0..232", file=sys.stderr)
         return 2
-    def model(v):   # a committed model's name stays a name; a folder becomes absolute
-        from engine_lstm.artifact import resolve_artifact
-        return "" if not v else v if resolve_artifact(v) != Path(v) else str(Path(v).resolve())
-    options = {"artifact": model(args.artifact), "speed_artifact": model(args.speed_artifact),
-               "policy": str(Path(args.policy).resolve()) if args.policy else "",
-               "speed_policy": str(Path(args.speed_policy).resolve()) if args.speed_policy
-               else "",
-               "maps_file": args.maps_file,
-               "lpv_model": str(Path(args.lpv_model).resolve()) if args.lpv_model else ""}
+    options = {o: option_value(getattr(args, o)) for o in loopgraph.all_options()}
     profiles = [p for p in args.profiles.split(",") if p]
     if args.controllers is None:
         chosen = [c for c in known if not unavailable(c, options)]

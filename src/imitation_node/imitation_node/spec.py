@@ -18,7 +18,8 @@ def _unavailable(options: dict, option: str = "policy", default: str = "paper") 
 IMITATION = ControllerSpec(
     name="imitation", label="Imitative LSTM-NMPC", package="imitation_node",
     nodes=(ControllerNode("imitation_node", "imitation_node", options=("policy",)),),
-    color="tab:orange", order=20, unavailable=_unavailable)
+    color="tab:orange", order=20, unavailable=_unavailable,
+    option_help=(("policy", "imitation policy artifact (default: the committed one)"),))
 
 # the clone of the speed-aware NMPC (DAgger), on its own executable and option
 IMITATION_SPEED = ControllerSpec(
@@ -30,4 +31,6 @@ IMITATION_SPEED = ControllerSpec(
     # not in the main job (which holds both NMPC rows and the paper's clone within its time
     # budget): `bench sweep` and `run --controllers imitation_speed` run it
     color="tab:red", order=21, in_main_job=False,
-    unavailable=lambda o: _unavailable(o, "speed_policy", "speed_aware"))
+    unavailable=lambda o: _unavailable(o, "speed_policy", "speed_aware"),
+    option_help=(("speed_policy", "policy of the speed-aware clone (default: the committed "
+                  "one)"),))

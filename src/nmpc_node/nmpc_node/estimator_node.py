@@ -12,6 +12,8 @@ from engine_common.graph import Param, declare_params, run_node
 from engine_interfaces.msg import EngineMeasurement, LstmState
 from engine_lstm.artifact import DEFAULT_ARTIFACT, ArtifactError, load_artifact
 
+from .names import STATE
+
 PARAMS = (
     Param("artifact", "", "LSTM model artifact folder (empty: the committed model)",
           read_only=True),
@@ -39,7 +41,7 @@ class StateEstimatorNode(LockstepNode):
             self.get_logger().warn(model.note)
         self.core = LstmEstimator(model, p["bias_filter"])
         self.model_id = art.identity
-        self.pub = self.create_publisher(LstmState, topics.NMPC_STATE, qos.LOCKSTEP_KEPT_WATCHED)
+        self.pub = self.create_publisher(LstmState, STATE, qos.LOCKSTEP_KEPT_WATCHED)
         self.pub_diag = self.create_publisher(msgs.DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.diag_rate = msgs.DiagnosticsRate()

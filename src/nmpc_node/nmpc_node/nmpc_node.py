@@ -24,6 +24,7 @@ from engine_interfaces.msg import EngineMeasurement, LstmState, TorqueReference
 from engine_lstm.artifact import ArtifactError, load_artifact
 
 from .config import ConfigError, NmpcConfig
+from .names import STATE
 from .controller import NmpcController
 
 _DEFAULT = NmpcConfig()
@@ -46,7 +47,7 @@ class NmpcNode(LockstepController):
 
     def __init__(self):
         super().__init__("nmpc_node", self.CONTROLLER, {
-            "state": Stream(topics.NMPC_STATE, LstmState, 1),
+            "state": Stream(STATE, LstmState, 1),
             "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)}, what="LSTM-NMPC")
         from .core import NmpcCore

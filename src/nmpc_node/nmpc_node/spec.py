@@ -2,8 +2,9 @@
 point `engine-mpc.controllers`)."""
 from pathlib import Path
 
-from engine_common import topics
 from engine_common.loopgraph import ControllerNode, ControllerSpec
+
+from .names import WATCHED_STATE
 
 
 def _unavailable(options: dict, option: str = "artifact", default: str = "") -> str:
@@ -23,7 +24,9 @@ NMPC = ControllerSpec(
            ControllerNode("nmpc_node", "nmpc_node", options=("artifact",))),
     preview=4,   # reference k+1 and 4 more: the horizon of 5
     color="tab:blue", order=10, unavailable=_unavailable,
-    watch=(topics.NMPC_STATE,))   # a dead estimator stops the NMPC as surely as its own death
+    watch=(WATCHED_STATE,),
+    option_help=(("artifact", "LSTM model artifact of the NMPC and its estimator (default: the "
+                  "committed one)"),))   # a dead estimator stops the NMPC as surely as its own death
 
 # The same NMPC and estimator on the speed-aware model (speed as a 4th input, trained over
 # 1000-2000 rpm): its own executable, so its commands and status carry its own name, and its
@@ -37,4 +40,6 @@ NMPC_SPEED = ControllerSpec(
            ControllerNode("nmpc_node", "nmpc_speed_node", **_SPEED)),
     preview=4, color="tab:cyan", order=11,
     unavailable=lambda o: _unavailable(o, "speed_artifact", "speed_aware"),
-    watch=(topics.NMPC_STATE,))
+    watch=(WATCHED_STATE,),
+    option_help=(("speed_artifact", "LSTM model of the speed-aware NMPC (default: the committed "
+                  "one)"),))

@@ -54,8 +54,7 @@ PARAMS = (
 
 
 # the types of the topics a controller's spec may list in `watch`, unless the entry names one
-KNOWN_TYPES = {topics.NMPC_STATE: "engine_interfaces/msg/LstmState",
-               topics.MEASUREMENT: "engine_interfaces/msg/EngineMeasurement"}
+KNOWN_TYPES = {topics.MEASUREMENT: "engine_interfaces/msg/EngineMeasurement"}
 
 
 def watched_type(entry: str) -> tuple[str, type]:
