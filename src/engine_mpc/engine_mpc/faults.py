@@ -19,18 +19,29 @@ import warnings
 from dataclasses import asdict
 from pathlib import Path
 
-from engine_common.procgraph import default_domain
+from rclpy.duration import Duration
+from rclpy.serialization import serialize_message
+
+from engine_common import msgs, qos, topics
+from engine_common.bag import BagReader
+from engine_common.bag.tools import reindex
+from engine_common.loopgraph import (FALLBACK, PLANT, RECORDER, RECORDER_RESPAWN_DELAY_S,
+                                     closed_loop_graph)
+from engine_common.monitor import Collector
+from engine_common.procgraph import ProcessGraph, default_domain
+from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, RunStatus, TorqueReference
+from engine_lstm.artifact import DEFAULT_ARTIFACT
 
 # the registry and the judge are their own module (fault_scenarios); the names stay here too
 from .fault_scenarios import (CYCLES, FAULT_AT, LONG, PROFILE, ROGUE_COMMAND, SCENARIOS,  # noqa: F401
-                              STOP_S, WINDOW, Expect, Result, Scenario, judge, read_status)
+                              STOP_S, WINDOW, Result, Scenario, judge, read_status)
 from .faults_net import run_net_scenario
 from .faults_soak import run_soak
+from .runner import start_point, unavailable
 
 
 # -- running one scenario --------------------------------------------------------------------
 def _corrupt_copy(folder: Path) -> Path:
-    from engine_lstm.artifact import DEFAULT_ARTIFACT
     art = folder / "corrupt_lstm"
     shutil.rmtree(art, ignore_errors=True)
     shutil.copytree(DEFAULT_ARTIFACT, art)
@@ -47,16 +58,7 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
         return run_soak(s, domain, work)
     if s.action.startswith("net:"):
         return run_net_scenario(s, domain, work, cycles, fault_at)
-    from engine_common import qos, topics
-    from engine_common.bag import BagReader
-    from engine_common.bag.tools import reindex
-    from engine_common.loopgraph import (PLANT, RECORDER, RECORDER_RESPAWN_DELAY_S,
-                                         closed_loop_graph)
-    from engine_common.monitor import Collector
-    from engine_common.procgraph import ProcessGraph
-    from engine_interfaces.msg import EngineMeasurement, RunStatus, TorqueReference
 
-    from .runner import start_point, unavailable
     t0 = time.monotonic()
     res = Result(s.name, s.mode, s.what)
     bag = work / s.name
@@ -109,7 +111,7 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
                 mon.spin_until(lambda: False, STOP_S)
                 os.kill(pid, signal.SIGCONT)
         elif kind == "rogue":
-            _rogue(mon, topics, qos, cycle, ended)
+            _rogue(mon, cycle, ended)
         elif kind == "malformed":
             sent = _malformed(mon, s.controller, cycle, ended)
             # none may have died of it (after the run, the graph's stop ends the rest)
@@ -169,10 +171,8 @@ def run_scenario(s: Scenario, domain: int, work: Path, cycles: int = CYCLES,
     return res
 
 
-def _rogue(mon, topics, qos, cycle, ended) -> None:
+def _rogue(mon, cycle, ended) -> None:
     """Publish unsigned commands, claiming to be the ECU, for every measurement of 30 cycles."""
-    from engine_common import msgs
-    from engine_interfaces.msg import ActuatorCommand
     pub = mon.node.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
     sent = set()
     end = cycle() + 30
@@ -196,12 +196,7 @@ def _malformed_payloads(good: bytes) -> list[bytes]:
 def _malformed(mon, controller: str, cycle, ended) -> dict[str, int]:
     """Publish malformed bytes, for every measurement of 30 cycles, on /engine/command,
     /reference and both controllers' command topics; returns how many went out per topic."""
-    from rclpy.duration import Duration
-    from rclpy.serialization import serialize_message
 
-    from engine_common import msgs, qos, topics
-    from engine_interfaces.msg import ActuatorCommand, TorqueReference
-    from engine_common.loopgraph import FALLBACK
     targets = {topics.COMMAND: ActuatorCommand, topics.REFERENCE: TorqueReference}
     for c in {controller, FALLBACK}:
         targets[topics.controller_command(c)] = ActuatorCommand
@@ -236,7 +231,6 @@ def _malformed(mon, controller: str, cycle, ended) -> dict[str, int]:
 def _malformed_verdicts(pg, sent: dict[str, int], died: dict[str, int]) -> list[str]:
     """The plant's final line counts every malformed message it was sent, the supervisor names
     those on the controllers' topics, and no node had died when the last went out (`died`)."""
-    from engine_common import topics
     notes = []
     final = [line for line in pg.output.get("engine_sim_node", [])
              if "malformed messages dropped" in line]

@@ -20,7 +20,16 @@ import time
 import warnings
 from pathlib import Path
 
+from engine_common import netns, topics
+from engine_common.bag import BagReader
+from engine_common.loopgraph import FALLBACK, PLANT, closed_loop_graph
+from engine_common.monitor import Collector
+from engine_common.procgraph import ProcessGraph
+from engine_interfaces.msg import EngineMeasurement
+from engine_sim_node.reference import load
+
 from . import fault_scenarios
+from .runner import start_point
 
 ON_B = {"state_estimator_node", "nmpc_node"}
 WATCHER = "fault_injector"
@@ -31,7 +40,6 @@ LAST_ON_PRIMARY = 100        # after a link cut, the NMPC must hold at least the
 
 def why_not(kind: str) -> str:
     """Why a network scenario of this kind cannot run here ('' when it can)."""
-    from engine_common import netns
     return (netns.unavailable() or (netns.loss_unavailable() if kind == "loss" else "")
             or (netns.delay_unavailable() if kind == "delay" else ""))
 
@@ -80,7 +88,6 @@ class _Watcher:
 
 def _same_measurements(a, b, cycles: int) -> list[str]:
     """Where two runs' measurements of cycles 0..cycles-1 differ, wall-clock header aside."""
-    from engine_common import topics
     ma, mb = a.by_cycle(topics.MEASUREMENT), b.by_cycle(topics.MEASUREMENT)
     bad = []
     for c in range(cycles):
@@ -97,13 +104,7 @@ def _same_measurements(a, b, cycles: int) -> list[str]:
 
 def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
     """Run one network scenario (`s.action` is `net:KIND`) and judge it (fault_scenarios.judge)."""
-    from engine_common import netns, topics
-    from engine_common.bag import BagReader
-    from engine_common.loopgraph import FALLBACK, PLANT, closed_loop_graph
-    from engine_common.procgraph import ProcessGraph
-    from engine_sim_node.reference import load
 
-    from .runner import start_point
     t0 = time.monotonic()
     res = fault_scenarios.Result(s.name, s.mode, s.what)
     kind = s.action.partition(":")[2]
@@ -238,9 +239,6 @@ def run_net_scenario(s, domain: int, work: Path, cycles: int, fault_at: int):
 def _watch(domain: int, at: int) -> int:
     """The watcher: a monitor node on host a. Prints `at K` once it hears cycle K >= `at`,
     `done K` when the run ends; leaves when the run is done or its input closes."""
-    from engine_common import topics
-    from engine_common.monitor import Collector
-    from engine_interfaces.msg import EngineMeasurement
     mon = Collector(domain, WATCHER, listen={topics.MEASUREMENT: EngineMeasurement})
     closed = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), closed.set()), daemon=True).start()

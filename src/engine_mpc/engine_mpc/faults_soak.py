@@ -21,7 +21,18 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from engine_common import topics
+from engine_common.bag import BagReader
+from engine_common.loopgraph import PLANT, closed_loop_graph
+from engine_common.monitor import Collector
+from engine_common.procgraph import ProcessGraph
+from engine_common.qos import LOCKSTEP_KEPT
+from engine_common.units import cycle_period_s
+from engine_interfaces.msg import EngineMeasurement
+from engine_sim_node.reference import load
+
 from . import fault_scenarios
+from .runner import start_point
 
 SOAK_PROFILES = 20
 RT_SECONDS = 600.0
@@ -84,29 +95,19 @@ def marks(cycles: int, profile_cycles: int) -> list[int]:
 def warmed_up(profile_cycles: int) -> int:
     """The cycle from which nothing a node holds should grow: the first profile's end at or
     after the writers' kept history is full."""
-    from engine_common.qos import LOCKSTEP_KEPT
     return math.ceil(LOCKSTEP_KEPT.depth / profile_cycles) * profile_cycles
 
 
 def soak_cycles(mode: str, profile_cycles: int, speed_rpm: float, profiles: int) -> int:
     if mode == "lockstep":
         return profiles * profile_cycles
-    from engine_common.units import cycle_period_s
     return math.ceil(RT_SECONDS / cycle_period_s(speed_rpm))
 
 
 def run_soak(s, domain: int, work: Path, profiles: int = SOAK_PROFILES):
     """Run one long scenario and judge it (fault_scenarios.judge plus the growth and bag checks).
     `profiles` shortens the lockstep soak (the tests' form)."""
-    from engine_common import topics
-    from engine_common.bag import BagReader
-    from engine_common.loopgraph import PLANT, closed_loop_graph
-    from engine_common.monitor import Collector
-    from engine_common.procgraph import ProcessGraph
-    from engine_interfaces.msg import EngineMeasurement
-    from engine_sim_node.reference import load
 
-    from .runner import start_point
     t0 = time.monotonic()
     res = fault_scenarios.Result(s.name, s.mode, s.what)
     base = load(fault_scenarios.PROFILE)
