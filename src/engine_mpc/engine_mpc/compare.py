@@ -282,7 +282,7 @@ def zoom_window(profile: str, torque_ref_nm: np.ndarray) -> tuple[int, int]:
 
 
 def figure(runs: list[Run], path: Path, window: tuple[int, int] | None = None) -> Path:
-    import matplotlib
+    import matplotlib     # optional and slow to import: only where a figure is drawn
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     panels = [("a) NOx [ppm]", "nox_ppm", 1.0), ("b) P_man [bar]", "p_man_pa", 1e-5),

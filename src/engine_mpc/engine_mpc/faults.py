@@ -33,8 +33,9 @@ from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, RunStatus,
 from engine_lstm.artifact import DEFAULT_ARTIFACT
 
 # the registry and the judge are their own module (fault_scenarios); the names stay here too
-from .fault_scenarios import (CYCLES, FAULT_AT, LONG, PROFILE, ROGUE_COMMAND, SCENARIOS,  # noqa: F401
-                              STOP_S, WINDOW, Result, Scenario, judge, read_status)
+from .fault_scenarios import (CYCLES, FAULT_AT, LONG, PROFILE, ROGUE_COMMAND,  # noqa: F401
+                              SCENARIOS, STOP_S, WINDOW, Expect, Result, Scenario,  # noqa: F401
+                              judge, read_status)
 from .faults_net import run_net_scenario
 from .faults_soak import run_soak
 from .runner import start_point, unavailable

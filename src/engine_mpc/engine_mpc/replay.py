@@ -15,12 +15,19 @@ import json
 import math
 import os
 import re
+import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
-from engine_common.procgraph import default_domain
+from engine_common import launch, loopgraph, numerics
+from engine_common.bag import BagError, BagReader
+from engine_common.bag.replay import compare_commands, load_inputs
+from engine_common.launch import LaunchError, parse_set
+from engine_common.msgs import command_values
+from engine_common.procgraph import default_domain, resolve_executable
 
 
 PROG = "engine-mpc replay"
@@ -33,7 +40,6 @@ class BadInput(Exception):
 def declared_params(executable: str, package: str) -> set[str]:
     """The parameters a node declares, from its `--help` (every node of the project lists them
     there): a --set of a name the node does not have would otherwise be ignored silently."""
-    from engine_common.procgraph import resolve_executable
     exe = resolve_executable(executable, package)
     try:
         text = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60).stdout
@@ -46,7 +52,6 @@ def declared_params(executable: str, package: str) -> set[str]:
 def parse_sets(items: list[str], nodes) -> dict[str, dict]:
     """--set NODE.PARAM=VALUE (VALUE as YAML) -> {node: {param: value}}, checked against the
     nodes of the graph and the parameters each declares."""
-    from engine_common.launch import LaunchError, parse_set
     by_name = {n.name: n for n in nodes}
     out: dict[str, dict] = {}
     known: dict[str, set[str]] = {}
@@ -88,7 +93,7 @@ def write_report(report, inputs, replayed: dict, out: Path) -> list[Path]:
 
 def plot(report, inputs, replayed: dict, path: Path) -> Path:
     """Recorded and replayed commands per actuator, and their absolute difference."""
-    import matplotlib
+    import matplotlib     # optional and slow to import: only where a figure is drawn
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
@@ -164,8 +169,6 @@ def main(argv: list[str] | None = None) -> int:
 def numerics_of(bag: Path, replay_bag: Path) -> dict:
     """The recorded bag's numerics fingerprint, the replay's (its own recorder's, else this
     process's), what differs between them, and what that means for a difference."""
-    from engine_common import numerics
-    from engine_common.bag import BagError, BagReader
     try:
         recorded = numerics.from_custom_data(BagReader(bag).custom_data)
     except BagError:
@@ -181,11 +184,6 @@ def numerics_of(bag: Path, replay_bag: Path) -> dict:
 
 
 def _replay(args) -> int:
-    from engine_common import launch, loopgraph
-    from engine_common.bag import BagError, BagReader
-    from engine_common.bag.replay import compare_commands, load_inputs
-    from engine_common.msgs import command_values
-
     if not (args.tol >= 0) or args.tol == float("inf"):
         raise BadInput(f"--tol must be a finite number >= 0, got {args.tol}")
     if args.cycles < 0:
@@ -215,7 +213,6 @@ def _replay(args) -> int:
     replay_bag = out / "bag"
     out.mkdir(parents=True, exist_ok=True)
     if replay_bag.exists():
-        import shutil
         shutil.rmtree(replay_bag)
     graph = loopgraph.replay_graph(spec, str(bag.resolve()), str(replay_bag), cycles=args.cycles,
                                    options=options)
@@ -231,7 +228,6 @@ def _replay(args) -> int:
           f"log {log})", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     with open(log, "w") as f:
-        import threading
         watchdog = threading.Timer(args.timeout, lambda: os.kill(os.getpid(), 15))
         watchdog.daemon = True
         watchdog.start()

@@ -12,12 +12,20 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib.util
 import json
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from benchmark_ecu_node.maps import default_maps_path
+from engine_lstm.artifact import DEFAULT_ARTIFACT, SPEED_ARTIFACT
+from imitation_node.policy import DEFAULT_POLICY, SPEED_POLICY
+from lpv_mpc_node.model import DEFAULT_MODEL
+
+from .cli import commands
 
 # The workspace the pipeline writes into (data/, bags/, build/, docs/): the folder it is run
 # from, as `engine-mpc run` writes bags/ there. The committed model, maps and policy are written
@@ -28,7 +36,6 @@ QUICK_OUT = Path("build") / "reproduce-quick"
 
 def _code(module: str) -> Path:
     """The source folder (or file) of a module, wherever its package is installed."""
-    import importlib.util
     spec = importlib.util.find_spec(module)
     if spec is None or not spec.origin:
         raise RuntimeError(f"module {module} is not installed")
@@ -68,7 +75,6 @@ def stamp_of(step: Step) -> str:
 
 def plan(quick: bool, out: Path) -> list[Step]:
     """The pipeline's steps; quick: tiny sizes, everything under out."""
-    from .cli import commands
     COMMANDS = commands()
     esm_code = [_code("engine_sim_node")]
     lstm_code = [_code("engine_lstm")]
@@ -97,8 +103,6 @@ def plan(quick: bool, out: Path) -> list[Step]:
         identify = ["identify-lpv", "--data", str(data), "--out", str(lpv_model),
                     "--lstm-artifact", str(art)]
     else:
-        from benchmark_ecu_node.maps import default_maps_path
-        from engine_lstm.artifact import DEFAULT_ARTIFACT
         data, art = REPO / "data" / "esm_dataset.npz", Path(DEFAULT_ARTIFACT)
         maps, bags = default_maps_path(), REPO / "bags"
         datagen = ["datagen", "--seed", "0", "--out", str(data), "--no-progress"]
@@ -106,7 +110,6 @@ def plan(quick: bool, out: Path) -> list[Step]:
         calib = ["calibrate-ecu"]
         run = ["run", "--out", str(bags)]
         if lpv:
-            from lpv_mpc_node.model import DEFAULT_MODEL
             lpv_model = Path(DEFAULT_MODEL)
             identify = ["identify-lpv", "--data", str(data), "--out", str(lpv_model)]
     steps = [Step("datagen", datagen, [data], [], esm_code),
@@ -120,7 +123,6 @@ def plan(quick: bool, out: Path) -> list[Step]:
         strain = ["train-model", "--data", str(sdata), "--out", str(sart), "--speed-input"] + \
             train[train.index("--out") + 2:]
     else:
-        from engine_lstm.artifact import SPEED_ARTIFACT
         sdata, sart = REPO / "data" / "esm_speed.npz", Path(SPEED_ARTIFACT)
         sgen = ["datagen", "--seed", "0", "--cycles", "160000", "--speed-range", "1000", "2000",
                 "--out", str(sdata), "--no-progress"]
@@ -132,9 +134,8 @@ def plan(quick: bool, out: Path) -> list[Step]:
     # the speed specialists (benchmark models of `bench sweep`): the paper's recipe at one
     # speed; not in --quick, whose runs do not use them
     if not quick:
-        from engine_lstm.artifact import DEFAULT_ARTIFACT as _paper
         for n in (1200, 1800):
-            d, a_n = REPO / "data" / f"esm_{n}.npz", _paper.parent / f"specialist_{n}"
+            d, a_n = REPO / "data" / f"esm_{n}.npz", DEFAULT_ARTIFACT.parent / f"specialist_{n}"
             steps += [Step(f"datagen-{n}", ["datagen", "--seed", "0", "--speed-rpm", str(n),
                                             "--out", str(d), "--no-progress"], [d], [], esm_code),
                       Step(f"train-model-{n}", ["train-model", "--data", str(d), "--out",
@@ -159,7 +160,6 @@ def plan(quick: bool, out: Path) -> list[Step]:
                        "--epochs", "3", "--window", "40", "--stride", "10", "--warmup", "10",
                        "--no-progress"]
         else:
-            from imitation_node.policy import DEFAULT_POLICY
             policy = Path(DEFAULT_POLICY)
             collect = ["collect-imitation", "--out", str(idir), "--artifact", str(art)]
             train_i = ["train-imitation", "--data", str(table), "--out", str(policy)]
@@ -178,7 +178,6 @@ def plan(quick: bool, out: Path) -> list[Step]:
                    "--train-epochs", "3", "--train-window", "40", "--train-stride", "10",
                    "--train-warmup", "10", "--no-progress"]
         else:
-            from imitation_node.policy import SPEED_POLICY
             # the committed clone's rounds (docs/imitation.md, "DAgger")
             spolicy, dag = Path(SPEED_POLICY), ["--dagger", "1", "--dagger-seconds", "1000",
                                                 "--train-epochs", "200"]

@@ -10,16 +10,27 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
-from engine_common import auth, dds, launch, outcome
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+from benchmark_ecu_node.ecu import BenchmarkEcu
+from benchmark_ecu_node.maps import load_maps
+from engine_common import auth, dds, launch, loopgraph, outcome, qos, topics
 from engine_common.ament import package_share
-from engine_common import loopgraph
+from engine_common.bag import BagError, BagReader
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
 from engine_common.procgraph import default_domain
+from engine_interfaces.msg import EngineMeasurement
+from engine_sim_node.reference import ProfileError, load
+
+from .compare import last_status, main as compare_main, run_outcome
 
 DEFAULT_PROFILES = ("paper_1500", "paper_1200")
 # set in the runs --jobs starts: they leave the job's count lines to the parent
@@ -66,9 +77,6 @@ def unavailable(controller: str, options: dict | None = None) -> str:
 
 def start_point(profile: str, cycles: int, maps_file: str = "") -> tuple[float, float, float, float]:
     """(speed, FQ, SOI, VGT): the benchmark ECU's command at the profile's row 0."""
-    from benchmark_ecu_node.ecu import BenchmarkEcu
-    from benchmark_ecu_node.maps import load_maps
-    from engine_sim_node.reference import load
     prof = load(profile, cycles=cycles or None)
     n0, t0 = float(prof.speed_rpm[0]), float(prof.torque_ref_nm[0])
     fq, soi, vgt = BenchmarkEcu(load_maps(maps_file or None)).command(n0, t0)
@@ -90,13 +98,6 @@ class _Progress:
         self._thread = threading.Thread(target=self._spin, args=(domain_id,), daemon=True)
 
     def _spin(self, domain_id: int) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
-        from engine_interfaces.msg import EngineMeasurement
-
-        from engine_common import qos, topics
         ctx = Context()
         dds.configure()   # the project's Fast DDS profile (dds.py)
         rclpy.init(context=ctx, domain_id=domain_id)
@@ -154,7 +155,6 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     """One closed-loop run, recorded into out_dir/<profile>_<controller>; returns the bag.
     The graph is engine_common.loopgraph's; `launch_path`: a launch file's instead. live: the
     live view's host and port (the graph gains its bridge)."""
-    from engine_sim_node.reference import load
     options = dict(options or {})
     name = run_name(profile, controller)
     bag = out_dir / name
@@ -222,9 +222,6 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
 
 def final_cycle(bag: Path) -> int | None:
     """The last cycle of the run recorded in `bag` (its final run status), if it has one."""
-    from engine_common.bag import BagError, BagReader
-
-    from .compare import last_status
     try:
         status = last_status(BagReader(bag))
     except (BagError, OSError):
@@ -234,9 +231,6 @@ def final_cycle(bag: Path) -> int | None:
 
 def bag_outcome(bag: Path) -> tuple[str, str]:
     """The recorded run's outcome (engine_common.outcome), from its bag."""
-    from engine_common.bag import BagError, BagReader
-
-    from .compare import run_outcome
     try:
         return run_outcome(BagReader(bag))
     except BagError as exc:
@@ -250,7 +244,6 @@ def _run_parallel(args, profiles: list[str], chosen: list[str], domain: int,
     job uses `jobs` domains, whatever its number of runs (a caller can reserve them). Returns
     (bags in the sequential order, failed runs). launch.run owns the process's signals, so a
     run is a process, not a thread."""
-    import subprocess
     exe = str(Path(sys.executable).parent / "engine-mpc")
     passed = []
     for flag in ("cycles", *loopgraph.all_options(), "launch_file"):
@@ -349,7 +342,6 @@ def main(argv: list[str] | None = None) -> int:
     if not chosen:
         print("engine-mpc run: error: no controller available", file=sys.stderr)
         return 2
-    from engine_sim_node.reference import ProfileError, load
     for p in profiles:
         try:
             load(p)
@@ -414,7 +406,6 @@ def main(argv: list[str] | None = None) -> int:
     rc = 1 if failed else 0
     if args.no_compare or not bags:
         return rc
-    from .compare import main as compare_main
     cmp_out = args.compare_out or str(out / "comparison")
     return compare_main([str(b) for b in bags] + ["--out", cmp_out]
                         + (["--allow-degraded"] if args.allow_degraded else [])) or rc

@@ -17,14 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmark_ecu_node.maps import load_maps
+from engine_common import metrics, outcome
 from engine_common.limits import NOX_LIMIT_PPM
+from engine_common.loopgraph import controller, controllers, graph_options
 from engine_common.procgraph import default_domain
+from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
+from engine_sim_node.reference import SWEEP_SPEEDS_RPM, builtin_path, load, scaled_profile
+
+from .compare import CompareError, read_run
+from .runner import DegradedRun, RunError, bag_outcome, run_one, unavailable
 
 
 
 def specialist_artifacts() -> dict[int, Path]:
     """Committed specialist models by speed (engine_lstm/models/specialist_<rpm>)."""
-    from engine_lstm.artifact import DEFAULT_ARTIFACT
     out = {}
     for d in sorted(DEFAULT_ARTIFACT.parent.glob("specialist_*")):
         if (d / "model.json").exists():
@@ -42,8 +49,6 @@ def torque_range(maps, speed_rpm: float) -> tuple[float, float]:
 
 def sweep_profiles(maps=None) -> dict[str, "object"]:
     """The sweep profiles from paper_1500 and the ECU's torque range per speed."""
-    from benchmark_ecu_node.maps import load_maps
-    from engine_sim_node.reference import SWEEP_SPEEDS_RPM, load, scaled_profile
     maps = maps or load_maps()
     base = load("paper_1500")
     base_range = torque_range(maps, float(base.speed_rpm[0]))
@@ -53,7 +58,6 @@ def sweep_profiles(maps=None) -> dict[str, "object"]:
 
 
 def write_profiles(folder: Path | None = None) -> list[Path]:
-    from engine_sim_node.reference import builtin_path
     out = []
     for name, prof in sweep_profiles().items():
         path = (folder / f"{name}.csv") if folder else builtin_path(name)
@@ -69,7 +73,6 @@ ROWS = (("ecu", "ecu", {}, None), ("nmpc", "nmpc", {}, None),
 
 def plan(speeds, rows, specialists: dict[int, Path], with_specialists: bool = True):
     """(profile, row key, controller, options, label, bag subfolder) of every run."""
-    from engine_common.loopgraph import controller
     out = []
     for n in speeds:
         prof = f"sweep_{n}"
@@ -89,7 +92,6 @@ def table_rows(results: list[dict]) -> list[dict]:
         bm = ecu.get(r["speed_rpm"])
         row = dict(r)
         if bm is not None and r["row"] != "ecu":
-            from engine_common import metrics
             row.update(metrics.change_vs_benchmark(r, bm))
         out.append(row)
     return out
@@ -109,10 +111,9 @@ def markdown(rows: list[dict]) -> str:
 
 
 def figure(rows: list[dict], path: Path) -> Path:
-    import matplotlib
+    import matplotlib     # optional and slow to import: only where a figure is drawn
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from engine_common.loopgraph import controllers
     colors = {n: s.color for n, s in controllers().items() if s.color}
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for key in dict.fromkeys(r["row"] for r in rows if "nox_pct" in r):
@@ -138,10 +139,6 @@ def figure(rows: list[dict], path: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     """closed loop across the speed range: every controller on sweep_1000..sweep_2000"""
-    from engine_sim_node.reference import SWEEP_SPEEDS_RPM
-
-    from .compare import CompareError, read_run
-    from .runner import DegradedRun, RunError, run_one, unavailable
     ap = argparse.ArgumentParser(prog="engine-mpc bench sweep",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--speeds", default=",".join(str(n) for n in SWEEP_SPEEDS_RPM),
@@ -197,7 +194,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[sweep] {i}/{len(runs)}: {label} on {prof}", file=sys.stderr, flush=True)
         try:
             if not (a.reuse and bag.exists() and _complete(bag)):
-                from engine_common.loopgraph import controller, graph_options
                 run_one(prof, ctrl, folder, a.cycles, domain,
                         {k: v for k, v in opts.items() if k in graph_options(controller(ctrl))})
             run = read_run(bag)
@@ -212,7 +208,6 @@ def main(argv: list[str] | None = None) -> int:
         results.append(dict(run.summary, row=key, label=label, speed_rpm=float(prof.split("_")[1]),
                             artifact=opts.get("artifact", "")))
     # the paper's model is the specialist of its own training speed: its row stands for it
-    from engine_lstm.artifact import load_artifact
     own = float(load_artifact(a.artifact or "paper").training.get("datagen", {})
                 .get("speed_rpm") or 0.0)
     have = {r["speed_rpm"] for r in results if r["row"] == "specialist"}
@@ -239,6 +234,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _complete(bag: Path) -> bool:
-    from .runner import bag_outcome
-    from engine_common import outcome
     return bag_outcome(bag)[0] == outcome.DONE
