@@ -13,13 +13,22 @@ import sys
 import time
 from contextlib import contextmanager
 
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.qos import DurabilityPolicy
+import yaml
+
 from . import dds, topics
+from .bag.errors import BagError
+from .bag.typesupport import message_class
+from .msgyaml import get_field, is_message, to_yaml
+from .recorder import request_qos
 
 @contextmanager
 def graph_node():
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     ctx = Context()
     dds.configure()   # the project's Fast DDS profile (dds.py)
     rclpy.init(args=[], context=ctx)
@@ -85,9 +94,6 @@ def _qos_for(node, topic: str, depth: int = 100, live: bool = False):
     always (as ros2 topic hz, whose sensor-data profile is volatile), `topic echo` on the
     loop's topics whose writers keep 2000 samples for a respawned recorder
     (topics.keeps_history), which a look at the topic must not replay."""
-    from rclpy.qos import DurabilityPolicy
-
-    from .recorder import request_qos
     q = request_qos(node.get_publishers_info_by_topic(topic), depth, topic)
     if live:
         q.durability = DurabilityPolicy.VOLATILE
@@ -168,9 +174,6 @@ def _topic_info(node, args) -> int:
 
 
 def _topic_echo(node, args) -> int:
-    from .bag.errors import BagError
-    from .bag.typesupport import message_class
-    from .msgyaml import get_field, is_message, to_yaml
     topic = _name(node, args.topic)
     types = wait_topic(node, topic, args.timeout)
     if not types:
@@ -234,8 +237,6 @@ def format_hz(stats) -> str:
 
 
 def _topic_hz(node, args) -> int:
-    from .bag.errors import BagError
-    from .bag.typesupport import message_class
     topic = _name(node, args.topic)
     types = wait_topic(node, topic, args.timeout)
     if not types:
@@ -342,7 +343,6 @@ def param_main(argv: list[str] | None = None) -> int:
 
 
 def _param_list(node, target, args) -> int:
-    from rcl_interfaces.srv import ListParameters
     res = _call(node, ListParameters, f"{target}/list_parameters", ListParameters.Request(),
                 args.timeout)
     if res is None:
@@ -354,8 +354,6 @@ def _param_list(node, target, args) -> int:
 
 
 def _param_get(node, target, args) -> int:
-    from rcl_interfaces.srv import GetParameters
-    from rclpy.parameter import parameter_value_to_python
     res = _call(node, GetParameters, f"{target}/get_parameters",
                 GetParameters.Request(names=[args.name]), args.timeout)
     if res is None:
@@ -374,9 +372,6 @@ def _param_get(node, target, args) -> int:
 
 
 def _param_set(node, target, args) -> int:
-    import yaml
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
     try:
         value = yaml.safe_load(args.value) if args.value.strip() else ""
     except yaml.YAMLError:

@@ -30,9 +30,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 import yaml
 
-from . import auth, dds, outcome
+from engine_interfaces.msg import RunStatus
+
+from . import auth, dds, outcome, qos, topics
 from .ament import PackageNotFound, package_share
 from .procgraph import NodeSpec, ProcessGraph, resolve_executable
 
@@ -460,13 +465,6 @@ class RunStatusWatch:
     misses ends the launch non-zero). A hidden node in its own context; `poll()` spins it."""
 
     def __init__(self, domain_id: int | None):
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
-        from engine_interfaces.msg import RunStatus
-
-        from . import qos, topics
         self.status = None
         self.context = Context()
         kwargs = {} if domain_id is None else {"domain_id": domain_id}
@@ -486,7 +484,6 @@ class RunStatusWatch:
         self.executor.spin_once(timeout_sec=timeout)
 
     def close(self) -> None:
-        import rclpy
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)

@@ -10,8 +10,11 @@ from pathlib import Path
 import numpy as np
 
 from engine_common.metrics import nrmse_pct, rmse
+from engine_sim_node import datagen
+from engine_sim_node.datagen import aprbs_inputs, speed_schedule
+from engine_sim_node.esm import EngineModel
 
-from .artifact import DEFAULT_ARTIFACT, ArtifactError, load_artifact
+from .artifact import ArtifactError, DEFAULT_ARTIFACT, load_artifact
 from .data import Dataset, load_dataset
 from .numpy_model import NumpyLstm
 
@@ -53,7 +56,6 @@ def speed_trace(seed: int, cycles: int, speed_rpm: float = 1500.0,
     generator, as in datagen, so the APRBS inputs of a seed are the same either way)."""
     if speed_range is None:
         return np.full(cycles, float(speed_rpm))
-    from engine_sim_node.datagen import speed_schedule
     return speed_schedule(cycles, np.random.default_rng([seed, 1]), *speed_range)
 
 
@@ -62,9 +64,6 @@ def cosimulate(art, seed: int, cycles: int, speed_rpm: float = 1500.0,
     """LSTM and ESM side by side, open loop, on a new APRBS sequence made from `seed`, at a fixed
     speed or one that follows datagen's speed schedule over speed_range. Returns U (with the
     speed as a 4th column), Y_esm, Y_lstm."""
-    from engine_sim_node.datagen import aprbs_inputs
-    from engine_sim_node.esm import EngineModel
-
     U = aprbs_inputs(cycles, np.random.default_rng(seed))
     n = speed_trace(seed, cycles, speed_rpm, speed_range)
     esm = EngineModel()
@@ -150,7 +149,6 @@ def main(argv: list[str] | None = None) -> int:
     if not a.no_validation:
         data = Path(a.data)
         if not data.exists():
-            from engine_sim_node import datagen
             print(f"{data} missing: regenerating it with the artifact's datagen settings",
                   file=sys.stderr)
             ds_settings = art.training.get("datagen", {})

@@ -18,18 +18,18 @@ import time
 
 import numpy as np
 
+from engine_common.metrics import nrmse_pct
+from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
+from engine_sim_node.reference import load
+from nmpc_node.closed_loop import NmpcLoop
+from nmpc_node.config import NmpcConfig
+
+from .core import ImitationCore
+from .policy import DEFAULT_POLICY, PolicyError, load_policy
+
 
 def run(profile: str, cycles: int | None, warmup: int, policy: str, artifact: str,
         repeats: int = 5) -> dict:
-    from engine_common.metrics import nrmse_pct
-    from engine_sim_node.reference import load
-    from nmpc_node.closed_loop import NmpcLoop
-    from nmpc_node.config import NmpcConfig
-    from engine_lstm.artifact import load_artifact
-
-    from .core import ImitationCore
-    from .policy import load_policy
-
     prof = load(profile, cycles=cycles)
     cfg = NmpcConfig()
     loop = NmpcLoop(load_artifact(artifact), cfg, prof)
@@ -100,9 +100,6 @@ def run(profile: str, cycles: int | None, warmup: int, policy: str, artifact: st
 
 def main(argv: list[str] | None = None) -> int:
     """per-cycle execution time of the imitation core against the NMPC's"""
-    from engine_lstm.artifact import DEFAULT_ARTIFACT
-
-    from .policy import DEFAULT_POLICY, PolicyError
     ap = argparse.ArgumentParser(prog="engine-mpc bench imitation", description=__doc__)
     ap.add_argument("--profile", default="paper_1500")
     ap.add_argument("--cycles", type=int, default=0, help="cycles of the profile (0: all)")

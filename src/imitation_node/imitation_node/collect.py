@@ -23,14 +23,20 @@ import numpy as np
 
 from engine_common import topics
 from engine_common.bag import BagError, BagReader
-from engine_common.procgraph import default_domain
+from engine_common.loopgraph import closed_loop_graph
+from engine_common.monitor import Collector
+from engine_common.procgraph import ProcessGraph, default_domain
+from engine_common.progress import bar as progress_bar
+from engine_interfaces.msg import EngineMeasurement
 from engine_lstm.artifact import ArtifactError, load_artifact
 from engine_sim_node.reference import load as load_profile
 from nmpc_node.closed_loop import NmpcLoop
 from nmpc_node.config import NmpcConfig
 
+from .dagger import run_rounds
 from .features import FEATURE_NAMES, OUTPUT_NAMES, features
 from .segments import START, profile_for_seconds
+from .train import DEFAULTS
 
 # The teacher gets what the policy gets: reference k+1 only (no preview). With a preview the NMPC
 # moves up to 4 cycles before a torque step, which no function of the policy's inputs can
@@ -55,7 +61,6 @@ TABLE = "imitation_table.npz"
 def graph_specs(bag_dir: Path, cycles: int, seed: int, speed0: float, artifact: str = "",
                 preview: int = COLLECT_PREVIEW, teacher: str = "nmpc"):
     """engine_common.loopgraph's NMPC closed loop on the seeded `random` profile, recorded."""
-    from engine_common.loopgraph import closed_loop_graph
     return closed_loop_graph(teacher, "random", (speed0, *START), cycles=cycles,
                              bag=str(bag_dir), record=recorded(teacher),
                              options={TEACHERS[teacher]: artifact}, preview=preview,
@@ -81,10 +86,6 @@ def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain:
                    timeout_s: float, progress: bool, artifact: str = "",
                    preview: int = COLLECT_PREVIEW, teacher: str = "nmpc") -> float:
     """Run one segment's graph; returns its wall time. Raises RuntimeError on a failed run."""
-    from engine_common.monitor import Collector
-    from engine_common.procgraph import ProcessGraph
-    from engine_interfaces.msg import EngineMeasurement
-    from engine_common.progress import bar as progress_bar
     if bag_dir.exists():
         shutil.rmtree(bag_dir)
     specs = graph_specs(bag_dir, cycles, seed, speed0, artifact, preview, teacher)
@@ -326,8 +327,6 @@ def main(argv: list[str] | None = None) -> int:
           f"{settings['validation_rows']} validation rows, {settings['held_commands']} held "
           f"NMPC commands")
     if a.dagger:
-        from .dagger import run_rounds
-        from .train import DEFAULTS
         kw = dict(DEFAULTS, threads=1)
         kw.update({k: getattr(a, f"train_{k}") for k in ("epochs", "window", "stride", "warmup")
                    if getattr(a, f"train_{k}")})

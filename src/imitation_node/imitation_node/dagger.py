@@ -19,9 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from engine_common import metrics
+from nmpc_node.closed_loop import NmpcLoop
+from nmpc_node.config import NmpcConfig
 
+from .core import ImitationCore
 from .features import features
+from .policy import PolicyArchitecture
 from .segments import START, profile_for_seconds
+from .train import train
 
 # the random profiles of round r, segment i: seeds no round-0 segment uses (those are seed + i
 # and their retries seed + i + 1000 j)
@@ -34,10 +39,6 @@ def round_seed(seed: int, rnd: int, i: int) -> int:
 
 def rollout(policy, lstm_art, profile, start, cfg=None):
     """The clone drives one profile; returns (rows dict, summary of the run)."""
-    from nmpc_node.closed_loop import NmpcLoop
-    from nmpc_node.config import NmpcConfig
-
-    from .core import ImitationCore
     cfg = replace(cfg or NmpcConfig(), use_preview=False)   # the teacher sees reference k+1
     loop = NmpcLoop(lstm_art, cfg, profile, initial=start)
     clone = ImitationCore(policy)
@@ -86,8 +87,6 @@ def run_rounds(table_path: Path, out: Path, rounds: int, lstm_art, seconds: floa
                train_kwargs: dict, log=print) -> list[dict]:
     """The DAgger rounds after round 0 (table_path); writes each round's table and policy under
     `out` and the final policy to policy_out; returns the per-round report."""
-    from .policy import PolicyArchitecture
-    from .train import train
     d = np.load(table_path, allow_pickle=False)
     settings = json.loads(str(d["settings_json"]))
     table = {k: d[k] for k in d.files if k != "settings_json"}

@@ -9,8 +9,14 @@ import argparse
 import json
 import sys
 
+from engine_common.metrics import closed_loop_summary
 from engine_common.procgraph import default_domain
+from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
+from engine_sim_node.reference import load
+from nmpc_node.closed_loop import NmpcLoop
+from nmpc_node.config import NmpcConfig
 
+from .graphs import run_graph
 from .policy import DEFAULT_POLICY, PolicyError, load_policy
 from .train import DEFAULT_TABLE, load_table, split_nrmse
 
@@ -21,11 +27,6 @@ PAPER = {"train": {"fq": 2.12, "soi": 4.55, "vgt": 4.90},
 def core_loop(profile: str, cycles: int | None, use_preview: bool) -> dict:
     """The NMPC's closed loop of the pure cores (nmpc_node.closed_loop; the graph's cycle
     convention and cores, no DDS), summarised as every closed-loop run is."""
-    from engine_common.metrics import closed_loop_summary
-    from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
-    from engine_sim_node.reference import load
-    from nmpc_node.closed_loop import NmpcLoop
-    from nmpc_node.config import NmpcConfig
     prof = load(profile, cycles=cycles)
     log = NmpcLoop(load_artifact(DEFAULT_ARTIFACT), NmpcConfig(use_preview=use_preview),
                    prof).run().arrays()
@@ -35,7 +36,6 @@ def core_loop(profile: str, cycles: int | None, use_preview: bool) -> dict:
 
 
 def closed_loop(profile: str, cycles: int | None, domain: int, policy: str) -> dict:
-    from .graphs import run_graph
     imi, *_ = run_graph("imitation", profile, cycles, domain, policy=policy)
     imi["how"] = "lockstep graph"
     try:

@@ -15,20 +15,20 @@ import time
 
 import numpy as np
 
+from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
+from engine_lstm.clstm import model_form
+from engine_sim_node.esm import EngineModel
+from engine_sim_node.reference import ReferencePlayer, load
+from nmpc_node.config import NmpcConfig
+from nmpc_node.controller import NmpcController
+from nmpc_node.core import NmpcCore
+from nmpc_node.estimator import LstmEstimator
+
+from .core import LpvConfig, LpvController, LpvEstimator, LpvMpcCore
+from .model import load_model
+
 
 def run(profile: str, cycles: int, warmup: int) -> dict:
-    from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
-    from engine_lstm.clstm import model_form
-    from engine_sim_node.esm import EngineModel
-    from engine_sim_node.reference import ReferencePlayer, load
-    from nmpc_node.config import NmpcConfig
-    from nmpc_node.controller import NmpcController
-    from nmpc_node.estimator import LstmEstimator
-    from nmpc_node.core import NmpcCore
-
-    from .core import LpvConfig, LpvController, LpvEstimator, LpvMpcCore
-    from .model import load_model
-
     prof = load(profile, cycles=cycles or None)
     art, model = load_artifact(DEFAULT_ARTIFACT), load_model()
     ncfg, lcfg = NmpcConfig(), LpvConfig()

@@ -9,11 +9,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import zipfile
 
 import numpy as np
 
-from .model import DEFAULT_MODEL, LpvModelError, Structure, identify, load_model, \
-    multistep_predictions
+from engine_lstm.artifact import ArtifactError, DEFAULT_ARTIFACT, load_artifact
+from engine_lstm.clstm import model_form
+from engine_lstm.data import load_dataset
+from nmpc_node.estimator import LstmEstimator
+
+from .model import (DEFAULT_MODEL, LpvModelError, Structure, identify, load_model,
+                    multistep_predictions)
 
 KEYS = ("torque", "p_man", "nox")
 STEPS = 5
@@ -28,8 +34,6 @@ def _nrmse(y_true: np.ndarray, y_pred: np.ndarray, span: np.ndarray) -> dict:
 def lstm_multistep(art, U, Y, ks, steps: int, segment) -> np.ndarray:
     """The LSTM's predictions of y_{k+1..k+steps} from the state its estimator holds at k (run
     over each segment with the applied inputs, as in the closed loop), no output bias."""
-    from engine_lstm.clstm import model_form
-    from nmpc_node.estimator import LstmEstimator
     model = model_form(art)
     want = set(int(k) for k in ks)
     states = {}
@@ -68,9 +72,6 @@ def validate(m, U, Y, segment, mask, lstm_art=None, steps: int = STEPS) -> dict:
 
 
 def _load_data(path: str):
-    import zipfile
-
-    from engine_lstm.data import load_dataset
     try:
         ds = load_dataset(path)
     except FileNotFoundError:
@@ -97,7 +98,6 @@ def _print(res: dict) -> None:
 
 
 def _lstm_artifact(path: str):
-    from engine_lstm.artifact import DEFAULT_ARTIFACT, ArtifactError, load_artifact
     try:
         return load_artifact(path or DEFAULT_ARTIFACT)
     except ArtifactError as exc:

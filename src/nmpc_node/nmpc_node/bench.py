@@ -15,6 +15,16 @@ import time
 
 import numpy as np
 
+from engine_common.metrics import closed_loop_summary
+from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
+from engine_sim_node.reference import load
+
+from .acados_solver import AcadosSolver
+from .closed_loop import NmpcLoop
+from .config import NmpcConfig
+from .core import NmpcCore
+from .csqp import build_seconds
+
 SOLVERS = {
     "sqp_compiled": dict(solver="sqp_compiled", hessian="gauss-newton"),
     "sqp": dict(solver="sqp", qp_solver="daqp", hessian="gauss-newton"),
@@ -36,17 +46,14 @@ DEFAULT_ROWS = ("sqp_compiled", "sqp", "sqp_exact_hessian", "sqp_qrqp", "sqp_osq
 
 
 def default_solver() -> str:
-    from .config import NmpcConfig
     return NmpcConfig().solver
 
 
 def make_core(name: str, art, base, progress=None):
     """(core, build seconds, None) or (None, 0, why not) for one row of the table."""
-    from .core import NmpcCore
     spec = SOLVERS[name]
     t0 = time.perf_counter()
     if "acados" in spec:
-        from .acados_solver import AcadosSolver
         try:
             solver = AcadosSolver(art, base, spec["acados"], spec["sym"], progress=progress)
         except (RuntimeError, ValueError) as exc:
@@ -56,19 +63,12 @@ def make_core(name: str, art, base, progress=None):
     if core.solver_note:
         return None, 0.0, core.solver_note
     if core.solver_used == "sqp_compiled":
-        from .csqp import build_seconds
         return core, build_seconds(), None
     return core, time.perf_counter() - t0, None
 
 
 def run(profile: str, cycles: int, warmup: int, solvers: list[str], artifact: str,
         progress: bool = True) -> dict:
-    from engine_sim_node.reference import load
-
-    from .closed_loop import NmpcLoop
-    from .config import NmpcConfig
-    from engine_lstm.artifact import load_artifact
-
     say = (lambda m: print(f"bench nmpc: {m}", file=sys.stderr)) if progress else None
     art = load_artifact(artifact)
     base = NmpcConfig()
@@ -78,7 +78,6 @@ def run(profile: str, cycles: int, warmup: int, solvers: list[str], artifact: st
     loop = NmpcLoop(art, base.replace(**SOLVERS[driver]), prof)
     if loop.core.solver_note:
         print(f"bench nmpc: WARN {loop.core.solver_note}", file=sys.stderr)
-    from .csqp import build_seconds
     others, refused = {}, {}
     builds = {driver: build_seconds() if loop.core.solver_used == "sqp_compiled" else 0.0}
     for name in solvers:
@@ -124,7 +123,6 @@ def run(profile: str, cycles: int, warmup: int, solvers: list[str], artifact: st
                   file=sys.stderr)
 
     log = loop.run(on_cycle=on_cycle)
-    from engine_common.metrics import closed_loop_summary
     s = closed_loop_summary(log.torque, log.torque_ref, log.nox, np.asarray(log.u)[:, 0],
                             log.solve_ms)
     J0 = np.asarray(j_ipopt)
@@ -167,7 +165,6 @@ def table(res: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """NMPC solver comparison on one closed-loop run of the pure cores"""
-    from engine_lstm.artifact import DEFAULT_ARTIFACT
     ap = argparse.ArgumentParser(prog="engine-mpc bench nmpc", description=__doc__)
     ap.add_argument("--profile", default="paper_1500")
     ap.add_argument("--cycles", type=int, default=1476, help="cycles of the profile to run")

@@ -6,8 +6,20 @@ import os
 import sys
 import time
 
-from .. import dds
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
+
+from .. import dds, qos as project_qos
+from ..msgs import stamp
+from ..procgraph import param_value
+from ..recorder import main as recorder_main
 from .errors import BagError
+from .reader import BagReader
+from .tools import info_text, reindex
+from .typesupport import message_class
+from .yamlfmt import profile_to_qos
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -51,12 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.verb == "info":
-            from .reader import BagReader
-            from .tools import info_text
             print(info_text(BagReader(args.bag)))
             return 0
         if args.verb == "reindex":
-            from .tools import reindex
             info = reindex(args.bag)
             print(f"reindexed '{args.bag}': {info['message_count']} messages, "
                   f"{len(info['topics_with_message_count'])} topics")
@@ -72,8 +81,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def record(args) -> int:
-    from ..procgraph import param_value
-    from ..recorder import main as recorder_main
     if not args.topics and not args.all:
         print("error: give topics to record or -a", file=sys.stderr)
         return 2
@@ -122,9 +129,6 @@ def subscriber_counts(items: list[str], names: list[str], remap: dict[str, str])
 
 
 def play(args) -> int:
-    from .reader import BagReader
-    from .typesupport import message_class
-    from .yamlfmt import profile_to_qos
     if args.rate <= 0:
         raise BagError("--rate must be positive")
     reader = BagReader(args.bag)
@@ -140,12 +144,6 @@ def play(args) -> int:
     classes = {t: message_class(reader.topics[t].type) for t in names}
     queue = sorted(reader.playable_messages(names), key=lambda m: m.log_time_ns)
 
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rosgraph_msgs.msg import Clock
-
-    from .. import qos as project_qos
     ctx = Context()
     dds.configure()   # the project's Fast DDS profile (dds.py)
     rclpy.init(args=[], context=ctx)
@@ -196,9 +194,6 @@ def play(args) -> int:
 
 
 def _play_once(queue, pubs, clock_pub, rate, clock_hz, executor) -> None:
-    from rosgraph_msgs.msg import Clock
-
-    from ..msgs import stamp
     if not queue:
         return
     bag0 = queue[0].log_time_ns
