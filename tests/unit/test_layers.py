@@ -449,3 +449,42 @@ def test_no_module_imports_itself_round_a_cycle():
     assert len(graph) >= 100 and sum(map(len, graph.values())) >= 300, "discovery is empty"
     cycles = find_cycles(graph)
     assert not cycles, report("import cycles between modules", [" -> ".join(c) for c in cycles])
+
+
+def local_imports_without_a_reason(tree: ast.AST, lines: list[str]) -> list[int]:
+    """Lines of the imports inside functions that say no reason: each run of them needs a
+    comment on the line before its first, or on that line."""
+    out = []
+    for fn in ast.walk(tree):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        imps = sorted({n.lineno: n for n in ast.walk(fn)
+                       if isinstance(n, (ast.Import, ast.ImportFrom))}.values(),
+                      key=lambda n: n.lineno)
+        prev_end = -10
+        for n in imps:
+            first_of_run = n.lineno > prev_end + 2
+            prev_end = n.end_lineno
+            if not first_of_run:
+                continue
+            above = lines[n.lineno - 2].strip() if n.lineno >= 2 else ""
+            if not (above.startswith("#") or "#" in lines[n.lineno - 1]):
+                out.append(n.lineno)
+    return out
+
+
+def test_an_import_inside_a_function_says_why_it_is_not_at_the_top():
+    """Imports are at the top of a module, except where a comment says why not (an optional
+    or slow dependency, a spec every command loads): the exception is visible, not a habit."""
+    assert local_imports_without_a_reason(ast.parse(
+        "def f():\n    import json\n    return json\n"), ["def f():", "    import json", ""]) == [2]
+    assert local_imports_without_a_reason(ast.parse(
+        "def f():\n    # optional\n    import torch\n"), ["def f():", "    # optional",
+                                                          "    import torch"]) == []
+    bad = []
+    for name in project_names():
+        for py in sorted((SRC / name / name).rglob("*.py")):
+            text = py.read_text()
+            bad += [f"{py.relative_to(REPO)}:{line}"
+                    for line in local_imports_without_a_reason(ast.parse(text), text.split("\n"))]
+    assert not bad, report("imports inside functions with no reason given", bad)

@@ -21,8 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from engine_common.limits import FQ_MG, NOX_LIMIT_PPM, PILOT_ADVANCE_CAD, PILOT_FQ_MG
+from engine_sim_node.esm import BatchEngineModel, EngineParams
 
-from .maps import EcuMaps, content_hash, default_maps_path, dump_doc, FORMAT
+from .ecu import BenchmarkEcu
+from .maps import EcuMaps, FORMAT, content_hash, default_maps_path, dump_doc
 
 ROUND = 4   # decimals of the written tables (far below actuator resolution)
 
@@ -67,7 +69,6 @@ COARSE = Settings("coarse", speeds_rpm=(1000.0, 1500.0, 2200.0), fq_axis_mg=_ara
 
 
 def _esm():
-    from engine_sim_node.esm import BatchEngineModel, EngineParams
     return BatchEngineModel, EngineParams
 
 
@@ -394,7 +395,6 @@ def envelope_points(maps: EcuMaps, zone: str = "nox") -> tuple[list, list]:
 
 
 def evaluate(maps: EcuMaps, points: list) -> dict:
-    from .ecu import BenchmarkEcu
     ecu = BenchmarkEcu(maps)
     cmds = np.array([ecu.command(n, T) for n, T in points])
     n = np.array([p[0] for p in points])
@@ -447,6 +447,7 @@ def calibrate(s: Settings, log=print) -> dict:
 # pictures
 # ------------------------------------------------------------------------------------------------
 def write_pngs(doc: dict, folder: Path) -> list[Path]:
+    # matplotlib is optional and slow to import: only where a figure is drawn
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

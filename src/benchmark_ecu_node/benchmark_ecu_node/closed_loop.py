@@ -15,6 +15,7 @@ from engine_common.monitor import Collector
 from engine_common.procgraph import NodeSpec, ProcessGraph, default_domain
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                    TorqueReference)
+from engine_sim_node.reference import load
 
 from .ecu import BenchmarkEcu
 from .maps import load_maps
@@ -27,7 +28,6 @@ def ecu_graph(profile: str, cycles: int, monitor: str, ecu_params: dict | None =
               plant_params: dict | None = None) -> list[NodeSpec]:
     """engine_common.loopgraph's closed loop with the ECU, heard by `monitor`; the plant starts
     settled at the ECU's own command for the profile's row 0."""
-    from engine_sim_node.reference import load
     prof = load(profile, cycles=cycles or None)
     ecu_params = dict(ecu_params or {})
     maps_file = ecu_params.pop("maps_file", "")

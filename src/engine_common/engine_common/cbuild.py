@@ -15,11 +15,13 @@ to show that the ISA does not change a bit.
 """
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -183,7 +185,6 @@ def shared_object(source: Path, name: str, flags: tuple[str, ...], link: list[st
 def load(build, signatures: dict) -> tuple[object | None, str]:
     """(the library `build()` makes, with its functions' ctypes types set from `signatures`
     {name: (restype, argtypes)}, '') or (None, why it cannot be loaded here)."""
-    import ctypes
     try:
         lib = ctypes.CDLL(str(build()))
     except (RuntimeError, OSError) as exc:
@@ -200,7 +201,6 @@ def load(build, signatures: dict) -> tuple[object | None, str]:
 def main(build) -> None:
     """`python -m <module>`: build one compiled part now (set-up does, so that no node builds
     it at start-up), print where; exit 1 with the reason where it cannot be built."""
-    import sys
     try:
         print(build())
     except RuntimeError as exc:

@@ -10,6 +10,7 @@ names none of them (docs/design.md, "Adding a controller").
 """
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Callable
@@ -267,7 +268,6 @@ def for_launch(name: str) -> dict:
 def live_port_problem(host: str, port: int) -> str:
     """Why the live view cannot serve on host:port ('' if it can): checked before any run
     starts, so a busy port is one line, not a failed run."""
-    import socket
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:

@@ -6,10 +6,15 @@ the graph's nodes are started in either with `prefix(side)` before their command
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
+import time
 from contextlib import contextmanager
+from pathlib import Path
+
+from .procgraph import ProcessGraph, isolated_env
 
 
 class LinkError(RuntimeError):
@@ -158,7 +163,6 @@ class Link:
 
     def dropped(self) -> dict[str, int]:
         """Packets the loss rules dropped on each host so far."""
-        import json
         out = {}
         for side in "ab":
             r = subprocess.run(self.prefix(side) + ["nft", "-j", "list", "counter", "inet",
@@ -179,7 +183,6 @@ class Link:
     def bytes_received(self, side: str) -> int:
         """Bytes that reached host `side` over the link."""
         out = _ip("-n", self.ns[side], "-s", "-j", "link", "show", self.dev[side])
-        import json
         return int(json.loads(out)[0]["stats64"]["rx"]["bytes"])
 
 
@@ -191,10 +194,6 @@ def run_split(link: Link, nodes: list, on_b: set[str], domain_id: int, log_dir=N
     exits. `during(graphs, env)`, if given, is called once both hosts' graphs have started
     (graphs: ProcessGraph by side; env: the graph's environment), in this thread. Returns
     every node's exit code."""
-    import time
-    from pathlib import Path
-
-    from .procgraph import ProcessGraph, isolated_env
     env = dict(isolated_env(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
     side = {"a": [n for n in nodes if n.name not in on_b], "b": [n for n in nodes if n.name in on_b]}
     missing = on_b - {n.name for n in side["b"]}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
 import os
 import platform
 import subprocess
@@ -74,7 +75,6 @@ def sources_hash() -> str:
     """The compiled parts' sources, by content: every csrc/ folder of the project's packages
     (those that register engine-mpc entry points, found without importing them) and
     engine_common's own. Another hash means other compiled code computed the numbers."""
-    import importlib.util
     tops = {"engine_common"}
     for group in ("engine-mpc.commands", "engine-mpc.bench", "engine-mpc.controllers"):
         tops |= {ep.value.split(".")[0].split(":")[0] for ep in metadata.entry_points(group=group)}

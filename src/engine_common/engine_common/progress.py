@@ -25,6 +25,7 @@ class _Lines:
 
 def bar(iterable=None, file=None, **kwargs):
     """tqdm(iterable, **kwargs) on `file` (default stderr), in line mode off a terminal."""
+    # tqdm is optional: a plain line where it is missing
     from tqdm import tqdm
     file = file or sys.stderr
     isatty = getattr(file, "isatty", None)

@@ -36,6 +36,7 @@ LIVELINESS_LEASE_S = 1.0
 
 
 def watched(profile: QoSProfile = LOCKSTEP, lease_s: float = LIVELINESS_LEASE_S) -> QoSProfile:
+    # rclpy's QoS types load with the first profile made
     from rclpy.duration import Duration
     from rclpy.qos import LivelinessPolicy
     return QoSProfile(history=profile.history, depth=profile.depth,

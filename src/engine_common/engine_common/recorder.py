@@ -15,18 +15,15 @@ import time
 
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
 from std_msgs.msg import Int64
 
-from . import qos
-from . import topics as T
-from . import numerics
-from .bag import BagError, BagWriter
-from .procgraph import SESSION_ENV
+from . import numerics, qos, topics as T
+from .bag import BagError, BagReader, BagWriter
 from .bag.typesupport import cycle_reader, message_class
 from .bag.yamlfmt import qos_to_dict
 from .graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
 from .lockstep import AckCadence, CycleGaps
+from .procgraph import SESSION_ENV
 from .tap import RawTap
 
 PARAMS = (
@@ -119,7 +116,6 @@ class BagRecorder(GraphNode):
         """A respawned recorder: the bag goes on in a new file. The cycles between the last
         measurement its predecessor wrote and the first this one hears count as missed
         (CycleGaps); the writers' kept history (qos.LOCKSTEP_KEPT) normally leaves none."""
-        from .bag import BagReader
         last = None
         try:
             cut = BagReader(self.writer.earlier[-1])

@@ -97,6 +97,7 @@ def speed_bins(speed: np.ndarray, Y_true: np.ndarray, Y_pred: np.ndarray,
 
 
 def plot_cosim(U, Y_esm, Y_lstm, path: Path, title: str) -> None:
+    # matplotlib is optional and slow to import: only where a figure is drawn
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

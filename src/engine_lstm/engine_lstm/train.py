@@ -7,6 +7,7 @@ import sys
 
 from .artifact import Architecture, Artifact
 from .data import load_dataset
+from .evaluate import validation_nrmse
 
 DEFAULTS = dict(epochs=500, batch=512, lr=1e-3, lr_drop_period=150, lr_drop_factor=0.5,
                 beta1=0.9, beta2=0.99, l2=0.1, window=200, stride=50, warmup=50, seed=0)
@@ -16,6 +17,7 @@ def train(data_path: str, out: str, arch: Architecture, epochs: int, batch: int,
           lr_drop_period: int, lr_drop_factor: float, beta1: float, beta2: float, l2: float,
           window: int, stride: int, warmup: int, seed: int, max_minutes: float = 0.0,
           progress: bool = True, threads: int = 0, checkpoint_every: int = 0) -> Artifact:
+    # torch is optional and slow to import: only where a network trains
     import torch
 
     from .sequence_training import FitResult, check_warmup, fit_sequences, split_windows, zscore
@@ -67,7 +69,6 @@ def train(data_path: str, out: str, arch: Architecture, epochs: int, batch: int,
             signal.signal(sig, handler)
     art = artifact(fit)
     # validation-split NRMSE of the kept checkpoint, computed with the numpy form
-    from .evaluate import validation_nrmse
     art.metrics = {"validation": validation_nrmse(art, ds, warmup)}
     art.save(out)
     return art

@@ -117,6 +117,7 @@ def pct(values: list[float], q: float) -> float:
 
 
 def analyse(bag: Path, t_launch_ns: int, sampler: CpuSampler, controller: str) -> dict:
+    # these load when it runs, so that this file runs against an older tree too
     from engine_common import topics
     from engine_common.bag import BagReader
     r = BagReader(bag)
@@ -171,6 +172,7 @@ def analyse(bag: Path, t_launch_ns: int, sampler: CpuSampler, controller: str) -
 
 
 def run(controller: str, profile: str, cycles: int, domain: int, workdir: Path) -> dict:
+    # these load when it runs, so that this file runs against an older tree too
     from engine_common import launch, loopgraph
     from engine_mpc.runner import start_point
     spec = loopgraph.controller(controller)

@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, SPEED_RPM, VGT_PCT
+from engine_common.progress import bar as progress_bar
 
 from .esm import BatchEngineModel, EngineParams, OUTPUT_NAMES
 
@@ -129,7 +130,6 @@ def generate(cycles: int = 100_000, seed: int = 0, speed_rpm: float = 1500.0,
     bar = None
     if progress:
         try:
-            from engine_common.progress import bar as progress_bar
             bar = progress_bar(total=lmax * n_seg, unit="cyc", unit_scale=True, desc="datagen",
                                mininterval=0.5)
         except ImportError:  # pragma: no cover

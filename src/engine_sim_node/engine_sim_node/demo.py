@@ -10,6 +10,7 @@ from engine_common.loopgraph import closed_loop_graph, live_port_problem
 from engine_common.monitor import Collector
 from engine_common.procgraph import NodeSpec, ProcessGraph, default_domain
 
+from .reference import ProfileError, load
 from .spec import FIXED
 
 
@@ -46,7 +47,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realtime", action="store_true",
                     help="run the plant on the wall clock (the pace to watch it live at)")
     args = ap.parse_args(argv)
-    from .reference import ProfileError, load
     try:
         prof = load(args.profile, cycles=args.cycles)
     except ProfileError as exc:

@@ -7,12 +7,16 @@ exercise the plant's checks and the lost-message re-send.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from engine_common import msgs, qos, topics
 from engine_common.controller import LockstepNode, Stream
 from engine_common.graph import Param, declare_params, run_node
 from engine_common.limits import FQ_MG, SOI_CAD_ATDC, VGT_PCT
 from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
                                    TorqueReference)
+
+from .datagen import aprbs_inputs
 
 INJECT_KINDS = ("nan", "inf", "out_of_range", "stale", "future", "conflicting")
 
@@ -54,9 +58,6 @@ class FixedCommandNode(LockstepNode):
             return
         self.aprbs = None
         if p["aprbs_seed"] >= 0:
-            import numpy as np
-
-            from .datagen import aprbs_inputs
             self.aprbs = aprbs_inputs(100_000, np.random.default_rng(p["aprbs_seed"]))
         self.source = p["source"]
         # straight to the plant (its checks are what this node exercises); a supervised graph

@@ -31,6 +31,7 @@ class ImitationCore:
         self.backend_note = ""
         self.policy = None
         if backend in ("auto", "compiled"):
+            # the compiled policy is optional: built where a compiler is
             from .cpolicy import CompiledPolicy, available
             why = available()
             if why is None:

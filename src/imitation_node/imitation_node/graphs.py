@@ -5,6 +5,11 @@ from __future__ import annotations
 
 from engine_common import metrics, topics
 from engine_common.loopgraph import closed_loop_graph
+from engine_common.monitor import Collector
+from engine_common.procgraph import ProcessGraph
+from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
+                                   TorqueReference)
+from engine_sim_node.reference import load
 
 from .segments import START
 
@@ -17,11 +22,6 @@ def run_metrics(meas: dict, refs: dict, status: dict, n: int) -> dict:
 def run_graph(kind: str, profile: str, cycles: int | None, domain: int,
               timeout_s: float = 1200.0, policy: str | None = None):
     """Run one closed loop; returns (metrics, messages by topic and cycle, run status)."""
-    from engine_common.monitor import Collector
-    from engine_common.procgraph import ProcessGraph
-    from engine_interfaces.msg import (ActuatorCommand, ControllerStatus, EngineMeasurement,
-                                       TorqueReference)
-    from engine_sim_node.reference import load
     prof = load(profile, cycles=cycles)
     mon_name = f"{kind}_monitor"
     graph = closed_loop_graph(kind, profile, (float(prof.speed_rpm[0]), *START),

@@ -34,6 +34,7 @@ class ImitationNode(LockstepController):
             "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)},
             what="imitative LSTM-NMPC")
+        # the policy loads with the node, not with --help
         from .core import ImitationCore
         p = declare_params(self, PARAMS)
         try:

@@ -9,15 +9,18 @@ with the lowest validation loss.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from engine_common.metrics import nrmse_pct
 from engine_lstm.artifact import file_sha256
 
-from .policy import DEFAULT_POLICY, PolicyArchitecture, PolicyArtifact
+from .features import OUTPUT_KEYS
+from .policy import DEFAULT_POLICY, NumpyPolicy, PolicyArchitecture, PolicyArtifact
 
 DEFAULT_TABLE = Path("bags/imitation/imitation_table.npz")
 DEFAULTS = dict(epochs=400, batch=512, lr=0.02, lr_drop_period=150, lr_drop_factor=0.5,
@@ -35,7 +38,6 @@ class Table:
 
 
 def load_table(path: str | Path) -> Table:
-    import json
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no imitation table (make one with "
@@ -52,7 +54,6 @@ def load_table(path: str | Path) -> Table:
 def open_loop(art: PolicyArtifact, table: Table, rows: np.ndarray):
     """Policy outputs over the recorded features of `rows`, each sequence run from the zero
     state (teacher-forced inputs, the policy's own recurrent state). Returns (outputs, rows)."""
-    from .policy import NumpyPolicy
     pol = NumpyPolicy(art)
     idx = np.nonzero(rows)[0]
     out = np.empty((len(idx), 3))
@@ -66,9 +67,6 @@ def open_loop(art: PolicyArtifact, table: Table, rows: np.ndarray):
 
 
 def split_nrmse(art: PolicyArtifact, table: Table) -> dict:
-    from engine_common.metrics import nrmse_pct
-
-    from .features import OUTPUT_KEYS
     res = {}
     for name, rows in (("train", ~table.validation), ("validation", table.validation)):
         pred, idx = open_loop(art, table, rows)
@@ -84,6 +82,7 @@ def train(data: str, out: str, arch: PolicyArchitecture, epochs: int, batch: int
           lr_drop_period: int, lr_drop_factor: float, beta1: float, beta2: float, l2: float,
           window: int, stride: int, warmup: int, seed: int, max_minutes: float = 0.0,
           progress: bool = True, threads: int = 0) -> PolicyArtifact:
+    # torch is optional and slow to import: only where a network trains
     import torch
     from engine_lstm.sequence_training import check_warmup, fit_sequences, split_windows, zscore
 

@@ -40,6 +40,7 @@ class FoxgloveServer:
     server only (never to the SDK's global log sinks)."""
 
     def __init__(self, host: str, port: int, relay=lambda: None):
+        # the Foxglove SDK is the live view's alone: loaded when it serves
         import foxglove
         from foxglove.websocket import ServerListener
         self._fg = foxglove
@@ -144,6 +145,7 @@ class LiveBridge(GraphNode):
 
 
 def main(args=None) -> int:
+    # the events executor (rclpy's experimental module) loads with the bridge
     from rclpy.experimental.events_executor import EventsExecutor
     # every message of the graph passes through here: the events executor (C++) costs a
     # quarter of the default executor's CPU per message (measured: BENCHMARKS.md, "Live view")

@@ -83,6 +83,7 @@ class Client:
 def bridge_takes(domain: int, wanted, timeout: float = 30.0, node_name: str = "live_bridge") -> None:
     """Wait until the bridge subscribes in ROS to every topic of `wanted` (it does once a client
     watches them); TimeoutError after `timeout`."""
+    # rclpy loads for the probe alone: the client itself needs no ROS
     import rclpy
     from engine_common import dds
     from rclpy.context import Context

@@ -13,6 +13,7 @@ import math
 import time
 from dataclasses import dataclass, field, fields
 
+import casadi as ca
 import numpy as np
 
 from engine_common.limits import CONTROLLER_SAFE_COMMAND, FQ_MG, SOI_CAD_ATDC, VGT_PCT
@@ -163,7 +164,6 @@ class LpvResult:
 
 class LpvMpcCore:
     def __init__(self, model: LpvArx, cfg: LpvConfig = LpvConfig()):
-        import casadi as ca
         self.model, self.cfg = model, cfg
         M = cfg.control_horizon
         self.n_z = 3 * M + 1

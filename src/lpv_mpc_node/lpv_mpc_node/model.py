@@ -19,6 +19,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 KIND = "lpv_arx"
@@ -129,7 +130,6 @@ class LpvArx:
         """The same predictions as CasADi expressions (y_past: na x 3, u_past: nb-1 x 3 and
         the load symbols or numbers, z the 3M moves): a list of P 3-vectors, physical units. The
         MPC builds its QP data from them as one compiled function per cycle."""
-        import casadi as ca
         s = self.structure
         r = (torque_nm - self.y_mean[0]) / self.y_std[0]
         theta = self.theta.reshape(s.n_base, s.degree + 1, 3)
@@ -164,7 +164,6 @@ class LpvArx:
         s = self.structure
         fn = self.__dict__.get("_one_step")
         if fn is None:
-            import casadi as ca
             v = ca.SX.sym("v", 3 * s.na + 3 * s.nb + 1)      # one argument: one conversion
             yp = ca.reshape(v[:3 * s.na], 3, s.na).T
             up = ca.reshape(v[3 * s.na + 3:3 * s.na + 3 * s.nb], 3, s.nb - 1).T

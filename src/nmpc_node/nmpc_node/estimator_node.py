@@ -26,6 +26,7 @@ class StateEstimatorNode(LockstepNode):
     def __init__(self):
         super().__init__("state_estimator_node", "estimator",
                          {"measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 0)})
+        # the model loads with the node, not with --help
         from engine_lstm.clstm import model_form
 
         from .estimator import LstmEstimator

@@ -50,6 +50,7 @@ class NmpcNode(LockstepController):
             "state": Stream(STATE, LstmState, 1),
             "measurement": Stream(topics.MEASUREMENT, EngineMeasurement, 1),
             "reference": Stream(topics.REFERENCE, TorqueReference, 0)}, what="LSTM-NMPC")
+        # the core (CasADi) loads with the node, not with --help
         from .core import NmpcCore
         self._core_cls = NmpcCore
         p = declare_params(self, PARAMS)

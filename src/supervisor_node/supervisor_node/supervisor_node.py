@@ -18,12 +18,14 @@ import time
 from rclpy.event_handler import SubscriptionEventCallbacks
 
 from engine_common import auth, msgs, qos, topics
+from engine_common.bag.errors import BagError
+from engine_common.bag.typesupport import message_class
 from engine_common.graph import Alarm, GraphNode, Param, ReadyAnnouncer, declare_params, run_node
 from engine_common.levels import Level
-from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement,
-                                   SupervisorStatus, TorqueReference)
+from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, SupervisorStatus,
+                                   TorqueReference)
 
-from .core import DEFAULT_RATE, Config, DeadlineEstimate, SupervisorCore
+from .core import Config, DEFAULT_RATE, DeadlineEstimate, SupervisorCore
 
 NAME = "command_supervisor"
 PARAMS = (
@@ -59,8 +61,6 @@ KNOWN_TYPES = {topics.MEASUREMENT: "engine_interfaces/msg/EngineMeasurement"}
 
 def watched_type(entry: str) -> tuple[str, type]:
     """'TOPIC' or 'TOPIC=pkg/msg/Type' -> (topic, message class)."""
-    from engine_common.bag.errors import BagError
-    from engine_common.bag.typesupport import message_class
     topic, _, name = entry.partition("=")
     name = name or KNOWN_TYPES.get(topic, "")
     if not name:

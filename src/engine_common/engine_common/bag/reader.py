@@ -261,11 +261,13 @@ class BagReader:
 
     def _decoder(self, topic: str):
         """bytes -> rclpy message of the installed type, for one topic."""
+        # rclpy is for decoding alone: the reader itself is pure
         from rclpy.serialization import deserialize_message
         info = self.topics[topic]
         cls = message_class(info.type)
         if topic not in self.older_definitions():
             return lambda data: deserialize_message(data, cls)
+        # mcap_ros2 is optional: the reader's fallback decoder
         from mcap_ros2.decoder import DecoderFactory
         schema = self._schema_of.get(topic)
         if schema is None:
@@ -301,6 +303,7 @@ class BagReader:
     def playable_messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
         """raw_messages, with the messages of older definitions re-encoded as the installed
         type, so that today's subscribers can read what is played."""
+        # rclpy is for decoding alone: the reader itself is pure
         from rclpy.serialization import serialize_message
         older = set(self.older_definitions())
         decoders: dict[str, object] = {}

@@ -142,5 +142,6 @@ def cycle_reader(type_name: str) -> Callable[[bytes], int]:
         return _header_cycle
     if "cycle" not in dict(fields):
         raise BagError(f"'{type_name}' has no cycle field")
+    # rclpy is for decoding alone: the type support itself is pure
     from rclpy.serialization import deserialize_message
     return lambda data: int(deserialize_message(data, cls).cycle)

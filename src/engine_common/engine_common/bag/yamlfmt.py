@@ -114,6 +114,7 @@ def profile_to_qos(profiles: list[dict], min_depth: int = 100):
     """rosbag2's adapt_offer_to_recorded_offers: the recorded offer when the publishers agree on
     what matters for compatibility, else the default. History as rosbag2's default (keep last),
     with a depth large enough that a lockstep replay loses nothing."""
+    # rclpy is for the QoS objects alone: the YAML format itself is pure
     from rclpy.duration import Duration
     from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                            ReliabilityPolicy)
