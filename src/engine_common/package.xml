@@ -3,7 +3,7 @@
 <package format="3">
   <name>engine_common</name>
   <version>0.1.0</version>
-  <description>The ground layer every node shares: topic names, QoS, units, limits, message helpers, the lockstep protocol, node and controller scaffolding, the closed-loop graph builder, metrics, the bag reader/writer and recorder, and the graph tools (launch, topic, node, param, bag).</description>
+  <description>The ground layer every node shares: topic names, QoS, units, limits, message helpers, the lockstep protocol, node and controller scaffolding, the closed-loop graph builder and process runner, metrics and the bag format (reader and writer). The ROS tools (launch, topic, node, param, bag; the recorder and replayer nodes) are the ros_tools package.</description>
   <maintainer email="maintainers@engine-mpc.dev">engine-mpc maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
@@ -12,7 +12,6 @@
   <exec_depend>engine_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>

@@ -15,19 +15,6 @@ setup(
     zip_safe=True,
     maintainer="engine-mpc maintainers",
     maintainer_email="maintainers@engine-mpc.dev",
-    description="The ground layer: topic names, QoS, units, limits, message helpers, the lockstep protocol, node scaffolding, metrics, bags and the graph tools.",
+    description="The ground layer: topic names, QoS, units, limits, message helpers, the lockstep protocol, node scaffolding, the graph builder and runner, metrics and the bag format.",
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "bag_recorder = engine_common.recorder:main",
-            "bag_replayer = engine_common.replayer:main",
-        ],
-        "engine-mpc.commands": [
-            "launch = engine_common.launch:main",
-            "topic = engine_common.introspect:topic_main",
-            "node = engine_common.introspect:node_main",
-            "param = engine_common.introspect:param_main",
-            "bag = engine_common.bag.cli:main",
-        ],
-    },
 )

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@engine-mpc.dev">engine-mpc maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>engine_common</exec_depend>
+  <exec_depend>ros_tools</exec_depend>
   <exec_depend>engine_interfaces</exec_depend>
   <exec_depend>engine_sim_node</exec_depend>
   <exec_depend>engine_lstm</exec_depend>

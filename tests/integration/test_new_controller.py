@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from engine_common import auth, launch
+from engine_common import auth
+from ros_tools import launch
 from engine_common.bag import BagReader
 from engine_common.loopgraph import closed_loop_graph, controllers
 from engine_mpc.runner import launch_file

@@ -1,4 +1,4 @@
-"""The recorder's raw tap (engine_common.tap): subscriptions served on a thread of their own,
+"""The recorder's raw tap (ros_tools.tap): subscriptions served on a thread of their own,
 with each message's info, and their QoS events."""
 import threading
 import time
@@ -10,7 +10,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Int64, String
 
-from engine_common.tap import RawTap
+from ros_tools.tap import RawTap
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ from rclpy.serialization import serialize_message
 
 from engine_common import msgs, qos
 from engine_common.bag import BagError, BagReader, BagWriter
-from engine_common.bag.tools import reindex
+from ros_tools.bag_tools import reindex
 from engine_common.bag.typesupport import message_definition, type_hash
 from engine_common.bag.yamlfmt import qos_to_dict
 from engine_interfaces.msg import EngineMeasurement

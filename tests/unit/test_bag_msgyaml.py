@@ -4,8 +4,8 @@ import pytest
 import yaml
 
 from engine_common import msgs
-from engine_common.introspect import format_hz, hz_stats
-from engine_common.msgyaml import get_field, to_data, to_yaml
+from ros_tools.introspect import format_hz, hz_stats
+from ros_tools.msgyaml import get_field, to_data, to_yaml
 from engine_interfaces.msg import LstmState
 
 

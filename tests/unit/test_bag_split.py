@@ -7,7 +7,7 @@ from rclpy.serialization import serialize_message
 
 from engine_common import qos
 from engine_common.bag import BagError, BagReader, BagWriter
-from engine_common.bag.tools import info_text, reindex
+from ros_tools.bag_tools import info_text, reindex
 from engine_common.bag.yamlfmt import qos_to_dict
 
 from test_bag_format import DIAG_T, MEAS_T, diag, measurement

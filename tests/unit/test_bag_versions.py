@@ -11,7 +11,7 @@ from rclpy.serialization import deserialize_message
 
 from engine_common import topics
 from engine_common.bag import BagReader
-from engine_common.bag.tools import info_text
+from ros_tools.bag_tools import info_text
 from engine_common.bag.typesupport import message_definition
 from engine_interfaces.msg import ActuatorCommand, RunStatus
 

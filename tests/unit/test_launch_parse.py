@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from engine_common.launch import LaunchError, apply_overrides, load
+from ros_tools.launch import LaunchError, apply_overrides, load
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "ros_ws" / "launch" / "plant_demo.launch.yaml"
@@ -191,7 +191,7 @@ def test_a_dying_node_is_respawned_or_reported_and_only_shutdown_nodes_end_the_l
 
 
 def test_only_and_without_pick_the_part_of_a_graph_one_machine_runs(monkeypatch):
-    from engine_common.launch import select_nodes
+    from ros_tools.launch import select_nodes
     monkeypatch.setenv("ENGINE_MPC_COMMAND_KEY", "ab" * 32)
     loop = ROOT / "ros_ws" / "launch" / "closed_loop.launch.yaml"
     controller_host = load(loop, {"controller": "nmpc"})

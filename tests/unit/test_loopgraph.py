@@ -2,7 +2,8 @@
 describe the same nodes for every controller, and the plant waits for roles, not names."""
 import pytest
 
-from engine_common import auth, launch
+from engine_common import auth
+from ros_tools import launch
 from engine_common.lockstep import missing_roles
 from engine_common.loopgraph import closed_loop_graph, controllers
 from engine_mpc.runner import launch_file

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from engine_common import topics
-from engine_common.bag.cli import subscriber_counts
+from ros_tools.bag_cli import subscriber_counts
 from engine_common.bag.errors import BagError
 from engine_common.bag.replay import Feed, ReplayError, compare_commands, load_inputs, ranges
 from engine_mpc.replay import write_report

@@ -26,6 +26,8 @@ RECORDER = "bag_recorder"
 RECORDER_RESPAWN_DELAY_S = 0.5
 SUPERVISOR = "command_supervisor"
 REPLAYER = "bag_replayer"
+# the package of the recorder and the replayer (the project's rosbag2 nodes)
+TOOLS_PACKAGE = "ros_tools"
 LIVE = "live_bridge"            # the live view (package live_bridge_node): a passive listener
 SUPERVISOR_PACKAGE = "supervisor_node"
 FALLBACK = "ecu"
@@ -234,7 +236,7 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
         # respawned when it dies: the new one continues the bag (the graph's recording
         # session) and the lockstep plant waits for it (recorder_wait_s)
         nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(bag), topics=want),
-                              package="engine_common", respawn=True,
+                              package=TOOLS_PACKAGE, respawn=True,
                               respawn_delay=RECORDER_RESPAWN_DELAY_S))
     if live is not None:
         nodes.append(NodeSpec(LIVE, LIVE, dict(live), package="live_bridge_node"))
@@ -321,13 +323,13 @@ def replay_graph(ctrl: ControllerSpec | str, bag: str, out_bag: str, *, cycles: 
     extra = dict(node_params or {})
     nodes = [NodeSpec(REPLAYER, REPLAYER, dict(
         bag=str(bag), controller=spec.name, preview=spec.preview, cycles=int(cycles),
-        expected_roles=spec.roles + ["recorder"]), package="engine_common")]
+        expected_roles=spec.roles + ["recorder"]), package=TOOLS_PACKAGE)]
     nodes += controller_nodes(spec, options, extra, spec.command_topic)
     want = [topics.MEASUREMENT, topics.REFERENCE, spec.command_topic, spec.status_topic,
             *spec.watch_topics, topics.RUN_STATUS]
     nodes.append(NodeSpec(RECORDER, RECORDER, dict(output=str(out_bag), topics=want,
                                                    final_topic=spec.status_topic),
-                          package="engine_common"))
+                          package=TOOLS_PACKAGE))
     return _graph(spec, nodes, extra)
 
 

@@ -173,7 +173,8 @@ def analyse(bag: Path, t_launch_ns: int, sampler: CpuSampler, controller: str) -
 
 def run(controller: str, profile: str, cycles: int, domain: int, workdir: Path) -> dict:
     # these load when it runs, so that this file runs against an older tree too
-    from engine_common import launch, loopgraph
+    from engine_common import loopgraph
+    from ros_tools import launch
     from engine_mpc.runner import start_point
     spec = loopgraph.controller(controller)
     speed, fq, soi, vgt = start_point(profile, cycles)

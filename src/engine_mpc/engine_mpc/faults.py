@@ -24,7 +24,7 @@ from rclpy.serialization import serialize_message
 
 from engine_common import msgs, qos, topics
 from engine_common.bag import BagReader
-from engine_common.bag.tools import reindex
+from ros_tools.bag_tools import reindex
 from engine_common.loopgraph import (FALLBACK, PLANT, RECORDER, RECORDER_RESPAWN_DELAY_S,
                                      closed_loop_graph)
 from engine_common.monitor import Collector

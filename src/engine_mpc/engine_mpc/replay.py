@@ -22,10 +22,11 @@ import threading
 import time
 from pathlib import Path
 
-from engine_common import launch, loopgraph, numerics
+from engine_common import loopgraph, numerics
+from ros_tools import launch
 from engine_common.bag import BagError, BagReader
 from engine_common.bag.replay import compare_commands, load_inputs
-from engine_common.launch import LaunchError, parse_set
+from ros_tools.launch import LaunchError, parse_set
 from engine_common.msgs import command_values
 from engine_common.procgraph import default_domain, resolve_executable
 

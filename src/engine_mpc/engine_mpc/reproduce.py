@@ -80,9 +80,9 @@ def plan(quick: bool, out: Path) -> list[Step]:
     lstm_code = [_code("engine_lstm")]
     ecu_code = [_code(f"benchmark_ecu_node.{m}") for m in ("calibrate", "ecu", "maps")] + [
         _code("engine_sim_node.esm")]
-    graph_code = [_code(m) for m in ("engine_common", "engine_sim_node", "engine_lstm",
-                                     "benchmark_ecu_node", "nmpc_node", "imitation_node",
-                                     "engine_mpc")]
+    graph_code = [_code(m) for m in ("engine_common", "ros_tools", "engine_sim_node",
+                                     "engine_lstm", "benchmark_ecu_node", "nmpc_node",
+                                     "imitation_node", "engine_mpc")]
     lpv = "identify-lpv" in COMMANDS
     if lpv:
         graph_code.append(_code("lpv_mpc_node"))

@@ -22,7 +22,8 @@ from rclpy.executors import SingleThreadedExecutor
 
 from benchmark_ecu_node.ecu import BenchmarkEcu
 from benchmark_ecu_node.maps import load_maps
-from engine_common import auth, dds, launch, loopgraph, outcome, qos, topics
+from engine_common import auth, dds, loopgraph, outcome, qos, topics
+from ros_tools import launch
 from engine_common.ament import package_share
 from engine_common.bag import BagError, BagReader
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options

@@ -90,7 +90,7 @@ launch:
     - {name: real_time_factor, value: $(var real_time_factor)}
 
 - node:
-    pkg: engine_common
+    pkg: ros_tools
     exec: bag_recorder
     name: bag_recorder
     # killed, it is respawned and continues the bag in a new file; a lockstep plant waits

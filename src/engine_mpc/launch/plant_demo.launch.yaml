@@ -45,7 +45,7 @@ launch:
     - {name: source, value: fixed}
 
 - node:
-    pkg: engine_common
+    pkg: ros_tools
     exec: bag_recorder
     name: bag_recorder
     if: $(var record)

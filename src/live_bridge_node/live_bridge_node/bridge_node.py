@@ -17,7 +17,7 @@ from rclpy.qos import DurabilityPolicy
 from engine_common.bag.errors import BagError
 from engine_common.bag.typesupport import message_class
 from engine_common.graph import GraphNode, Param, RunDoneWatcher, declare_params, run_node
-from engine_common.recorder import request_qos
+from ros_tools.recorder import request_qos
 
 from .relay import Relay
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .errors import BagError
-from .reader import BagReader
-from .repair import has_footer, repair_file, write_metadata_file
+from engine_common.bag.errors import BagError
+from engine_common.bag.reader import BagReader
+from engine_common.bag.repair import has_footer, repair_file, write_metadata_file
 
 
 def _size(n: int) -> str:

@@ -37,9 +37,9 @@ import yaml
 
 from engine_interfaces.msg import RunStatus
 
-from . import auth, dds, outcome, qos, topics
-from .ament import PackageNotFound, package_share
-from .procgraph import NodeSpec, ProcessGraph, resolve_executable
+from engine_common import auth, dds, outcome, qos, topics
+from engine_common.ament import PackageNotFound, package_share
+from engine_common.procgraph import NodeSpec, ProcessGraph, resolve_executable
 
 NODE_KEYS = {"pkg", "exec", "name", "namespace", "param", "remap", "args", "output", "on_exit",
              "if", "unless", "ros_args", "respawn", "respawn_delay", "env", "launch-prefix"}

@@ -17,13 +17,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Int64
 
-from . import numerics, qos, topics as T
-from .bag import BagError, BagReader, BagWriter
-from .bag.typesupport import cycle_reader, message_class
-from .bag.yamlfmt import qos_to_dict
-from .graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
-from .lockstep import AckCadence, CycleGaps
-from .procgraph import SESSION_ENV
+from engine_common import numerics, qos, topics as T
+from engine_common.bag import BagError, BagReader, BagWriter
+from engine_common.bag.typesupport import cycle_reader, message_class
+from engine_common.bag.yamlfmt import qos_to_dict
+from engine_common.graph import GraphNode, Param, ReadyAnnouncer, RunDoneWatcher, declare_params, run_node
+from engine_common.lockstep import AckCadence, CycleGaps
+from engine_common.procgraph import SESSION_ENV
 from .tap import RawTap
 
 PARAMS = (

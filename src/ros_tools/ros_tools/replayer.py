@@ -21,12 +21,12 @@ from std_msgs.msg import Int64
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, RunStatus, TorqueReference
 from rosgraph_msgs.msg import Clock
 
-from . import msgs, outcome, qos, topics
-from .bag import BagError
-from .bag.replay import Feed, load_inputs
-from .graph import (GraphNode, Param, ReadinessMonitor, declare_params, publish_clock, run_node,
-                    steady_timer)
-from .lockstep import RecorderGate, SilenceWatchdog, missing_roles
+from engine_common import msgs, outcome, qos, topics
+from engine_common.bag import BagError
+from engine_common.bag.replay import Feed, load_inputs
+from engine_common.graph import (GraphNode, Param, ReadinessMonitor, declare_params,
+                                 publish_clock, run_node, steady_timer)
+from engine_common.lockstep import RecorderGate, SilenceWatchdog, missing_roles
 
 PARAMS = (
     Param("bag", "", "the recorded run to replay (bag folder)", read_only=True),

@@ -21,9 +21,9 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy
 import yaml
 
-from . import dds, topics
-from .bag.errors import BagError
-from .bag.typesupport import message_class
+from engine_common import dds, topics
+from engine_common.bag.errors import BagError
+from engine_common.bag.typesupport import message_class
 from .msgyaml import get_field, is_message, to_yaml
 from .recorder import request_qos
 

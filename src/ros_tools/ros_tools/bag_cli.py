@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 
@@ -11,15 +10,15 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
-from .. import dds, qos as project_qos
-from ..msgs import stamp
-from ..procgraph import param_value
-from ..recorder import main as recorder_main
-from .errors import BagError
-from .reader import BagReader
-from .tools import info_text, reindex
-from .typesupport import message_class
-from .yamlfmt import profile_to_qos
+from engine_common import dds, qos as project_qos
+from engine_common.msgs import stamp
+from engine_common.procgraph import param_value
+from .recorder import main as recorder_main
+from engine_common.bag.errors import BagError
+from engine_common.bag.reader import BagReader
+from .bag_tools import info_text, reindex
+from engine_common.bag.typesupport import message_class
+from engine_common.bag.yamlfmt import profile_to_qos
 
 
 def _parser() -> argparse.ArgumentParser:
