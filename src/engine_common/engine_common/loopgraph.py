@@ -199,12 +199,10 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
     defaults); nothing waits for it.
     """
     spec = controller(ctrl) if isinstance(ctrl, str) else ctrl
-    fallback = controller(FALLBACK) if supervised and spec.name != FALLBACK else None
+    fallback = fallback_of(spec, supervised)
     options = _checked_options(spec, options, graph_options(spec, supervised))
     speed, fq, soi, vgt = (float(v) for v in start)
-    roles = ["reference"] + spec.roles + (fallback.roles if fallback else []) + \
-        (["supervisor"] if supervised else []) + (["recorder"] if bag is not None else []) + \
-        ["monitor"] * len(monitors)
+    roles = plant_roles(spec, fallback, supervised, bag is not None) + ["monitor"] * len(monitors)
     extra = dict(node_params or {})
     plant_params = dict(plant or {})
     mode = plant_params.pop("mode", "lockstep")
@@ -243,6 +241,20 @@ def closed_loop_graph(ctrl: ControllerSpec | str, profile: str, start: tuple, *,
     return _graph(spec, nodes, extra)
 
 
+def fallback_of(spec: ControllerSpec, supervised: bool = True) -> ControllerSpec | None:
+    """The live fallback beside `spec` (the benchmark ECU; none for the ECU itself, or
+    unsupervised)."""
+    return controller(FALLBACK) if supervised and spec.name != FALLBACK else None
+
+
+def plant_roles(spec: ControllerSpec, fallback: ControllerSpec | None, supervised: bool = True,
+                recorded: bool = True) -> list[str]:
+    """The lockstep roles the plant waits for: the reference, the controller's and its
+    fallback's nodes, the supervisor and the recorder."""
+    return ["reference"] + spec.roles + (fallback.roles if fallback else []) + \
+        (["supervisor"] if supervised else []) + (["recorder"] if recorded else [])
+
+
 def launch_fragment(name: str) -> str:
     """The launch file of a controller's own nodes, which its package ships:
     share/<package>/launch/<name>.launch.yaml (closed_loop.launch.yaml includes it)."""
@@ -255,12 +267,11 @@ def for_launch(name: str) -> dict:
     for, its reference preview, the supervisor's watch and what the bag records (the same as
     closed_loop_graph's, supervised and recorded)."""
     spec = controller(name)
-    fallback = controller(FALLBACK) if spec.name != FALLBACK else None
+    fallback = fallback_of(spec)
     return {"fragment": launch_fragment(spec.name),
             "fallback": fallback.name if fallback else "",
             "fallback_fragment": launch_fragment(fallback.name) if fallback else "",
-            "roles": ["reference"] + spec.roles + (fallback.roles if fallback else [])
-            + ["supervisor", "recorder"],
+            "roles": plant_roles(spec, fallback),
             "preview": spec.preview,
             "primary_topics": list(spec.watch),
             "fallback_topics": list(fallback.watch) if fallback else [],

@@ -172,6 +172,7 @@ class AcadosSolver:
         self.problem = OcpProblem(art, cfg)     # our cost, the smoothing gap, the bounds
         self.P = cfg.horizon
         self._np: NumpyLstm | None = None     # the first guess's rollout (made when needed)
+        self._stage, self._param = stage_layout(), param_layout(art.arch.n_x, self.P)
         ocp, key = self._ocp()
         self.build_s = 0.0
         out = CACHE / key
@@ -360,9 +361,8 @@ class AcadosSolver:
             xs0 = np.r_[x0, up]
             s.set(0, "lbx", xs0)
             s.set(0, "ubx", xs0)
-            stage = stage_layout()
             for k in range(P):
-                s.set(k, "p", stage.pack(t_ref=t_ref[k], bias_torque=b[0], bias_nox=b[2],
+                s.set(k, "p", self._stage.pack(t_ref=t_ref[k], bias_torque=b[0], bias_nox=b[2],
                                          du_on=du_on, speed=speeds[k]))
                 if k >= 1:
                     s.constraints_set(k, "lbu", np.zeros(3))
@@ -393,8 +393,8 @@ class AcadosSolver:
         else:
             s.set(0, "lbx", up)
             s.set(0, "ubx", up)
-            s.set(0, "p", param_layout(n_x, P).pack(x0=x0, t_ref=t_ref, bias_torque=b[0],
-                                                    bias_nox=b[2], du_on=du_on, speed=speeds))
+            s.set(0, "p", self._param.pack(x0=x0, t_ref=t_ref, bias_torque=b[0], bias_nox=b[2],
+                                           du_on=du_on, speed=speeds))
             guess = up if self._warm is None else self._warm
             s.set(0, "u", np.clip(guess, self.cfg.u_lo, self.cfg.u_hi))
             s.set(0, "x", up)

@@ -121,7 +121,7 @@ class CompiledSqp(ParametricSolver):
 
     def __init__(self, prob, rti: bool = False, progress=None):
         super().__init__(prob)
-        self.prob, self.rti = prob, rti
+        self.rti = rti
         self.lib = library(progress)
         dims, data = _pack(prob)
         self._h = self.lib.csqp_new(_ptr(dims, ctypes.c_int), _ptr(data), len(data))

@@ -66,6 +66,10 @@ class ParametricSolver:
     def __init__(self, problem: OcpProblem):
         self.problem = problem
 
+    @property
+    def prob(self) -> OcpProblem:
+        return self.problem
+
     def reset(self) -> None:
         pass
 

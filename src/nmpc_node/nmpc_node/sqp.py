@@ -50,7 +50,7 @@ class SqpSolver(ParametricSolver):
 
     def __init__(self, prob: OcpProblem, rti: bool = False):
         super().__init__(prob)
-        self.prob, self.rti = prob, rti
+        self.rti = rti
         self.name = "rti" if rti else "sqp"
         self.exact = prob.cfg.hessian == "exact"
         cfg = prob.cfg
@@ -169,7 +169,6 @@ class IpoptSolver(ParametricSolver):
         super().__init__(prob)
         s = prob.sym
         nlp = {"x": s["w"], "p": s["p"], "f": s["J"], "g": s["g"]}
-        self.prob = prob
         self.nlp = ca.nlpsol("nmpc_ipopt", "ipopt", nlp, {
             "ipopt.print_level": 0, "print_time": False, "ipopt.tol": tol,
             "ipopt.acceptable_tol": 1e-7, "ipopt.acceptable_iter": 5, "ipopt.max_iter": 200,

@@ -212,12 +212,7 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
         text = path.read_text()
     except OSError as exc:
         raise LaunchError(f"{path}: cannot read the launch file: {exc.strerror}") from None
-    try:
-        root = yaml.compose(text)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        line = mark.line + 1 if mark else 1
-        raise LaunchError(f"{path}:{line}: not valid YAML: {exc.problem or exc.context}") from None
+    root = _compose(path, text)
     ctx = _Ctx(path, given or {})
     desc = LaunchDescription(path)
     declared: list[str] = []
@@ -230,6 +225,16 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
 
 
 MAX_INCLUDE_DEPTH = 10
+
+
+def _compose(path: Path, text: str):
+    """The YAML node tree of a launch file; LaunchError with file:line where it is no YAML."""
+    try:
+        return yaml.compose(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = mark.line + 1 if mark else 1
+        raise LaunchError(f"{path}:{line}: not valid YAML: {exc.problem or exc.context}") from None
 
 
 def _actions(ctx: _Ctx, root, desc: LaunchDescription, declared: list[str]) -> None:
@@ -312,12 +317,7 @@ def _include(ctx: _Ctx, body, desc: LaunchDescription, declared: list[str]) -> N
         text = f.read_text()
     except OSError as exc:
         ctx.fail(body, f"cannot read the included file '{f}': {exc.strerror}")
-    try:
-        root = yaml.compose(text)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        raise LaunchError(f"{f}:{mark.line + 1 if mark else 1}: not valid YAML: "
-                          f"{exc.problem or exc.context}") from None
+    root = _compose(f, text)
     own = _pairs(ctx, a["arg"][1], "include arg", "name", "value") if "arg" in a else {}
     # the include's own args win over the command line's, in the included file alone
     child = _Ctx(f, {k: v for k, v in ctx.given.items() if k not in own}, ctx.depth + 1)
