@@ -220,7 +220,7 @@ def load(path: str | Path, given: dict[str, str] | None = None) -> LaunchDescrip
     unknown = sorted(set(ctx.given) - set(declared))
     if unknown:
         raise LaunchError(f"{path}: unknown launch argument(s) {', '.join(unknown)} "
-                          f"(the file declares: {', '.join(declared) or 'none'})")
+                          f"(the file declares: {', '.join(dict.fromkeys(declared)) or 'none'})")
     return desc
 
 
