@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import yaml
+
 TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -48,7 +50,7 @@ def layout_topics() -> set[str]:
 
 
 def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
-            only: set | None = None) -> dict:
+            only: set | None = None, bridge: dict | None = None) -> dict:
     from engine_common import topics
     from engine_common.loopgraph import LIVE, closed_loop_graph
     from engine_common.monitor import Collector
@@ -60,7 +62,7 @@ def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
     port = free_port()
     nodes = closed_loop_graph(controller, "paper_1500", start_point("paper_1500", cycles),
                               cycles=cycles, bag=str(bag), monitors=["bench_gate"],
-                              live=dict(port=port) if live else None).nodes
+                              live=dict(port=port, **(bridge or {})) if live else None).nodes
     client = None
     with ProcessGraph(nodes, domain) as g:
         if live:
@@ -113,7 +115,15 @@ def main(argv=None) -> int:
     ap.add_argument("--client", choices=("all", "layout", "none"), default="all",
                     help="the client subscribes to every channel, or to what the committed "
                          "layout shows (default %(default)s)")
+    ap.add_argument("--bridge", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a parameter of the bridge (e.g. background:=false), repeatable")
     args = ap.parse_args(argv)
+    bridge = {}
+    for item in args.bridge:
+        name, sep, value = item.partition(":=")
+        if not sep:
+            ap.error(f"--bridge takes NAME:=VALUE, not {item!r}")
+        bridge[name] = yaml.safe_load(value)   # as ros2 run's -p reads a value
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from engine_common import topics
     from engine_common.bag import BagReader
@@ -126,7 +136,8 @@ def main(argv=None) -> int:
                 for live in (False, True) if i % 2 == 0 else (True, False):
                     bag = Path(tmp) / f"{c}_{i}_{'live' if live else 'plain'}"
                     r = one_run(c, args.cycles, args.domain_id, bag, live,
-                                {"all": None, "layout": layout_topics(), "none": set()}[args.client])
+                                {"all": None, "layout": layout_topics(), "none": set()}[args.client],
+                                bridge)
                     r["bag"] = bag
                     rows.append(r)
                     print(f"{c} repeat {i} {'live ' if live else 'plain'}: {r['wall_s']:.2f} s, "
@@ -145,6 +156,7 @@ def main(argv=None) -> int:
             paired = statistics.median(b["wall_s"] / a["wall_s"] for a, b in zip(plain, live))
             results.append(dict(
                 controller=c, cycles=args.cycles, repeats=args.repeats, client=args.client,
+                bridge=bridge,
                 plain_wall_s=[round(r["wall_s"], 2) for r in plain],
                 live_wall_s=[round(r["wall_s"], 2) for r in live],
                 ratio_median=round(ml / mp, 3), ratio_best=round(bl / bp, 3),

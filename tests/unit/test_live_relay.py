@@ -1,4 +1,8 @@
-"""The live view's relay core (live_bridge_node.relay), against a recording fake server."""
+"""The live view's relay core (live_bridge_node.relay), against a recording fake server; the
+bridge's scheduling class."""
+import subprocess
+import sys
+
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
@@ -131,3 +135,26 @@ def test_the_graph_is_only_taken_for_what_clients_watch():
     relay.unsubscribed(topics.COMMAND)
     relay.unsubscribed(topics.COMMAND)               # more leaves than joins: stays at none
     assert relay.wanted() == set()
+
+
+def test_the_bridge_runs_in_the_idle_class_with_every_thread_it_has_and_starts():
+    """background(): the bridge takes only CPU time the graph leaves (docs/live.md). In a child
+    process, so this one keeps its class."""
+    import subprocess
+    import sys
+    code = """
+import os, threading
+started = threading.Event()
+before = threading.Thread(target=started.wait, daemon=True)
+before.start()
+from live_bridge_node.bridge_node import background
+assert background() is None
+classes = [os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")]
+after = []
+t = threading.Thread(target=lambda: after.append(os.sched_getscheduler(0)))
+t.start(); t.join(); started.set()
+print(set(classes) == {os.SCHED_IDLE}, len(classes) >= 2, after == [os.SCHED_IDLE])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "True", "True"]

@@ -10,6 +10,7 @@ to anyone who can reach the port.
 """
 from __future__ import annotations
 
+import os
 import sys
 
 from rclpy.qos import DurabilityPolicy
@@ -27,7 +28,11 @@ PARAMS = (
     Param("port", 8765, "WebSocket port (0: any free port, logged)", (0, 65535), read_only=True),
     Param("topics", [], "topics to serve (fnmatch patterns, e.g. /engine/*); empty: every "
           "non-hidden topic", read_only=True),
-    Param("depth", 100, "subscription queue depth (keep last)", (1, 100000), read_only=True),
+    Param("depth", 1000, "subscription queue depth (keep last): how far the bridge may fall "
+          "behind the graph before it misses a message", (1, 100000), read_only=True),
+    Param("background", True, "run at the idle scheduling class (Linux SCHED_IDLE): the bridge "
+          "takes only CPU time the graph leaves, so a viewer never delays the loop",
+          read_only=True),
     Param("exit_on_run_done", True, "leave the graph once the plant reports the end of the run "
           "(after linger_s)"),
     Param("linger_s", 1.0, "after the run is done, keep serving this long", (0.0, 3600.0)),
@@ -73,11 +78,35 @@ class FoxgloveServer:
         self.server.stop()
 
 
+def background() -> str | None:
+    """Put every thread of this process, and those it starts later, in the idle scheduling
+    class. Measured: a watched run took 4-16 % less wall time than with the bridge at normal
+    priority (BENCHMARKS.md, "Live view"): woken at each message, a normal-priority bridge
+    preempts the loop's processes on a small machine, an idle-class one runs in the gaps the
+    lockstep chain leaves. Returns why not, where the system refuses."""
+    if not hasattr(os, "SCHED_IDLE"):
+        return "this system has no idle scheduling class"
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_IDLE, os.sched_param(0))
+        except ProcessLookupError:   # a thread that ended since the listing
+            continue
+        except OSError as exc:       # a sandbox that forbids it
+            return str(exc)
+    return None
+
+
 class LiveBridge(GraphNode):
     def __init__(self):
         super().__init__("live_bridge")
         p = self.p = declare_params(self, PARAMS)
         self.server = self.relay = None
+        if p["background"]:
+            # before the server starts, so its threads inherit the class; the middleware's
+            # threads exist already and are set one by one
+            why = background()
+            if why:
+                self.get_logger().warn(f"the bridge runs at normal priority: {why}")
         try:
             # the relay exists once the server does (no channel, no subscription, before it)
             self.server = FoxgloveServer(p["host"], int(p["port"]), relay=lambda: self.relay)

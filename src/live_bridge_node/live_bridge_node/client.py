@@ -2,13 +2,13 @@
 tests that watch the live view the way the Foxglove app does."""
 from __future__ import annotations
 
-import asyncio
 import json
 import struct
 import threading
 import time
 
-import websockets
+from websockets.exceptions import ConnectionClosedOK
+from websockets.sync.client import connect
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 
@@ -42,25 +42,28 @@ class Client:
 
     def _main(self) -> None:
         try:
-            asyncio.run(self._run())
+            self._run()
         except BaseException as exc:   # noqa: BLE001 (the test reads it)
             self.error = exc
 
-    async def _run(self) -> None:
-        async with websockets.connect(f"ws://{self.host}:{self.port}", subprotocols=[SUBPROTOCOL],
-                                      max_size=None) as ws:
+    def _run(self) -> None:
+        # the synchronous client: a frame costs a third of the CPU of asyncio's recv under
+        # wait_for (measured: BENCHMARKS.md, "Live view"), and the client shares the machine
+        # with the loop it watches
+        with connect(f"ws://{self.host}:{self.port}", subprotocols=[SUBPROTOCOL],
+                     max_size=None) as ws:
             t0 = time.monotonic()
             subs: dict[int, str] = {}
             while not self._stop.is_set():
                 if self.stall_s is not None and self.subscribed >= set(self.until):
                     # a stalled client: it reads nothing more, then leaves mid-run
-                    await asyncio.sleep(self.stall_s)
+                    self._stop.wait(self.stall_s)
                     return
                 try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.2)
-                except websockets.ConnectionClosedOK:
+                    frame = ws.recv(timeout=0.2)
+                except ConnectionClosedOK:
                     return            # the bridge left the graph at the end of the run
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     if time.monotonic() - t0 > self.timeout_s:
                         raise
                     continue
@@ -72,7 +75,7 @@ class Client:
                         for c in new:
                             self.channels[c["id"]] = c
                             subs[c["id"]] = c["topic"]
-                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                             {"id": c["id"], "channelId": c["id"]} for c in new]}))
                         self.subscribed |= {c["topic"] for c in new}
                 elif frame[0] == 1:   # message data: opcode, subscription id, log time, payload
