@@ -8,7 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from engine_lstm.artifact import DEFAULT_ARTIFACT as LSTM, load_artifact
 from lpv_mpc_node.core import (ConfigError, LpvConfig, LpvController, LpvEstimator, LpvMpcCore)
+from lpv_mpc_node.identify import lstm_multistep, validate
 from lpv_mpc_node.model import (DEFAULT_MODEL, LpvModelError, Structure, identify, load_model,
                                 multistep_predictions)
 
@@ -183,3 +185,20 @@ def test_a_failed_qp_or_a_refused_measurement_holds_the_last_good_command(fitted
     assert held.held and np.array_equal(held.u, good.u) and "injected" in held.reason
     gap = est.update(9, U[9], Y[9])
     assert gap.initialized and "gap" in gap.reason
+
+
+def test_the_lstms_horizon_predictions_run_on_from_the_estimators_state_with_its_bias(fitted):
+    """eval-lpv --steps N: the LSTM predicts from the state its estimator holds at k, so its
+    step-2 prediction from k is its step-1 prediction from k+1, and with the bias (as the NMPC
+    predicts) every step is moved by the estimator's bias at k."""
+    m, U, Y, seg = fitted
+    art = load_artifact(LSTM)
+    U, Y, seg = U[:400], Y[:400], seg[:400]
+    ks = np.array([100, 101, 250])
+    P, bias = lstm_multistep(art, U, Y, ks, 10, seg)
+    assert P.shape == (3, 10, 3) and bias.shape == (3, 3)
+    assert np.array_equal(P[0, 1:], P[1, :-1])
+    assert np.any(bias != 0.0)
+    res = validate(m, U, Y, seg, np.arange(len(U)) >= 200, art, steps=10)
+    assert res["steps"] == 10 and set(res["lstm_bias"]) == {"step_10", "steps_1_10"}
+    assert res["lstm_bias"]["step_10"] != res["lstm"]["step_10"]

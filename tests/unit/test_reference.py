@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from engine_sim_node.reference import (PAPER_CYCLES, Profile, ProfileError, ReferencePlayer,
-                                       builtin_path, load, load_csv, paper_profile,
-                                       random_profile)
+from engine_sim_node.reference import (PAPER_CYCLES, UNSEEN, Profile, ProfileError,
+                                       ReferencePlayer, builtin_path, load, load_csv,
+                                       paper_profile, random_profile, unseen_profile)
 
 
 @pytest.mark.parametrize("name,speed,windows", [("paper_1500", 1500.0, (800, 1050)),
@@ -26,6 +26,24 @@ def test_committed_profiles_are_the_generator_output(tmp_path):
     for name, speed, seed in (("paper_1500", 1500.0, 1500), ("paper_1200", 1200.0, 1200)):
         paper_profile(speed, seed, name).to_csv(tmp_path / f"{name}.csv")
         assert (tmp_path / f"{name}.csv").read_text() == builtin_path(name).read_text()
+
+
+def test_the_unseen_profile_is_committed_as_generated_and_sweeps_the_range(tmp_path):
+    unseen_profile().to_csv(tmp_path / "u.csv")
+    assert (tmp_path / "u.csv").read_text() == builtin_path(UNSEEN).read_text()
+    p = load(UNSEEN)
+    assert p.cycles == PAPER_CYCLES
+    assert p.speed_rpm.min() <= 1175 and p.speed_rpm.max() >= 1725
+    assert 1150 <= p.speed_rpm.min() and p.speed_rpm.max() <= 1750
+    assert np.abs(np.diff(p.speed_rpm)).max() <= 6.0
+    assert 120.0 <= p.torque_ref_nm.min() and p.torque_ref_nm.max() <= 320.0
+    moves = np.abs(np.diff(p.torque_ref_nm))
+    assert (moves >= 40.0).sum() >= 3, "torque steps"
+    assert ((moves > 0) & (moves < 10.0)).sum() >= 60, "torque ramps"
+    # torque steps while the speed ramps as well as while it holds
+    ramping = np.diff(p.speed_rpm) != 0
+    assert np.any(ramping & (moves >= 40.0)) and np.any(~ramping & (moves >= 40.0))
+    assert not np.array_equal(unseen_profile(seed=1).speed_rpm, p.speed_rpm)
 
 
 def test_random_profile_is_seeded_and_in_range():

@@ -22,7 +22,12 @@ CSV_HEADER = ("cycle", "torque_ref_nm", "speed_rpm")
 # min-load and full-load lines, so that this package needs no ECU)
 SWEEP_SPEEDS_RPM = (1000, 1200, 1500, 1800, 2000)
 SWEEP = tuple(f"sweep_{n}" for n in SWEEP_SPEEDS_RPM)
-BUILTIN = ("paper_1500", "paper_1200", "random") + SWEEP
+# the held-out test profile: made once from its seed before any tuning, and never tuned on
+# (docs/results.md, "The unseen profile")
+UNSEEN = "unseen_sweep"
+UNSEEN_SEED = 1750
+UNSEEN_SPEED_RPM = (1150.0, 1750.0)
+BUILTIN = ("paper_1500", "paper_1200", UNSEEN, "random") + SWEEP
 PAPER_CYCLES = 1476            # cycles of each paper run (Table "Proposed MPC ... results")
 TORQUE_RANGE_NM = (120.0, 320.0)
 RANDOM_SPEED_RPM = (1200.0, 1800.0)
@@ -132,6 +137,49 @@ def paper_profile(speed_rpm: float, seed: int, name: str) -> Profile:
     return Profile(name, np.round(torque, 1), np.full(PAPER_CYCLES + 1, float(speed_rpm)))
 
 
+def unseen_profile(seed: int = UNSEEN_SEED, cycles: int = PAPER_CYCLES,
+                   name: str = UNSEEN) -> Profile:
+    """The unseen test profile: the speed sweeps 1150-1750 rpm in ramps of 100-300 cycles (at most
+    6 rpm a cycle) between holds of 40-160 cycles, reaching within 25 rpm of both ends; the
+    torque demand, within the paper's 120-320 N m, moves every 50-150 cycles by at least 40 N m,
+    as a step or as a ramp of 20-80 cycles (each about half the time). Speed and torque move
+    independently, so steps fall in speed ramps as well as in holds."""
+    rng = np.random.default_rng(seed)
+    lo, hi = UNSEEN_SPEED_RPM
+    while True:      # redrawn until the sweep reaches both ends of the range
+        speed = np.empty(cycles + 1)
+        n, k = float(rng.uniform(1350.0, 1550.0)), 0
+        while k <= cycles:
+            hold = int(rng.integers(40, 161))
+            speed[k:k + hold] = n
+            k += hold
+            new = n
+            while abs(new - n) < 150.0:
+                new = float(rng.uniform(lo, hi))
+            ramp = max(int(rng.integers(100, 301)), int(np.ceil(abs(new - n) / 6.0)))
+            speed[k:k + ramp] = n + (new - n) * np.arange(1, min(ramp, cycles + 1 - k) + 1) / ramp
+            k += ramp
+            n = new
+        if speed.min() <= lo + 25.0 and speed.max() >= hi - 25.0:
+            break
+    torque = np.empty(cycles + 1)
+    level, k = float(rng.uniform(*TORQUE_RANGE_NM)), 0
+    while k <= cycles:
+        dwell = int(rng.integers(50, 151))
+        torque[k:k + dwell] = level
+        k += dwell
+        new = level
+        while abs(new - level) < 40.0:
+            new = float(rng.uniform(*TORQUE_RANGE_NM))
+        if rng.random() < 0.5:       # a ramp, else a step
+            ramp = int(rng.integers(20, 81))
+            m = min(ramp, cycles + 1 - k)
+            torque[k:k + m] = level + (new - level) * np.arange(1, m + 1) / ramp
+            k += m
+        level = new
+    return Profile(name, np.round(torque, 1), np.round(speed, 0))
+
+
 def random_profile(seed: int, cycles: int, name: str = "random") -> Profile:
     """Seeded random torque steps 120-320 N m and speed changes 1200-1800 rpm (imitation data)."""
     rng = np.random.default_rng(seed)
@@ -170,8 +218,8 @@ def builtin_path(name: str) -> Path:
 
 
 def load(spec: str, cycles: int | None = None, seed: int = 0) -> Profile:
-    """A built-in profile name (`paper_1500`, `paper_1200`, `random`, `sweep_<rpm>`) or a CSV
-    file path."""
+    """A built-in profile name (`paper_1500`, `paper_1200`, `unseen_sweep`, `random`,
+    `sweep_<rpm>`) or a CSV file path."""
     if spec == "random":
         prof = random_profile(seed, cycles or PAPER_CYCLES)
     elif spec in BUILTIN:
@@ -225,10 +273,11 @@ def answer_cycles(measurement_cycle: int, ahead: int, last: int) -> range:
 
 
 def write_builtin_profiles(folder: str | Path) -> None:
-    """Regenerate the committed paper profiles (fixed seeds)."""
+    """Regenerate the committed paper profiles and the unseen one (fixed seeds)."""
     folder = Path(folder)
     paper_profile(1500.0, 1500, "paper_1500").to_csv(folder / "paper_1500.csv")
     paper_profile(1200.0, 1200, "paper_1200").to_csv(folder / "paper_1200.csv")
+    unseen_profile().to_csv(folder / f"{UNSEEN}.csv")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """`engine-mpc identify-lpv`: the LPV model from the ESM data set the LSTM learns from (same
 file, same training split), and its validation: 5-step prediction NRMSE on the validation split
-beside the LSTM's and a persistence predictor's (`--json` for the figures).
+beside the LSTM's and a persistence predictor's (`--json` for the figures; `eval-lpv --steps N`
+for another horizon).
 
 `engine-mpc eval-lpv` gives the same validation of an existing model without refitting.
 """
@@ -31,31 +32,37 @@ def _nrmse(y_true: np.ndarray, y_pred: np.ndarray, span: np.ndarray) -> dict:
     return {k: float(100 * rmse[i] / span[i]) for i, k in enumerate(KEYS)}
 
 
-def lstm_multistep(art, U, Y, ks, steps: int, segment) -> np.ndarray:
+def lstm_multistep(art, U, Y, ks, steps: int, segment, speed=None) -> tuple[np.ndarray, np.ndarray]:
     """The LSTM's predictions of y_{k+1..k+steps} from the state its estimator holds at k (run
-    over each segment with the applied inputs, as in the closed loop), no output bias."""
+    over each segment with the applied inputs, as in the closed loop), no output bias, and the
+    estimator's output bias at k (n, 3), which the NMPC adds to every predicted step. `speed`:
+    the rows' speed [rpm], for a model with a speed input (default 1500 throughout)."""
     model = model_form(art)
+    speed = np.full(len(U), 1500.0) if speed is None else np.asarray(speed, dtype=float)
+    Uin = np.column_stack([U, speed]) if model.arch.speed_input else U
     want = set(int(k) for k in ks)
     states = {}
     for seg in np.unique(segment[ks]):
         rows = np.nonzero(segment == seg)[0]
         est = LstmEstimator(model)
         for k in rows:
-            e = est.update(int(k), U[k], 1500.0, Y[k])
+            e = est.update(int(k), U[k], float(speed[k]), Y[k])
             if int(k) in want:
-                states[int(k)] = e.x
-    out = np.empty((len(ks), steps, 3))
+                states[int(k)] = (e.x, e.bias)
+    out, bias = np.empty((len(ks), steps, 3)), np.empty((len(ks), 3))
     for n, k in enumerate(ks):
-        x = states[int(k)]
+        x, bias[n] = states[int(k)]
         for i in range(steps):
-            x, out[n, i] = model.step(x, U[k + 1 + i])
-    return out
+            x, out[n, i] = model.step(x, Uin[k + 1 + i])
+    return out, bias
 
 
-def validate(m, U, Y, segment, mask, lstm_art=None, steps: int = STEPS) -> dict:
+def validate(m, U, Y, segment, mask, lstm_art=None, steps: int = STEPS, speed=None) -> dict:
     """5-step predictions on the rows of `mask`: NRMSE of the LPV model, of persistence (the
-    last measured output held) and, given an artifact, of the LSTM; at the last step and over
-    steps 1..steps."""
+    last measured output held) and, given an artifact, of the LSTM, alone and with the
+    estimator's output bias added as the NMPC predicts (`lstm_bias`); at the last step and over
+    steps 1..steps. The LSTM alone runs open loop from the segment's start, so its error does
+    not grow with the horizon; with the bias it starts from the measurement at k."""
     ks, Yl = multistep_predictions(m, U, Y, segment, mask, steps)
     idx = ks[:, None] + 1 + np.arange(steps)[None, :]
     Yt = Y[idx]                                       # (n, steps, 3)
@@ -63,7 +70,8 @@ def validate(m, U, Y, segment, mask, lstm_art=None, steps: int = STEPS) -> dict:
     Yp = np.repeat(Y[ks][:, None, :], steps, axis=1)
     preds = {"lpv": Yl, "persistence": Yp}
     if lstm_art is not None:
-        preds["lstm"] = lstm_multistep(lstm_art, U, Y, ks, steps, segment)
+        P, bias = lstm_multistep(lstm_art, U, Y, ks, steps, segment, speed)
+        preds["lstm"], preds["lstm_bias"] = P, P + bias[:, None, :]
     out = {"predictions": int(len(ks)), "steps": steps}
     for name, P in preds.items():
         out[name] = {f"step_{steps}": _nrmse(Yt[:, -1], P[:, -1], span),
@@ -91,7 +99,7 @@ def _print(res: dict) -> None:
     v, n = res["validation"], res["validation"]["steps"]
     print(f"validation, {v['predictions']} predictions of {n} steps "
           f"(NRMSE at step {n} | over steps 1-{n}):")
-    for name in ("lpv", "lstm", "persistence"):
+    for name in ("lpv", "lstm", "lstm_bias", "persistence"):
         if name in v:
             a, b = v[name][f"step_{n}"], v[name][f"steps_1_{n}"]
             print(f"  {name:<12} " + ", ".join(f"{k} {a[k]:.2f} % | {b[k]:.2f} %" for k in KEYS))
@@ -129,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
                      dict(data=a.data, dataset_sha256=ds.sha256, datagen=ds.settings,
                           split="the LSTM's: first 80 % of rows train, last 20 % validate"))
         m.metrics["validation"] = validate(m, ds.u, ds.y, ds.segment, val,
-                                           _lstm_artifact(a.lstm_artifact))
+                                           _lstm_artifact(a.lstm_artifact), speed=ds.speed_rpm)
     except (LpvModelError, FileNotFoundError, ValueError) as exc:
         print(f"engine-mpc identify-lpv: error: {exc}", file=sys.stderr)
         return 2
@@ -149,15 +157,19 @@ def eval_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default=str(DEFAULT_MODEL), help="LPV model folder")
     ap.add_argument("--data", default="data/esm_dataset.npz", help="data set (default: %(default)s)")
     ap.add_argument("--lstm-artifact", default="", help="LSTM to compare with (default: committed)")
+    ap.add_argument("--steps", type=int, default=STEPS,
+                    help="prediction horizon in cycles (default %(default)s, the MPCs' P)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
+    if a.steps < 1:
+        ap.error("--steps must be at least 1")
     try:
         m = load_model(a.model)
         ds = _load_data(a.data)
         _, val = ds.split()
         res = {"model": a.model, "identity": m.identity(),
                "validation": validate(m, ds.u, ds.y, ds.segment, val,
-                                      _lstm_artifact(a.lstm_artifact))}
+                                      _lstm_artifact(a.lstm_artifact), a.steps, ds.speed_rpm)}
     except (LpvModelError, FileNotFoundError, ValueError) as exc:
         print(f"engine-mpc eval-lpv: error: {exc}", file=sys.stderr)
         return 2
