@@ -47,9 +47,9 @@ class Client:
             self.error = exc
 
     def _run(self) -> None:
-        # the synchronous client: a frame costs a third of the CPU of asyncio's recv under
-        # wait_for (measured: BENCHMARKS.md, "Live view"), and the client shares the machine
-        # with the loop it watches
+        # the synchronous client: about 60 % of the CPU of asyncio's recv under wait_for per
+        # frame (measured: BENCHMARKS.md, "Live view"), and the client shares the machine with
+        # the loop it watches
         with connect(f"ws://{self.host}:{self.port}", subprotocols=[SUBPROTOCOL],
                      max_size=None) as ws:
             t0 = time.monotonic()
