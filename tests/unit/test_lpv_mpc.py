@@ -11,7 +11,7 @@ import pytest
 from engine_lstm.artifact import DEFAULT_ARTIFACT as LSTM, load_artifact
 from lpv_mpc_node.core import (ConfigError, LpvConfig, LpvController, LpvEstimator, LpvMpcCore)
 from lpv_mpc_node.identify import lstm_multistep, validate
-from lpv_mpc_node.model import (DEFAULT_MODEL, LpvModelError, Structure, identify, load_model,
+from lpv_mpc_node.model import (DEFAULT_MODEL, SPEED_MODEL, LpvModelError, Structure, identify, load_model,
                                 multistep_predictions)
 
 
@@ -114,10 +114,66 @@ def test_the_model_file_is_versioned_and_verified(fitted, tmp_path):
         load_model(tmp_path / "none")
 
 
-def test_the_committed_model_loads():
-    m = load_model(DEFAULT_MODEL)
-    assert m.metrics["validation"]["lpv"]["step_5"]["torque"] < \
-        m.metrics["validation"]["persistence"]["step_5"]["torque"]
+def test_the_committed_models_load():
+    for path in (DEFAULT_MODEL, SPEED_MODEL):
+        m = load_model(path)
+        assert m.metrics["validation"]["lpv"]["step_5"]["torque"] < \
+            m.metrics["validation"]["persistence"]["step_5"]["torque"]
+    assert load_model(SPEED_MODEL).structure.speed_degree == 1
+    assert "speed_degree" not in json.loads((DEFAULT_MODEL / "model.json").read_text())["structure"]
+
+
+def speed_system(n=8000, seed=1, segments=4):
+    """known_system's inputs, its torque gain varying with a ramped speed as well as the load."""
+    U, _, seg = known_system(n, seed, segments)
+    speed = 1500.0 + 400.0 * np.sin(np.arange(n) / 300.0)
+    Y = np.zeros((n, 3))
+    Y[0] = [300.0, 1.5e5, 400.0]
+    for k in range(1, n):
+        if seg[k] != seg[k - 1]:
+            Y[k] = Y[k - 1]
+            continue
+        load, s = (Y[k - 1, 0] - 300.0) / 150.0, (speed[k] - 1500.0) / 400.0
+        Y[k, 0] = 0.6 * Y[k - 1, 0] + (6.0 + 1.0 * load + 2.0 * s) * U[k, 0] - 2.0 * U[k, 1] + 20.0
+        Y[k, 1] = 0.8 * Y[k - 1, 1] + 400.0 * U[k, 0] + 300.0 * U[k, 2] + 5e3 * (1.0 + 0.2 * s)
+        Y[k, 2] = 0.5 * Y[k - 1, 2] + 4.0 * U[k, 0] + 20.0 * U[k, 1] - 1.0 * U[k - 1, 2] + 50.0
+    return U, Y, seg, speed
+
+
+def test_a_model_scheduled_on_speed_recovers_a_speed_varying_system(tmp_path):
+    U, Y, seg, speed = speed_system()
+    train = np.arange(len(U)) < 6000
+    s1 = Structure(na=1, nb=2, degree=1, ridge=0.0, speed_degree=1)
+    m = identify(U, Y, seg, train, s1, speed_rpm=speed)
+    load_only = identify(U, Y, seg, train, Structure(na=1, nb=2, degree=1, ridge=0.0))
+    val = np.arange(len(U)) >= 6000
+    ks, Yh = multistep_predictions(m, U, Y, seg, val, steps=1, speed_rpm=speed)
+    assert np.max(np.abs(Yh[:, 0] - Y[ks + 1])) < 1e-6 * np.ptp(Y, axis=0).max()
+    _, Yl = multistep_predictions(load_only, U, Y, seg, val, steps=1)
+    assert np.max(np.abs(Yl[:, 0, 0] - Y[ks + 1, 0])) > 1.0          # it misses the speed term
+    # the estimator's one-step prediction and the horizon's are the same model, at the speed
+    k = 7000
+    y1 = m.predict_one(Y[[k]], U[[k + 1, k]], float(Y[k, 0]), float(speed[k + 1]))
+    assert np.allclose(y1, Y[k + 1], rtol=1e-9)
+    g, G = m.horizon(Y[[k]], U[[k]], float(Y[k, 0]), 1, 1, float(speed[k + 1]))
+    assert np.allclose(g[0] + G[0] @ U[k + 1], Y[k + 1], rtol=1e-9)
+    # the file keeps the speed's normalisation, under the hash
+    path = m.save(tmp_path / "m")
+    again = load_model(tmp_path / "m")
+    assert again.identity() == m.identity() and again.speed_std == m.speed_std
+    d = json.loads(path.read_text())
+    d["speed_std"] *= 1.01
+    path.write_text(json.dumps(d))
+    with pytest.raises(LpvModelError, match="SHA-256"):
+        load_model(tmp_path / "m")
+    del d["speed_std"]
+    path.write_text(json.dumps(d))
+    with pytest.raises(LpvModelError, match="speed normalisation"):
+        load_model(tmp_path / "m")
+    with pytest.raises(LpvModelError, match="speed is .*constant"):
+        identify(U, Y, seg, train, s1, speed_rpm=np.full(len(U), 1500.0))
+    with pytest.raises(LpvModelError, match="the speed of every row"):
+        identify(U, Y, seg, train, s1)
 
 
 def test_config_shares_the_nmpcs_problem_and_refuses_bad_values():

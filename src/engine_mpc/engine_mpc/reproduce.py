@@ -1,6 +1,6 @@
 """`engine-mpc reproduce`: the paper's pipeline from nothing, resumable. Steps: datagen ->
 train-model -> calibrate-ecu -> the speed-aware model (datagen over 1000-2000 rpm, training) ->
-the speed specialists (1200 and 1800 rpm; not with --quick) -> identify-lpv -> imitation data
+the speed specialists (1200 and 1800 rpm; not with --quick) -> identify-lpv (and scheduled on speed) -> imitation data
 and training -> run + compare.
 
 A step is skipped when its outputs exist and its stamp (a hash of its command, its input files
@@ -23,7 +23,7 @@ from pathlib import Path
 from benchmark_ecu_node.maps import default_maps_path
 from engine_lstm.artifact import DEFAULT_ARTIFACT, SPEED_ARTIFACT
 from imitation_node.policy import DEFAULT_POLICY, SPEED_POLICY
-from lpv_mpc_node.model import DEFAULT_MODEL
+from lpv_mpc_node.model import DEFAULT_MODEL, SPEED_MODEL
 
 from .cli import commands
 
@@ -148,6 +148,13 @@ def plan(quick: bool, out: Path) -> list[Step]:
                           [data, art / "model.json", art / "weights.npz"], lpv_code))
         run += ["--lpv-model", str(lpv_model)]
         lpv_inputs = [lpv_model / "model.json"]
+        # the LPV model scheduled on load and speed, on the speed-aware LSTM's data set (the
+        # fair linear baseline of `engine-mpc bench pareto`)
+        slpv = out / "lpv_speed" if quick else Path(SPEED_MODEL)
+        steps.append(Step("identify-lpv-speed",
+                          ["identify-lpv", "--data", str(sdata), "--speed-degree", "1", "--out",
+                           str(slpv), "--lstm-artifact", str(sart)], [slpv / "model.json"],
+                          [sdata, sart / "model.json", sart / "weights.npz"], lpv_code))
     # the imitation pipeline (src/imitation_node): NMPC runs on random references, then training
     if "collect-imitation" in COMMANDS and "train-imitation" in COMMANDS:
         idir = out / "imitation" if quick else REPO / "bags" / "imitation"

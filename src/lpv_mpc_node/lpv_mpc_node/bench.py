@@ -41,7 +41,7 @@ def run(profile: str, cycles: int, warmup: int) -> dict:
     speed = float(prof.speed_rpm[0])
     out = plant.reset(*u, speed)
     y = (out.torque_nm, out.p_man_pa, out.nox_ppm)
-    e, h = est.update(0, u, speed, y), hist_est.update(0, u, y)
+    e, h = est.update(0, u, speed, y), hist_est.update(0, u, y, speed)
     t_n, t_l = [], []
     for k1 in range(1, prof.cycles + 1):
         torque, speed, _, preview = player.at(k1)
@@ -57,7 +57,7 @@ def run(profile: str, cycles: int, warmup: int) -> dict:
         y = (out.torque_nm, out.p_man_pa, out.nox_ppm)
         e = est.update(k1, u, speed, y)
         t0 = time.perf_counter()
-        h = hist_est.update(k1, u, y)
+        h = hist_est.update(k1, u, y, speed)
         t_l[-1] += 1e3 * (time.perf_counter() - t0)
     n, lp = np.asarray(t_n[warmup:]), np.asarray(t_l[warmup:])
     stats = lambda a: dict(mean_ms=float(a.mean()), p99_ms=float(np.percentile(a, 99)),  # noqa

@@ -30,7 +30,7 @@ class LpvLoop:
         speed0 = float(self.profile.speed_rpm[0])
         out = self.plant.reset(*self.initial, speed0)
         u = self.initial.copy()
-        hist = self.est.update(0, u, (out.torque_nm, out.p_man_pa, out.nox_ppm))
+        hist = self.est.update(0, u, (out.torque_nm, out.p_man_pa, out.nox_ppm), speed0)
         log = {k: [] for k in ("torque_ref", "torque", "nox", "p_man", "u", "solve_ms", "held")}
         for k1 in range(1, n + 1):
             torque, speed, _, preview = self.player.at(k1)
@@ -38,7 +38,7 @@ class LpvLoop:
             d = self.ctrl.step(k1, hist, t_ref, applied=None if k1 == 1 else u)
             u = np.asarray(d.u, float)
             out = self.plant.step(*u, speed)
-            hist = self.est.update(k1, u, (out.torque_nm, out.p_man_pa, out.nox_ppm))
+            hist = self.est.update(k1, u, (out.torque_nm, out.p_man_pa, out.nox_ppm), speed)
             for key, v in (("torque_ref", torque), ("torque", out.torque_nm), ("nox", out.nox_ppm),
                            ("p_man", out.p_man_pa), ("u", u), ("solve_ms", d.solve_time_ms),
                            ("held", d.held)):

@@ -87,6 +87,7 @@ class History:
     y: np.ndarray        # (na, 3) y_k, y_{k-1}, ...
     u: np.ndarray        # (nb - 1, 3) u_k, ...
     bias: np.ndarray     # filtered y - y_hat (one step)
+    speed_rpm: float = 1500.0   # of cycle k: where a model scheduled on speed is frozen
     refused: bool = False
     initialized: bool = False
     reason: str = ""
@@ -108,15 +109,17 @@ class LpvEstimator:
         self.u: np.ndarray | None = None
         self.bias = np.zeros(3)
         self.last_cycle: int | None = None
+        self.speed = 1500.0
         self.initializations = self.refusals = 0
 
-    def update(self, cycle: int, u_applied, y_measured) -> History:
+    def update(self, cycle: int, u_applied, y_measured, speed_rpm: float = 1500.0) -> History:
         u, y = np.asarray(u_applied, float), np.asarray(y_measured, float)
-        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y)) and math.isfinite(speed_rpm)):
             self.refusals += 1
             held = self._state(cycle)
             held.refused, held.reason = True, (f"non-finite measurement (u {u.tolist()}, "
-                                               f"y {y.tolist()}): history held")
+                                               f"y {y.tolist()}, speed {speed_rpm}): history "
+                                               "held")
             return held
         reason = ""
         if self.y is None or self.last_cycle is None:
@@ -132,11 +135,11 @@ class LpvEstimator:
             self.initializations += 1
         else:
             y_hat = self.model.predict_one(self.y, np.vstack([u[None], self.u])[:self.nu + 1],
-                                           float(self.y[0, 0]))
+                                           float(self.y[0, 0]), float(speed_rpm))
             self.bias = self.alpha * self.bias + (1.0 - self.alpha) * (y - y_hat)
             self.y = np.vstack([y[None], self.y])[:self.na]
             self.u = np.vstack([u[None], self.u])[:self.nu]
-        self.last_cycle = cycle
+        self.last_cycle, self.speed = cycle, float(speed_rpm)
         out = self._state(cycle)
         out.initialized, out.reason = bool(reason), reason
         return out
@@ -144,7 +147,7 @@ class LpvEstimator:
     def _state(self, cycle: int) -> History:
         y = self.y if self.y is not None else np.full((self.na, 3), math.nan)
         u = self.u if self.u is not None else np.full((self.nu, 3), math.nan)
-        return History(cycle, y.copy(), u.copy(), self.bias.copy())
+        return History(cycle, y.copy(), u.copy(), self.bias.copy(), self.speed)
 
 
 # -- the QP ----------------------------------------------------------------------------------------
@@ -187,8 +190,9 @@ class LpvMpcCore:
         up = ca.SX.sym("u_past", max(s.nb - 1, 0), 3)
         rho, bias = ca.SX.sym("load"), ca.SX.sym("bias", 3)
         t_ref, u_prev, du_on = ca.SX.sym("t_ref", P), ca.SX.sym("u_prev", 3), ca.SX.sym("du_on")
+        speed = ca.SX.sym("speed")
         z = ca.SX.sym("z", self.n_z)
-        ys = m.symbolic(yp, up, rho, z[:-1], P, M)
+        ys = m.symbolic(yp, up, rho, z[:-1], P, M, speed)
         sl = z[-1]
         du = ca.DM(self.du_scale)
         res, rows, torque, nox = [], [], [], []
@@ -208,7 +212,7 @@ class LpvMpcCore:
         res.append(math.sqrt(cfg.w_slack_quad) * sl)
         r, gv = ca.vertcat(*res), ca.vertcat(*rows)
         J = ca.sumsqr(r) + cfg.w_slack_lin * sl
-        p = ca.vertcat(ca.vec(yp), ca.vec(up), rho, bias, t_ref, u_prev, du_on)
+        p = ca.vertcat(ca.vec(yp), ca.vec(up), rho, bias, t_ref, u_prev, du_on, speed)
         H, grad = ca.hessian(J, z)
         data = ca.Function("lpv_qp_data", [z, p], [H, grad, ca.jacobian(gv, z), gv])
         evaluate = ca.Function("lpv_eval", [z, p], [J, gv, ca.vertcat(*torque),
@@ -231,7 +235,7 @@ class LpvMpcCore:
         return np.concatenate([np.asarray(hist.y, float).ravel(order="F"),
                                np.asarray(hist.u, float).reshape(self._nu, 3).ravel(order="F"),
                                [float(hist.y[0, 0])], b, t_ref, up,
-                               [0.0 if u_prev is None else 1.0]])
+                               [0.0 if u_prev is None else 1.0, float(hist.speed_rpm)]])
 
     def solve(self, hist: History, torque_ref, u_prev=None) -> LpvResult:
         """Command k+1 from the history of cycle k and the reference from k+1 on (torque_ref:

@@ -63,7 +63,7 @@ def validate(m, U, Y, segment, mask, lstm_art=None, steps: int = STEPS, speed=No
     estimator's output bias added as the NMPC predicts (`lstm_bias`); at the last step and over
     steps 1..steps. The LSTM alone runs open loop from the segment's start, so its error does
     not grow with the horizon; with the bias it starts from the measurement at k."""
-    ks, Yl = multistep_predictions(m, U, Y, segment, mask, steps)
+    ks, Yl = multistep_predictions(m, U, Y, segment, mask, steps, speed)
     idx = ks[:, None] + 1 + np.arange(steps)[None, :]
     Yt = Y[idx]                                       # (n, steps, 3)
     span = np.ptp(Y[mask], axis=0)
@@ -79,7 +79,7 @@ def validate(m, U, Y, segment, mask, lstm_art=None, steps: int = STEPS, speed=No
     return out
 
 
-def _load_data(path: str):
+def _load_data(path: str, speed_degree: int = 0):
     try:
         ds = load_dataset(path)
     except FileNotFoundError:
@@ -89,9 +89,10 @@ def _load_data(path: str):
     if ds.u.shape[1] != 3:
         raise LpvModelError(f"{path}: the LPV model takes FQ, SOI and VGT, the data set has "
                             f"{ds.u.shape[1]} inputs")
-    if len(np.unique(ds.speed_rpm)) > 1:
+    if len(np.unique(ds.speed_rpm)) > 1 and not speed_degree:
         print(f"note: {path} spans {ds.speed_rpm.min():.0f}-{ds.speed_rpm.max():.0f} rpm; the "
-              "model is scheduled on load only", file=sys.stderr)
+              "model is scheduled on load only (--speed-degree schedules it on speed too)",
+              file=sys.stderr)
     return ds
 
 
@@ -126,16 +127,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--degree", type=int, default=s0.degree,
                     help="degree of the coefficients' polynomial in the load (default %(default)s)")
     ap.add_argument("--ridge", type=float, default=s0.ridge)
+    ap.add_argument("--speed-degree", type=int, default=s0.speed_degree,
+                    help="degree of the coefficients' polynomial in the speed (default "
+                         "%(default)s: scheduled on load alone); needs a data set whose speed "
+                         "varies (`engine-mpc datagen --speed-range`)")
     ap.add_argument("--lstm-artifact", default="", help="LSTM to compare with (default: committed)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     a = ap.parse_args(argv)
     try:
-        structure = Structure(a.na, a.nb, a.degree, a.ridge)
-        ds = _load_data(a.data)
+        structure = Structure(a.na, a.nb, a.degree, a.ridge, a.speed_degree)
+        ds = _load_data(a.data, a.speed_degree)
         train, val = ds.split()
         m = identify(ds.u, ds.y, ds.segment, train, structure,
                      dict(data=a.data, dataset_sha256=ds.sha256, datagen=ds.settings,
-                          split="the LSTM's: first 80 % of rows train, last 20 % validate"))
+                          split="the LSTM's: first 80 % of rows train, last 20 % validate"),
+                     speed_rpm=ds.speed_rpm)
         m.metrics["validation"] = validate(m, ds.u, ds.y, ds.segment, val,
                                            _lstm_artifact(a.lstm_artifact), speed=ds.speed_rpm)
     except (LpvModelError, FileNotFoundError, ValueError) as exc:
@@ -165,7 +171,7 @@ def eval_main(argv: list[str] | None = None) -> int:
         ap.error("--steps must be at least 1")
     try:
         m = load_model(a.model)
-        ds = _load_data(a.data)
+        ds = _load_data(a.data, m.structure.speed_degree)
         _, val = ds.split()
         res = {"model": a.model, "identity": m.identity(),
                "validation": validate(m, ds.u, ds.y, ds.segment, val,

@@ -86,7 +86,7 @@ class LpvMpcNode(LockstepController):
         m, ref = inputs["measurement"], inputs["reference"]
         t0 = time.perf_counter()
         hist = self.est.update(m.cycle, (m.fq_mg, m.soi_cad_atdc, m.vgt_pct),
-                               (m.torque_nm, m.p_man_pa, m.nox_ppm))
+                               (m.torque_nm, m.p_man_pa, m.nox_ppm), m.speed_rpm)
         applied = None if m.cycle == 0 else (m.fq_mg, m.soi_cad_atdc, m.vgt_pct)
         t_ref = [ref.torque_ref_nm] + (list(ref.torque_ref_preview_nm) if self.cfg.use_preview
                                        else [])

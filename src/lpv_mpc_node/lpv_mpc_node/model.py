@@ -1,8 +1,10 @@
 """The LPV model of the engine (no rclpy, no CasADi): an ARX model on measured outputs whose
-coefficients are polynomials in a scheduling variable, the engine load.
+coefficients are polynomials in the scheduling variables, the engine load and, in a model
+scheduled on speed too, the engine speed.
 
-    y_k = Σ_{i=1..na} A_i(ρ_k) y_{k-i} + Σ_{j=0..nb-1} B_j(ρ_k) u_{k-j} + c(ρ_k)
-    θ(ρ) = θ_0 + θ_1 ρ + ... + θ_D ρ^D,     ρ_k = measured torque of cycle k-1
+    y_k = Σ_{i=1..na} A_i(ρ_k, σ_k) y_{k-i} + Σ_{j=0..nb-1} B_j(ρ_k, σ_k) u_{k-j} + c(ρ_k, σ_k)
+    θ(ρ, σ) = Σ_{d=0..D} Σ_{e=0..E} θ_de ρ^d σ^e,   ρ_k = measured torque of cycle k-1,
+                                                    σ_k = speed of cycle k (E = 0: load alone)
 
 in z-scored units, y = [torque, P_man, NOx], u = [FQ, SOI, VGT] (u_k is applied in cycle k, as
 for the LSTM). Identified by one linear least-squares fit on the same data set and training split
@@ -28,6 +30,8 @@ INPUTS = ("fq_mg", "soi_cad_atdc", "vgt_pct")
 OUTPUTS = ("torque_nm", "p_man_pa", "nox_ppm")
 SCHEDULING = "torque_nm"       # of the previous cycle: the load, measured
 DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "lpv"
+# scheduled on load and speed, identified over 1000-2000 rpm (the speed-aware LSTM's data set)
+SPEED_MODEL = Path(__file__).resolve().parent / "models" / "lpv_speed"
 
 
 class LpvModelError(ValueError):
@@ -41,11 +45,14 @@ class Structure:
     nb: int = 2          # input lags: u_k ... u_{k-nb+1}
     degree: int = 2      # of the coefficients' polynomial in the load
     ridge: float = 1e-6  # Tikhonov weight, relative to the regressors' mean square
+    speed_degree: int = 0  # of their polynomial in the speed (0: scheduled on load alone)
 
     def __post_init__(self):
-        if not (1 <= self.na <= 10 and 1 <= self.nb <= 10 and 0 <= self.degree <= 4):
-            raise LpvModelError(f"structure na={self.na}, nb={self.nb}, degree={self.degree} "
-                                "outside na, nb in 1..10, degree in 0..4")
+        if not (1 <= self.na <= 10 and 1 <= self.nb <= 10 and 0 <= self.degree <= 4
+                and 0 <= self.speed_degree <= 3):
+            raise LpvModelError(f"structure na={self.na}, nb={self.nb}, degree={self.degree}, "
+                                f"speed_degree={self.speed_degree} outside na, nb in 1..10, "
+                                "degree in 0..4, speed_degree in 0..3")
         if not (0 <= self.ridge < 1) or not math.isfinite(self.ridge):
             raise LpvModelError(f"ridge must lie in [0, 1), got {self.ridge}")
 
@@ -54,8 +61,25 @@ class Structure:
         return 3 * self.na + 3 * self.nb + 1
 
     @property
+    def n_sched(self) -> int:         # terms of the scheduling polynomial, ρ^d σ^e
+        return (self.degree + 1) * (self.speed_degree + 1)
+
+    @property
     def n_params(self) -> int:        # per output
-        return self.n_base * (self.degree + 1)
+        return self.n_base * self.n_sched
+
+    def as_recorded(self) -> dict:
+        """The structure as its file and hash hold it: a load-only model's as before speed
+        scheduling existed, so its identity did not change."""
+        d = asdict(self)
+        if not self.speed_degree:
+            del d["speed_degree"]
+        return d
+
+    def powers(self, rho, sigma) -> list:
+        """ρ^d σ^e in the coefficients' order (d major), numbers or CasADi symbols."""
+        return [rho ** d * sigma ** e if e else rho ** d
+                for d in range(self.degree + 1) for e in range(self.speed_degree + 1)]
 
 
 @dataclass
@@ -68,27 +92,38 @@ class LpvArx:
     theta: np.ndarray                 # (n_params, 3): columns torque, P_man, NOx
     training: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
+    # the speed's normalisation (a model scheduled on speed: its training rows')
+    speed_mean: float = 1500.0
+    speed_std: float = 1.0
 
     # -- scheduling and regressors -----------------------------------------------------------
     def rho(self, torque_nm) -> np.ndarray:
-        """The scheduling variable, normalised as in the fit."""
+        """The load scheduling variable, normalised as in the fit."""
         return (np.asarray(torque_nm, float) - self.y_mean[0]) / self.y_std[0]
 
-    def frozen(self, torque_nm: float):
-        """The LTI ARX model at one load, normalised units: A (na, 3, 3), B (nb, 3, 3), c (3,),
-        with ỹ_k = Σ A_i ỹ_{k-i} + Σ B_j ũ_{k-j} + c."""
+    def sigma(self, speed_rpm):
+        """The speed scheduling variable, normalised as in the fit (0 for a load-only model,
+        whatever the speed)."""
+        if not self.structure.speed_degree:
+            return 0.0 * speed_rpm
+        return (speed_rpm - self.speed_mean) / self.speed_std
+
+    def frozen(self, torque_nm: float, speed_rpm: float = 1500.0):
+        """The LTI ARX model at one load (and speed), normalised units: A (na, 3, 3),
+        B (nb, 3, 3), c (3,), with ỹ_k = Σ A_i ỹ_{k-i} + Σ B_j ũ_{k-j} + c."""
         s = self.structure
         r = float(self.rho(torque_nm))
-        powers = np.array([r ** d for d in range(s.degree + 1)])
-        coef = np.einsum("bdo,d->bo", self.theta.reshape(s.n_base, s.degree + 1, 3), powers)
+        powers = np.array(s.powers(r, float(self.sigma(float(speed_rpm)))))
+        coef = np.einsum("bdo,d->bo", self.theta.reshape(s.n_base, s.n_sched, 3), powers)
         A = coef[:3 * s.na].reshape(s.na, 3, 3).transpose(0, 2, 1)       # A_i[out, in]
         B = coef[3 * s.na:3 * s.na + 3 * s.nb].reshape(s.nb, 3, 3).transpose(0, 2, 1)
         return A, B, coef[-1]
 
     # -- prediction --------------------------------------------------------------------------
-    def horizon(self, y_past, u_past, torque_nm: float, P: int, M: int):
+    def horizon(self, y_past, u_past, torque_nm: float, P: int, M: int,
+                speed_rpm: float = 1500.0):
         """Predictions of the next P cycles from measured history, the model frozen at the
-        load `torque_nm`, the M moves held after the last: y_{k+1+i} = g[i] + G[i] @ z with
+        load `torque_nm` (and speed), the M moves held after the last: y_{k+1+i} = g[i] + G[i] @ z with
         z = [u_{k+1}, ..., u_{k+M}] (3M, physical units) for i = 0..P-1.
 
         y_past: (na, 3) y_k, y_{k-1}, ... (most recent first); u_past: (nb-1, 3) u_k, ...
@@ -97,7 +132,7 @@ class LpvArx:
         check: the unit tests hold the two equal and judge the QP's optimum with this one.
         """
         s = self.structure
-        A, B, c = self.frozen(torque_nm)
+        A, B, c = self.frozen(torque_nm, speed_rpm)
         n = 1 + 3 * M
         # each quantity as a 3 x (1 + 3M) matrix [offset | dependence on z], normalised units
         ys = [np.column_stack([(np.asarray(y, float) - self.y_mean) / self.y_std,
@@ -126,14 +161,17 @@ class LpvArx:
         G = self.y_std[None, :, None] * out[:, :, 1:]
         return g, G
 
-    def symbolic(self, y_past, u_past, torque_nm, z, P: int, M: int) -> list:
-        """The same predictions as CasADi expressions (y_past: na x 3, u_past: nb-1 x 3 and
-        the load symbols or numbers, z the 3M moves): a list of P 3-vectors, physical units. The
-        MPC builds its QP data from them as one compiled function per cycle."""
+    def symbolic(self, y_past, u_past, torque_nm, z, P: int, M: int, speed_rpm=1500.0) -> list:
+        """The same predictions as CasADi expressions (y_past: na x 3, u_past: nb-1 x 3, the
+        load and speed symbols or numbers, z the 3M moves): a list of P 3-vectors, physical
+        units. The MPC builds its QP data from them as one compiled function per cycle. A
+        load-only model's expressions do not depend on the speed."""
         s = self.structure
         r = (torque_nm - self.y_mean[0]) / self.y_std[0]
-        theta = self.theta.reshape(s.n_base, s.degree + 1, 3)
-        coef = [sum(ca.DM(theta[b, d]) * r ** d for d in range(s.degree + 1))
+        terms = s.powers(r, self.sigma(speed_rpm)) if s.speed_degree else \
+            [r ** d for d in range(s.degree + 1)]
+        theta = self.theta.reshape(s.n_base, s.n_sched, 3)
+        coef = [sum(ca.DM(theta[b, d]) * terms[d] for d in range(s.n_sched))
                 for b in range(s.n_base)]                  # n_base 3-vectors (per output)
 
         def block(first):          # 3 x 3 [out, in]: column i is the coefficient of input i
@@ -158,19 +196,22 @@ class LpvArx:
             out.append(ym + ys * y)
         return out
 
-    def predict_one(self, y_past, u_now_and_past, torque_nm: float) -> np.ndarray:
-        """y_k from y_{k-1}, ... (na, most recent first), u_k, u_{k-1}, ... (nb), and the load
-        of cycle k-1 (one compiled CasADi call: the estimator's per-cycle prediction)."""
+    def predict_one(self, y_past, u_now_and_past, torque_nm: float,
+                    speed_rpm: float = 1500.0) -> np.ndarray:
+        """y_k from y_{k-1}, ... (na, most recent first), u_k, u_{k-1}, ... (nb), the load
+        of cycle k-1 and the speed of cycle k (one compiled CasADi call: the estimator's
+        per-cycle prediction)."""
         s = self.structure
         fn = self.__dict__.get("_one_step")
         if fn is None:
-            v = ca.SX.sym("v", 3 * s.na + 3 * s.nb + 1)      # one argument: one conversion
+            v = ca.SX.sym("v", 3 * s.na + 3 * s.nb + 2)      # one argument: one conversion
             yp = ca.reshape(v[:3 * s.na], 3, s.na).T
             up = ca.reshape(v[3 * s.na + 3:3 * s.na + 3 * s.nb], 3, s.nb - 1).T
-            y = self.symbolic(yp, up, v[-1], v[3 * s.na:3 * s.na + 3], 1, 1)[0]
+            y = self.symbolic(yp, up, v[-2], v[3 * s.na:3 * s.na + 3], 1, 1, v[-1])[0]
             fn = self.__dict__["_one_step"] = ca.Function("lpv_one_step", [v], [y])
         v = np.concatenate([np.asarray(y_past, float)[:s.na].ravel(),
-                            np.asarray(u_now_and_past, float)[:s.nb].ravel(), [float(torque_nm)]])
+                            np.asarray(u_now_and_past, float)[:s.nb].ravel(),
+                            [float(torque_nm), float(speed_rpm)]])
         return fn(v).full().ravel()
 
     # -- artifact ----------------------------------------------------------------------------
@@ -179,10 +220,13 @@ class LpvArx:
 
     def to_json(self) -> dict:
         body = dict(kind=KIND, version=VERSION, inputs=list(INPUTS), outputs=list(OUTPUTS),
-                    scheduling=SCHEDULING, structure=asdict(self.structure),
+                    scheduling=SCHEDULING, structure=self.structure.as_recorded(),
                     u_mean=self.u_mean.tolist(), u_std=self.u_std.tolist(),
                     y_mean=self.y_mean.tolist(), y_std=self.y_std.tolist(),
                     theta=self.theta.tolist(), training=self.training, metrics=self.metrics)
+        if self.structure.speed_degree:
+            body.update(scheduling=[SCHEDULING, "speed_rpm"], speed_mean=self.speed_mean,
+                        speed_std=self.speed_std)
         body["coefficients_sha256"] = coefficients_sha256(self)
         return body
 
@@ -197,9 +241,12 @@ class LpvArx:
 def coefficients_sha256(m: LpvArx) -> str:
     """The hash of what the model computes with (structure, normalisation, coefficients), as
     written to the file (JSON floats round-trip exactly)."""
-    blob = json.dumps(dict(structure=asdict(m.structure), u_mean=m.u_mean.tolist(),
-                           u_std=m.u_std.tolist(), y_mean=m.y_mean.tolist(),
-                           y_std=m.y_std.tolist(), theta=m.theta.tolist()), sort_keys=True)
+    d = dict(structure=m.structure.as_recorded(), u_mean=m.u_mean.tolist(),
+             u_std=m.u_std.tolist(), y_mean=m.y_mean.tolist(), y_std=m.y_std.tolist(),
+             theta=m.theta.tolist())
+    if m.structure.speed_degree:
+        d.update(speed_mean=m.speed_mean, speed_std=m.speed_std)
+    blob = json.dumps(d, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -236,6 +283,14 @@ def load_model(folder: str | Path | None = None) -> LpvArx:
         raise LpvModelError(f"{path}: a normalisation scale is not positive")
     m = LpvArx(s, arr["u_mean"], arr["u_std"], arr["y_mean"], arr["y_std"], arr["theta"],
                d.get("training", {}), d.get("metrics", {}))
+    if s.speed_degree:
+        try:
+            m.speed_mean, m.speed_std = float(d["speed_mean"]), float(d["speed_std"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise LpvModelError(f"{path}: a model scheduled on speed without its speed "
+                                f"normalisation ({type(exc).__name__}: {exc})") from None
+        if not (math.isfinite(m.speed_mean) and math.isfinite(m.speed_std) and m.speed_std > 0):
+            raise LpvModelError(f"{path}: its speed normalisation is not finite and positive")
     if d.get("coefficients_sha256") != coefficients_sha256(m):
         raise LpvModelError(f"{path}: its coefficients do not match their recorded SHA-256 "
                             "(the file was changed or damaged)")
@@ -271,8 +326,8 @@ def kept_columns(structure: Structure) -> np.ndarray:
     the torque coefficient; with the duplicates the split between the two would be arbitrary,
     and it matters once the model is frozen over a horizon."""
     s = structure
-    keep = np.ones((s.n_base, s.degree + 1), dtype=bool)
-    keep[-1, 1:] = False
+    keep = np.ones((s.n_base, s.degree + 1, s.speed_degree + 1), dtype=bool)
+    keep[-1, 1:, :] = False      # the intercept keeps its speed terms: the speed is no regressor
     return keep.ravel()
 
 
@@ -301,19 +356,34 @@ def check_data(U: np.ndarray, Y: np.ndarray, segment: np.ndarray, structure: Str
 
 
 def identify(U: np.ndarray, Y: np.ndarray, segment: np.ndarray, train: np.ndarray,
-             structure: Structure = Structure(), training: dict | None = None) -> LpvArx:
-    """Least squares of the LPV-ARX coefficients on the training rows."""
+             structure: Structure = Structure(), training: dict | None = None,
+             speed_rpm: np.ndarray | None = None) -> LpvArx:
+    """Least squares of the LPV-ARX coefficients on the training rows; `speed_rpm` (per row)
+    for a structure scheduled on speed."""
     U, Y, segment = np.asarray(U, float), np.asarray(Y, float), np.asarray(segment)
     train = np.asarray(train, bool)
     check_data(U, Y, segment, structure, train)
     rows = regression_rows(structure, U, Y, segment, train)
     u_mean, u_std = U[train].mean(0), U[train].std(0)
     y_mean, y_std = Y[train].mean(0), Y[train].std(0)
+    speed_mean, speed_std = 1500.0, 1.0
+    if structure.speed_degree:
+        if speed_rpm is None or len(speed_rpm) != len(U):
+            raise LpvModelError("a model scheduled on speed needs the speed of every row")
+        speed_rpm = np.asarray(speed_rpm, float)
+        speed_mean, speed_std = float(speed_rpm[train].mean()), float(speed_rpm[train].std())
+        if not speed_std > 1.0:
+            raise LpvModelError(f"the speed is (nearly) constant in the identification data "
+                                f"({speed_rpm[train].min():.0f}-{speed_rpm[train].max():.0f} "
+                                "rpm): a speed schedule cannot be identified (speed_degree 0, or "
+                                "`engine-mpc datagen --speed-range`)")
     Un, Yn = (U - u_mean) / u_std, (Y - y_mean) / y_std
     base = base_regressors(structure, Un, Yn, rows)
-    Phi = np.einsum("nb,nd->nbd", base, np.stack([Yn[rows - 1, 0] ** d for d in
-                                                    range(structure.degree + 1)], 1)).reshape(
-        len(rows), -1)
+    sig = (speed_rpm[rows] - speed_mean) / speed_std if structure.speed_degree else \
+        np.zeros(len(rows))
+    sched = np.stack(structure.powers(Yn[rows - 1, 0], sig) if structure.speed_degree else
+                     [Yn[rows - 1, 0] ** d for d in range(structure.degree + 1)], 1)
+    Phi = np.einsum("nb,nd->nbd", base, sched).reshape(len(rows), -1)
     keep = kept_columns(structure)
     Phi_full_cols = Phi.shape[1]
     Phi = Phi[:, keep]
@@ -327,7 +397,8 @@ def identify(U: np.ndarray, Y: np.ndarray, segment: np.ndarray, train: np.ndarra
     theta[keep] = np.linalg.solve(lhs, Phi.T @ Yn[rows])
     fit = Phi @ theta[keep]
     resid = Yn[rows] - fit
-    m = LpvArx(structure, u_mean, u_std, y_mean, y_std, theta, dict(training or {}))
+    m = LpvArx(structure, u_mean, u_std, y_mean, y_std, theta, dict(training or {}),
+               speed_mean=speed_mean, speed_std=speed_std)
     m.metrics["train_one_step_nrmse_pct"] = {
         k: float(100 * np.sqrt(np.mean(resid[:, i] ** 2)) * y_std[i] / np.ptp(Y[rows, i]))
         for i, k in enumerate(("torque", "p_man", "nox"))}
@@ -336,10 +407,11 @@ def identify(U: np.ndarray, Y: np.ndarray, segment: np.ndarray, train: np.ndarra
 
 
 def multistep_predictions(m: LpvArx, U: np.ndarray, Y: np.ndarray, segment: np.ndarray,
-                          mask: np.ndarray, steps: int = 5):
+                          mask: np.ndarray, steps: int = 5, speed_rpm: np.ndarray | None = None):
     """For every k inside `mask` with its history and `steps` future rows in the same segment:
     the predictions of y_{k+1..k+steps} from measurements up to k and the true inputs, the model
-    frozen at the load of k (as the MPC uses it). Returns (k, Yhat (n, steps, 3))."""
+    frozen at the load of k (and the speed of k+1, the rows' `speed_rpm`; default 1500) as the
+    MPC uses it. Returns (k, Yhat (n, steps, 3))."""
     s = m.structure
     ks = regression_rows(s, U, Y, segment, mask) - 1          # k: y_k and its lags known
     ks = ks[ks >= max(s.na - 1, s.nb - 1)]
@@ -347,9 +419,14 @@ def multistep_predictions(m: LpvArx, U: np.ndarray, Y: np.ndarray, segment: np.n
     ks = np.array([k for k in ks if k + steps <= end[segment[k]] and segment[k] == segment[k + 1]
                    ], dtype=int)
     Un, Yn = (U - m.u_mean) / m.u_std, (Y - m.y_mean) / m.y_std
-    theta = m.theta.reshape(s.n_base, s.degree + 1, 3)
+    theta = m.theta.reshape(s.n_base, s.n_sched, 3)
     rho = Yn[ks, 0]
-    coef = np.einsum("bdo,nd->nbo", theta, np.stack([rho ** d for d in range(s.degree + 1)], 1))
+    if s.speed_degree:
+        speed = np.full(len(U), 1500.0) if speed_rpm is None else np.asarray(speed_rpm, float)
+        sched = np.stack(s.powers(rho, m.sigma(speed[ks + 1])), 1)
+    else:
+        sched = np.stack([rho ** d for d in range(s.degree + 1)], 1)
+    coef = np.einsum("bdo,nd->nbo", theta, sched)
     hist_y = [Yn[ks - i] for i in range(s.na)]                 # y_k, y_{k-1}, ...
     hist_u = [Un[ks - j] for j in range(s.nb - 1)]             # u_k, ...
     out = np.empty((len(ks), steps, 3))
