@@ -35,6 +35,7 @@ setup(
         ],
         "engine-mpc.bench": [
             "sweep = engine_mpc.sweep:main",
+            "pareto = engine_mpc.pareto:main",
             "graph = engine_mpc.bench_graph:main",
         ],
     },
