@@ -34,6 +34,11 @@ def x0(art):
     (dict(qp_solver="osqp"), "qp_solver osqp needs solver sqp"),
     (dict(w_torque=math.nan), "must be finite"),
     (dict(w_slack_quad=0.0, w_slack_lin=0.0), "slack needs a positive penalty"),
+    # the wrong kind of value (a setting typed on a command line), named, no TypeError
+    (dict(sqp_tol="1e-5"), "sqp_tol must be a number, got '1e-5'"),
+    (dict(solver=3), "solver must be a string"),
+    (dict(horizon=5.0), "horizon must be an integer"),
+    (dict(offset_free=1), "offset_free must be true or false"),
 ])
 def test_bad_settings_are_refused_with_a_reason(change, needle):
     with pytest.raises(ConfigError, match=needle):

@@ -4,7 +4,10 @@ Every value is checked; a bad weight or bound is refused with the reason (Config
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
 
 from engine_common.limits import FQ_MG, NOX_LIMIT_PPM, SOI_CAD_ATDC, VGT_PCT
 
@@ -33,6 +36,23 @@ def _setting(default, doc: str, range_: tuple | None = None):
     """A field with its description and, where it is a hard limit, its range: the node declares
     its parameter from them (every other check is __post_init__'s, with its own reason)."""
     return field(default=default, metadata={"doc": doc, "range": range_})
+
+
+def of_kind(value, default) -> bool:
+    """`value` can stand where `default` does: a bool for a bool, an int for an int, a number
+    for a float, a string for a string."""
+    if isinstance(default, bool):
+        return isinstance(value, (bool, np.bool_))
+    if isinstance(default, int):          # numpy's integers too
+        return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+    if isinstance(default, float):
+        return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    return isinstance(value, type(default))
+
+
+def kind_of(default) -> str:
+    return {bool: "true or false", int: "an integer", float: "a number",
+            str: "a string"}.get(type(default), type(default).__name__)
 
 
 class Settings:
@@ -112,6 +132,12 @@ class NmpcConfig(Settings):
     compile: str = _setting("none", "C code generation of the model functions: auto | jit | none")
 
     def __post_init__(self):
+        # a value of the wrong kind (a string from a command line, a weight as true) is refused
+        # by name before any comparison could fail on it
+        wrong = [f"{f.name} must be {kind_of(f.default)}, got {getattr(self, f.name)!r}"
+                 for f in fields(self) if not of_kind(getattr(self, f.name), f.default)]
+        if wrong:
+            raise ConfigError("; ".join(wrong))
         problems = []
         for f in fields(self):
             v = getattr(self, f.name)
