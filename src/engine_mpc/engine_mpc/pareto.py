@@ -7,7 +7,8 @@ command at row 0): the LPV-MPC on its 1500 rpm model (`lpv`) and on the one sche
 speed (`lpv_speed`), the LSTM-NMPC on the paper's model and on the speed-aware one,
 each NMPC at every horizon asked for (`--horizons 5x1,10x1,...`, P x M). A controller's front is
 its points with load error at most `--max-load-error` (1.5 %), the ones no other point of the
-same controller beats in both fuel and NOx. Two fronts compare at equal fuel: NOx interpolated
+same controller beats in both fuel and NOx; the scheduled LPV-MPC's (the reference) is one front
+over every horizon and weight it ran with. Two fronts compare at equal fuel: NOx interpolated
 linearly in FQ on each, at the fuel of the reference front's points (the LPV-MPC's) where both
 fronts reach, never extrapolated. The benchmark ECU is one point per profile (no weight).
 
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from benchmark_ecu_node.ecu import BenchmarkEcu
 from benchmark_ecu_node.maps import load_maps
@@ -44,7 +46,7 @@ from lpv_mpc_node.closed_loop import LpvLoop
 from lpv_mpc_node.core import LpvConfig
 from lpv_mpc_node.model import SPEED_MODEL, load_model
 from nmpc_node.closed_loop import NmpcLoop
-from nmpc_node.config import NmpcConfig
+from nmpc_node.config import ConfigError, NmpcConfig
 
 from .runner import start_point
 
@@ -53,6 +55,7 @@ CONTROLLERS = ("lpv", "lpv_speed", "nmpc", "nmpc_speed")
 LPVS = {"lpv": None, "lpv_speed": SPEED_MODEL}     # model folders (None: the committed default)
 REFERENCE = "lpv_speed"      # the fair linear baseline the others are compared with at equal fuel
 MAX_LOAD_ERROR_PCT = 1.5
+ECU_FUEL_MARGIN_PCT = 0.5          # the fuel bar: no more than the ECU's plus this
 W_NOX = (0.05, 0.1, 0.2, 0.4, 0.8)
 LABELS = {"ecu": "benchmark ECU", "lpv": "LPV-MPC (1500 rpm model)",
           "lpv_speed": "LPV-MPC (scheduled on speed)", "nmpc": "LSTM-NMPC (paper model)",
@@ -68,14 +71,23 @@ class Job:
     w_torque: float = math.nan
     horizon: int = 5
     moves: int = 1
+    nmpc_set: tuple = ()         # further NMPC settings, (name, value) pairs
 
     @property
     def variant(self) -> str:
         """The front this point belongs to: the controller, and its horizon where not 5 x 1."""
-        if self.controller == "ecu" or self.controller in LPVS or \
-                (self.horizon, self.moves) == (5, 1):
+        if self.controller == "ecu" or (self.horizon, self.moves) == (5, 1):
             return self.controller
         return f"{self.controller}_P{self.horizon}_M{self.moves}"
+
+
+def label(variant: str) -> str:
+    """A front's name for tables and figures: the controller's, and its horizon where not 5 x 1."""
+    base, _, rest = variant.partition("_P")
+    if not rest:
+        return LABELS.get(variant, variant)
+    P, _, M = rest.partition("_M")
+    return f"{LABELS.get(base, base)}, P {P}, M {M}"
 
 
 def brake_work_j(torque_nm) -> float:
@@ -127,7 +139,8 @@ def run_point(job: Job) -> dict:
     elif job.controller in LPVS:
         if job.controller not in _cache:
             _cache[job.controller] = load_model(LPVS[job.controller])
-        cfg = LpvConfig().replace(w_nox=job.w_nox, w_fq=job.w_fq, w_torque=job.w_torque)
+        cfg = LpvConfig().replace(w_nox=job.w_nox, w_fq=job.w_fq, w_torque=job.w_torque,
+                                  horizon=job.horizon, control_horizon=job.moves)
         loop = LpvLoop(_cache[job.controller], cfg, prof, start)
         loop.ctrl.step = _thread_timed(loop.ctrl.step, times)
         log = loop.run()
@@ -136,7 +149,8 @@ def run_point(job: Job) -> dict:
         if path not in _cache:
             _cache[path] = load_artifact(path)
         cfg = NmpcConfig().replace(w_nox=job.w_nox, w_fq=job.w_fq, w_torque=job.w_torque,
-                                   horizon=job.horizon, control_horizon=job.moves)
+                                   horizon=job.horizon, control_horizon=job.moves,
+                                   **dict(job.nmpc_set))
         loop = NmpcLoop(_cache[path], cfg, prof, initial=start)
         loop.ctrl.step = _thread_timed(loop.ctrl.step, times)
         log = loop.run().arrays()
@@ -145,7 +159,7 @@ def run_point(job: Job) -> dict:
     t = np.sort(np.asarray(times, float))
     return dict(profile=job.profile, controller=job.controller, variant=job.variant,
                 w_nox=job.w_nox, w_fq=job.w_fq, w_torque=job.w_torque, horizon=job.horizon,
-                moves=job.moves,
+                moves=job.moves, nmpc_set=dict(job.nmpc_set),
                 avg_fq_mg=s["avg_fq_mg"], avg_nox_ppm=s["avg_nox_ppm"],
                 cum_nox_ppm=s["cum_nox_ppm"], load_error_pct=s["load_error_pct"],
                 fq_per_work_mg_per_kj=1e3 * float(np.sum(log["u"][:, 0]))
@@ -178,9 +192,9 @@ def nox_at(fr: list[dict], fq: float) -> float:
 
 
 def equal_fuel(fronts: dict[str, list[dict]], ecu: dict | None,
-               reference: str = REFERENCE) -> list[dict]:
+               reference: str = REFERENCE, margin_pct: float = ECU_FUEL_MARGIN_PCT) -> list[dict]:
     """Per variant: its NOx against the reference front's at the reference points' fuel (where
-    both reach), and at the ECU's fuel, against the ECU's NOx."""
+    both reach), and at the ECU's fuel plus `margin_pct`, against the ECU's NOx."""
     rows = []
     ref = fronts.get(reference, [])
     for name, fr in fronts.items():
@@ -191,32 +205,33 @@ def equal_fuel(fronts: dict[str, list[dict]], ecu: dict | None,
             row["vs_reference_pct"] = [round(c, 2) for c in changes]
             row["vs_reference_median_pct"] = float(np.median(changes)) if changes else math.nan
         if ecu is not None:
-            n = nox_at(fr, ecu["avg_fq_mg"])
+            n = nox_at(fr, ecu["avg_fq_mg"] * (1.0 + margin_pct / 100.0))
             row["nox_at_ecu_fuel_ppm"] = n
             row["vs_ecu_at_its_fuel_pct"] = 100.0 * (n / ecu["avg_nox_ppm"] - 1.0)
         rows.append(row)
     return rows
 
 
-def plan(profiles, controllers, horizons, w_nox, w_fq, w_torque, lpv_w_torque=None) -> list[Job]:
-    """Every point: the ECU once per profile; the LPV-MPCs at P 5, M 1 with `lpv_w_torque`
-    (default: `w_torque`), the NMPCs at each horizon."""
+def plan(profiles, controllers, horizons, w_nox, w_fq, w_torque, lpv_w_torque=None,
+         nmpc_set: tuple = (), lpv_horizons=((5, 1),)) -> list[Job]:
+    """Every point: the ECU once per profile; the LPV-MPCs at each of `lpv_horizons` with
+    `lpv_w_torque` (default: `w_torque`), the NMPCs at each of `horizons`."""
     jobs = [Job(p, "ecu") for p in profiles]
     for p in profiles:
         for c in controllers:
-            hs = [(5, 1)] if c in LPVS else horizons
+            hs = lpv_horizons if c in LPVS else horizons
             for (P, M) in hs:
                 for wt in (lpv_w_torque or w_torque) if c in LPVS else w_torque:
                     for wf in w_fq:
                         for w in w_nox:
-                            jobs.append(Job(p, c, w, wf, wt, P, M))
+                            jobs.append(Job(p, c, w, wf, wt, P, M,
+                                            () if c in LPVS else tuple(nmpc_set)))
     return jobs
 
 
 def markdown(profiles, tables: dict, ecus: dict) -> str:
     lines = ["| profile | controller | points on the front | NOx vs the scheduled LPV-MPC at "
-             "equal fuel "
-             "(median over its front) | NOx at the ECU's fuel | vs the ECU |",
+             "equal fuel (median over its front) | NOx at the ECU's fuel + 0.5 % | vs the ECU |",
              "|---|---|---:|---:|---:|---:|"]
     for prof in profiles:
         e = ecus[prof]
@@ -225,7 +240,7 @@ def markdown(profiles, tables: dict, ecus: dict) -> str:
         for r in tables[prof]:
             med = r.get("vs_reference_median_pct")
             lines.append(
-                f"| {prof} | {LABELS.get(r['variant'], r['variant'])} | {r['points']} | "
+                f"| {prof} | {label(r['variant'])} | {r['points']} | "
                 + ("–" if med is None else "no overlap" if not math.isfinite(med)
                    else f"{med:+.1f} %") + " | "
                 + (f"{r['nox_at_ecu_fuel_ppm']:.1f} ppm" if math.isfinite(r["nox_at_ecu_fuel_ppm"])
@@ -249,7 +264,7 @@ def figure(profile: str, points: list[dict], ecu: dict, path: Path, max_load_err
         bad = [p for p in pts if p["load_error_pct"] > max_load_error]
         fr = front(pts, max_load_error)
         ax.plot([p["avg_fq_mg"] for p in fr], [p["avg_nox_ppm"] for p in fr], "-", color=color,
-                label=f"{LABELS.get(v, v)} (front)")
+                label=f"{label(v)} (front)")
         ax.plot([p["avg_fq_mg"] for p in ok], [p["avg_nox_ppm"] for p in ok], "o", color=color)
         ax.plot([p["avg_fq_mg"] for p in bad], [p["avg_nox_ppm"] for p in bad], "x",
                 color=color)
@@ -267,6 +282,17 @@ def figure(profile: str, points: list[dict], ecu: dict, path: Path, max_load_err
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _value(text: str):
+    """A setting's value from the command line: a number where it reads as one (YAML takes
+    1e-5 for a string), else YAML's reading (true, a list, ...)."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return yaml.safe_load(text)
 
 
 def _floats(text: str) -> list[float]:
@@ -296,9 +322,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--w-torque", default=f"{NmpcConfig().w_torque:g}",
                     help="torque-tracking weights (each with every other weight): a larger one "
                          "buys a front inside the load-error bar")
+    ap.add_argument("--lpv-horizons", default="5x1", help="the LPV-MPCs' P x M")
     ap.add_argument("--lpv-w-torque", default="1,2,4",
                     help="the LPV-MPCs' torque weights (default %(default)s: at the NMPC's "
                          "weight its load error is over the bar)")
+    ap.add_argument("--nmpc-set", action="append", default=[], metavar="NAME=VALUE",
+                    help="an NMPC setting for every NMPC point (e.g. max_sqp_iter=3), repeatable")
     ap.add_argument("--max-load-error", type=float, default=MAX_LOAD_ERROR_PCT)
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--out", default="build/pareto")
@@ -311,9 +340,17 @@ def main(argv: list[str] | None = None) -> int:
         unknown = set(controllers) - set(CONTROLLERS)
         if unknown:
             raise ValueError(f"unknown controller(s) {sorted(unknown)}: use {', '.join(CONTROLLERS)}")
+        nmpc_set = []
+        for item in a.nmpc_set:
+            name, sep, value = item.partition("=")
+            if not sep:
+                raise ValueError(f"--nmpc-set takes NAME=VALUE, not {item!r}")
+            nmpc_set.append((name, _value(value)))
+        NmpcConfig().replace(**dict(nmpc_set))       # an unknown or bad setting is refused here
         jobs = plan(profiles, controllers, _horizons(a.horizons), _floats(a.w_nox),
-                    _floats(a.w_fq), _floats(a.w_torque), _floats(a.lpv_w_torque))
-    except ValueError as exc:
+                    _floats(a.w_fq), _floats(a.w_torque), _floats(a.lpv_w_torque),
+                    tuple(nmpc_set), _horizons(a.lpv_horizons))
+    except (ValueError, TypeError, ConfigError) as exc:    # TypeError: a setting of the wrong type
         print(f"engine-mpc bench pareto: error: {exc}", file=sys.stderr)
         return 2
     t0 = time.monotonic()
@@ -334,6 +371,10 @@ def main(argv: list[str] | None = None) -> int:
         ecus[prof] = next(p for p in pts if p["controller"] == "ecu")
         fronts = {v: front([p for p in pts if p["variant"] == v], a.max_load_error)
                   for v in sorted({p["variant"] for p in pts if p["controller"] != "ecu"})}
+        # the linear baseline at its best: one front over every horizon and weight it ran with
+        if any(p["controller"] == REFERENCE for p in pts):
+            fronts[REFERENCE] = front([p for p in pts if p["controller"] == REFERENCE],
+                                      a.max_load_error)
         tables[prof] = equal_fuel(fronts, ecus[prof])
         figure(prof, pts, ecus[prof], out / f"pareto_{prof}.png", a.max_load_error)
     res = dict(command="engine-mpc bench pareto " + " ".join(argv if argv is not None
