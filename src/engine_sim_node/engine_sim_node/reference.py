@@ -119,6 +119,22 @@ def _steps(rng: np.random.Generator, cycles: int, dwell: tuple[int, int],
             return np.array(edges)
 
 
+def _away(rng: np.random.Generator, level: float, span: tuple[float, float], gap: float) -> float:
+    """A new level drawn uniformly over `span`, at least `gap` from `level` (drawn again until)."""
+    new = level
+    while abs(new - level) < gap:
+        new = float(rng.uniform(*span))
+    return new
+
+
+def _ramp(a: np.ndarray, k: int, start: float, end: float, length: int) -> int:
+    """a[k:] moves linearly from `start` to reach `end` after `length` rows (cut at the end of
+    `a`); returns the row after the ramp."""
+    m = min(length, len(a) - k)
+    a[k:k + m] = start + (end - start) * np.arange(1, m + 1) / length
+    return k + m
+
+
 def paper_profile(speed_rpm: float, seed: int, name: str) -> Profile:
     """Torque steps within 120-320 N m at a fixed speed, dwells of 50-150 cycles, with steps inside
     cycles 800-1050 and 450-650 (where the paper's figures zoom in)."""
@@ -130,10 +146,7 @@ def paper_profile(speed_rpm: float, seed: int, name: str) -> Profile:
     for e in list(edges) + [PAPER_CYCLES + 1]:
         torque[start:e] = level
         # a real step: at least 40 N m away from the previous level
-        new = level
-        while abs(new - level) < 40.0:
-            new = rng.uniform(*TORQUE_RANGE_NM)
-        level, start = new, e
+        level, start = _away(rng, level, TORQUE_RANGE_NM, 40.0), e
     return Profile(name, np.round(torque, 1), np.full(PAPER_CYCLES + 1, float(speed_rpm)))
 
 
@@ -153,12 +166,9 @@ def unseen_profile(seed: int = UNSEEN_SEED, cycles: int = PAPER_CYCLES,
             hold = int(rng.integers(40, 161))
             speed[k:k + hold] = n
             k += hold
-            new = n
-            while abs(new - n) < 150.0:
-                new = float(rng.uniform(lo, hi))
-            ramp = max(int(rng.integers(100, 301)), int(np.ceil(abs(new - n) / 6.0)))
-            speed[k:k + ramp] = n + (new - n) * np.arange(1, min(ramp, cycles + 1 - k) + 1) / ramp
-            k += ramp
+            new = _away(rng, n, UNSEEN_SPEED_RPM, 150.0)
+            k = _ramp(speed, k, n, new, max(int(rng.integers(100, 301)),
+                                            int(np.ceil(abs(new - n) / 6.0))))
             n = new
         if speed.min() <= lo + 25.0 and speed.max() >= hi - 25.0:
             break
@@ -168,14 +178,9 @@ def unseen_profile(seed: int = UNSEEN_SEED, cycles: int = PAPER_CYCLES,
         dwell = int(rng.integers(50, 151))
         torque[k:k + dwell] = level
         k += dwell
-        new = level
-        while abs(new - level) < 40.0:
-            new = float(rng.uniform(*TORQUE_RANGE_NM))
+        new = _away(rng, level, TORQUE_RANGE_NM, 40.0)
         if rng.random() < 0.5:       # a ramp, else a step
-            ramp = int(rng.integers(20, 81))
-            m = min(ramp, cycles + 1 - k)
-            torque[k:k + m] = level + (new - level) * np.arange(1, m + 1) / ramp
-            k += m
+            k = _ramp(torque, k, level, new, int(rng.integers(20, 81)))
         level = new
     return Profile(name, np.round(torque, 1), np.round(speed, 0))
 
