@@ -134,10 +134,19 @@ class ProcessGraph:
         return cmd
 
     def start(self) -> "ProcessGraph":
+        """Start every node. A node that cannot start (its executable missing, a failed
+        spawn) starts none, or stops those already up, before the error goes on: a graph left
+        half started in its domain would be heard by the next graph there."""
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-        for spec in self.nodes:
-            self.start_node(spec.name)
+        for spec in self.nodes:          # every executable found before any node starts
+            self.command(spec)
+        try:
+            for spec in self.nodes:
+                self.start_node(spec.name)
+        except BaseException:
+            self.stop()
+            raise
         return self
 
     def start_node(self, name: str) -> subprocess.Popen:
