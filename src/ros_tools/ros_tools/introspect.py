@@ -173,18 +173,27 @@ def _topic_info(node, args) -> int:
     return 0
 
 
-def _topic_echo(node, args) -> int:
+def _published(node, args):
+    """(topic, type name, message class) of the topic `args` names, once a publisher of it
+    appears; None, said on stderr, where none does in time or its type cannot be read."""
     topic = _name(node, args.topic)
     types = wait_topic(node, topic, args.timeout)
     if not types:
         print(f"error: topic '{topic}' not found: no publisher appeared in {args.timeout:g} s",
               file=sys.stderr)
-        return 1
+        return None
     try:
-        cls = message_class(types[0])
+        return topic, types[0], message_class(types[0])
     except BagError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return None
+
+
+def _topic_echo(node, args) -> int:
+    found = _published(node, args)
+    if found is None:
         return 1
+    topic, type_name, cls = found
     truncate = None if args.full_length else args.truncate_length
     state = {"n": 0, "error": None}
 
@@ -196,7 +205,7 @@ def _topic_echo(node, args) -> int:
             try:
                 value = get_field(msg, args.field)
             except KeyError as exc:
-                state["error"] = f"error: {exc.args[0]} in {types[0]}"
+                state["error"] = f"error: {exc.args[0]} in {type_name}"
                 return
         if is_message(value) or isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
             text = to_yaml(value, truncate, args.flow_style, args.no_arr, args.no_str)
@@ -237,17 +246,10 @@ def format_hz(stats) -> str:
 
 
 def _topic_hz(node, args) -> int:
-    topic = _name(node, args.topic)
-    types = wait_topic(node, topic, args.timeout)
-    if not types:
-        print(f"error: topic '{topic}' not found: no publisher appeared in {args.timeout:g} s",
-              file=sys.stderr)
+    found = _published(node, args)
+    if found is None:
         return 1
-    try:
-        cls = message_class(types[0])
-    except BagError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    topic, _, cls = found
     stamps: list[float] = []
     node.create_subscription(cls, topic, lambda _m: stamps.append(time.monotonic()),
                              _qos_for(node, topic, live=True), raw=True)
