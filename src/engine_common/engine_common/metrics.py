@@ -48,13 +48,18 @@ def cumulative_fq_g(fq_mg) -> float:
     return float(np.sum(np.asarray(fq_mg, float)) / 1000.0)
 
 
+def nearest_rank(sorted_values: np.ndarray, q: float) -> float:
+    """The q-quantile (0 < q <= 1) of ascending values by the nearest-rank rule."""
+    n = sorted_values.size
+    return float(sorted_values[min(n - 1, int(np.ceil(q * n)) - 1)])
+
+
 def exec_time_ms(solve_time_ms) -> dict:
     """Controller compute per cycle: mean, p99 (nearest rank) and max [ms]; NaN when none."""
     t = np.sort(np.asarray(solve_time_ms, float))
     if t.size == 0:
         return {"mean": float("nan"), "p99": float("nan"), "max": float("nan")}
-    p99 = t[min(t.size - 1, int(np.ceil(0.99 * t.size)) - 1)]
-    return {"mean": float(t.mean()), "p99": float(p99), "max": float(t[-1])}
+    return {"mean": float(t.mean()), "p99": nearest_rank(t, 0.99), "max": float(t[-1])}
 
 
 def above_limit_pct(nox_ppm, limit_ppm: float) -> float:

@@ -38,7 +38,7 @@ import yaml
 
 from benchmark_ecu_node.ecu import BenchmarkEcu
 from benchmark_ecu_node.maps import load_maps
-from engine_common.metrics import closed_loop_summary
+from engine_common.metrics import closed_loop_summary, nearest_rank
 from engine_lstm.artifact import DEFAULT_ARTIFACT, SPEED_ARTIFACT, load_artifact
 from engine_sim_node.esm import EngineModel
 from engine_sim_node.reference import UNSEEN, load
@@ -167,7 +167,7 @@ def run_point(job: Job) -> dict:
                 above_limit_pct=s["above_limit_pct"],
                 held=int(np.sum(log["held"])) if "held" in log else 0,
                 step_cpu_mean_ms=float(t.mean()),
-                step_cpu_p999_ms=float(t[min(t.size - 1, int(np.ceil(0.999 * t.size)) - 1)]))
+                step_cpu_p999_ms=nearest_rank(t, 0.999))
 
 
 def front(points: list[dict], max_load_error: float = MAX_LOAD_ERROR_PCT) -> list[dict]:
