@@ -339,7 +339,8 @@ def main(argv: list[str] | None = None) -> int:
         controllers = [c for c in a.controllers.split(",") if c]
         unknown = set(controllers) - set(CONTROLLERS)
         if unknown:
-            raise ValueError(f"unknown controller(s) {sorted(unknown)}: use {', '.join(CONTROLLERS)}")
+            raise ValueError(f"unknown controller(s) {sorted(unknown)}: use "
+                             f"{', '.join(CONTROLLERS)}")
         nmpc_set = []
         for item in a.nmpc_set:
             name, sep, value = item.partition("=")

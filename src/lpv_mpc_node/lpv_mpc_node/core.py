@@ -19,7 +19,7 @@ import numpy as np
 from engine_common.limits import CONTROLLER_SAFE_COMMAND, FQ_MG, SOI_CAD_ATDC, VGT_PCT
 from nmpc_node.config import ConfigError, NmpcConfig, Settings, conic_options
 
-from .model import LpvArx
+from .model import DEFAULT_SPEED_RPM, LpvArx
 
 _N = NmpcConfig()     # the NMPC's problem: every shared setting starts from its value
 _NMPC_FIELDS = {f.name for f in fields(NmpcConfig)}
@@ -87,7 +87,7 @@ class History:
     y: np.ndarray        # (na, 3) y_k, y_{k-1}, ...
     u: np.ndarray        # (nb - 1, 3) u_k, ...
     bias: np.ndarray     # filtered y - y_hat (one step)
-    speed_rpm: float = 1500.0   # of cycle k: where a model scheduled on speed is frozen
+    speed_rpm: float = DEFAULT_SPEED_RPM   # of cycle k: where a model scheduled on speed is frozen
     refused: bool = False
     initialized: bool = False
     reason: str = ""
@@ -109,10 +109,11 @@ class LpvEstimator:
         self.u: np.ndarray | None = None
         self.bias = np.zeros(3)
         self.last_cycle: int | None = None
-        self.speed = 1500.0
+        self.speed = DEFAULT_SPEED_RPM
         self.initializations = self.refusals = 0
 
-    def update(self, cycle: int, u_applied, y_measured, speed_rpm: float = 1500.0) -> History:
+    def update(self, cycle: int, u_applied, y_measured,
+               speed_rpm: float = DEFAULT_SPEED_RPM) -> History:
         u, y = np.asarray(u_applied, float), np.asarray(y_measured, float)
         if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y)) and math.isfinite(speed_rpm)):
             self.refusals += 1

@@ -32,7 +32,8 @@ def _nrmse(y_true: np.ndarray, y_pred: np.ndarray, span: np.ndarray) -> dict:
     return {k: float(100 * rmse[i] / span[i]) for i, k in enumerate(KEYS)}
 
 
-def lstm_multistep(art, U, Y, ks, steps: int, segment, speed=None) -> tuple[np.ndarray, np.ndarray]:
+def lstm_multistep(art, U, Y, ks, steps: int, segment,
+                   speed=None) -> tuple[np.ndarray, np.ndarray]:
     """The LSTM's predictions of y_{k+1..k+steps} from the state its estimator holds at k (run
     over each segment with the applied inputs, as in the closed loop), no output bias, and the
     estimator's output bias at k (n, 3), which the NMPC adds to every predicted step. `speed`:

@@ -29,6 +29,8 @@ VERSION = 1
 INPUTS = ("fq_mg", "soi_cad_atdc", "vgt_pct")
 OUTPUTS = ("torque_nm", "p_man_pa", "nox_ppm")
 SCHEDULING = "torque_nm"       # of the previous cycle: the load, measured
+# the speed where none is given: the paper's, its data set's; a load-only model ignores it
+DEFAULT_SPEED_RPM = 1500.0
 DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "lpv"
 # scheduled on load and speed, identified over 1000-2000 rpm (the speed-aware LSTM's data set)
 SPEED_MODEL = Path(__file__).resolve().parent / "models" / "lpv_speed"
@@ -93,7 +95,7 @@ class LpvArx:
     training: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
     # the speed's normalisation (a model scheduled on speed: its training rows')
-    speed_mean: float = 1500.0
+    speed_mean: float = DEFAULT_SPEED_RPM
     speed_std: float = 1.0
 
     # -- scheduling and regressors -----------------------------------------------------------
@@ -108,7 +110,7 @@ class LpvArx:
             return 0.0 * speed_rpm
         return (speed_rpm - self.speed_mean) / self.speed_std
 
-    def frozen(self, torque_nm: float, speed_rpm: float = 1500.0):
+    def frozen(self, torque_nm: float, speed_rpm: float = DEFAULT_SPEED_RPM):
         """The LTI ARX model at one load (and speed), normalised units: A (na, 3, 3),
         B (nb, 3, 3), c (3,), with ỹ_k = Σ A_i ỹ_{k-i} + Σ B_j ũ_{k-j} + c."""
         s = self.structure
@@ -121,9 +123,10 @@ class LpvArx:
 
     # -- prediction --------------------------------------------------------------------------
     def horizon(self, y_past, u_past, torque_nm: float, P: int, M: int,
-                speed_rpm: float = 1500.0):
+                speed_rpm: float = DEFAULT_SPEED_RPM):
         """Predictions of the next P cycles from measured history, the model frozen at the
-        load `torque_nm` (and speed), the M moves held after the last: y_{k+1+i} = g[i] + G[i] @ z with
+        load `torque_nm` (and the speed), the M moves held after the last:
+        y_{k+1+i} = g[i] + G[i] @ z with
         z = [u_{k+1}, ..., u_{k+M}] (3M, physical units) for i = 0..P-1.
 
         y_past: (na, 3) y_k, y_{k-1}, ... (most recent first); u_past: (nb-1, 3) u_k, ...
@@ -161,7 +164,8 @@ class LpvArx:
         G = self.y_std[None, :, None] * out[:, :, 1:]
         return g, G
 
-    def symbolic(self, y_past, u_past, torque_nm, z, P: int, M: int, speed_rpm=1500.0) -> list:
+    def symbolic(self, y_past, u_past, torque_nm, z, P: int, M: int,
+                 speed_rpm=DEFAULT_SPEED_RPM) -> list:
         """The same predictions as CasADi expressions (y_past: na x 3, u_past: nb-1 x 3, the
         load and speed symbols or numbers, z the 3M moves): a list of P 3-vectors, physical
         units. The MPC builds its QP data from them as one compiled function per cycle. A
@@ -197,7 +201,7 @@ class LpvArx:
         return out
 
     def predict_one(self, y_past, u_now_and_past, torque_nm: float,
-                    speed_rpm: float = 1500.0) -> np.ndarray:
+                    speed_rpm: float = DEFAULT_SPEED_RPM) -> np.ndarray:
         """y_k from y_{k-1}, ... (na, most recent first), u_k, u_{k-1}, ... (nb), the load
         of cycle k-1 and the speed of cycle k (one compiled CasADi call: the estimator's
         per-cycle prediction)."""
@@ -366,7 +370,7 @@ def identify(U: np.ndarray, Y: np.ndarray, segment: np.ndarray, train: np.ndarra
     rows = regression_rows(structure, U, Y, segment, train)
     u_mean, u_std = U[train].mean(0), U[train].std(0)
     y_mean, y_std = Y[train].mean(0), Y[train].std(0)
-    speed_mean, speed_std = 1500.0, 1.0
+    speed_mean, speed_std = DEFAULT_SPEED_RPM, 1.0
     if structure.speed_degree:
         if speed_rpm is None or len(speed_rpm) != len(U):
             raise LpvModelError("a model scheduled on speed needs the speed of every row")
@@ -410,8 +414,8 @@ def multistep_predictions(m: LpvArx, U: np.ndarray, Y: np.ndarray, segment: np.n
                           mask: np.ndarray, steps: int = 5, speed_rpm: np.ndarray | None = None):
     """For every k inside `mask` with its history and `steps` future rows in the same segment:
     the predictions of y_{k+1..k+steps} from measurements up to k and the true inputs, the model
-    frozen at the load of k (and the speed of k+1, the rows' `speed_rpm`; default 1500) as the
-    MPC uses it. Returns (k, Yhat (n, steps, 3))."""
+    frozen at the load of k (and the speed of k+1: the rows' `speed_rpm`, default
+    DEFAULT_SPEED_RPM) as the MPC uses it. Returns (k, Yhat (n, steps, 3))."""
     s = m.structure
     ks = regression_rows(s, U, Y, segment, mask) - 1          # k: y_k and its lags known
     ks = ks[ks >= max(s.na - 1, s.nb - 1)]
@@ -422,7 +426,8 @@ def multistep_predictions(m: LpvArx, U: np.ndarray, Y: np.ndarray, segment: np.n
     theta = m.theta.reshape(s.n_base, s.n_sched, 3)
     rho = Yn[ks, 0]
     if s.speed_degree:
-        speed = np.full(len(U), 1500.0) if speed_rpm is None else np.asarray(speed_rpm, float)
+        speed = np.full(len(U), DEFAULT_SPEED_RPM) if speed_rpm is None else \
+            np.asarray(speed_rpm, float)
         sched = np.stack(s.powers(rho, m.sigma(speed[ks + 1])), 1)
     else:
         sched = np.stack([rho ** d for d in range(s.degree + 1)], 1)
