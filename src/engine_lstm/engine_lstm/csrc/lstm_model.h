@@ -78,66 +78,71 @@ static int lstm_model_load(LstmModel *m, const int *dims, const double *data, in
 
 /* y (n x nc) = W (n x k) x (k x nc); column 0 += b after the sum.
  *
- * nc == 4 (the paper's control horizon M = 1: the value and 3 tangents) runs on vectors of the
- * 4 columns: one 256-bit vector where the build's ISA has AVX, else two 128-bit ones (SSE2).
- * Either way each lane sums over j in order, one product and one sum at a time: the vectors
- * change no rounding, and every build gives the same bits (tests/unit/test_pmath.py builds
- * both). Two rows at a time keep independent sums in flight. */
+ * nc a multiple of 4 (the value and 3 tangents per control move, padded: the NMPC's solver
+ * pads its columns so) runs on vectors of 4 columns at a time: one 256-bit vector where the
+ * build's ISA has AVX, else two 128-bit ones (SSE2). Either way each lane sums over j in
+ * order, one product and one sum at a time, as the scalar loop below does: the vectors change
+ * no rounding, and every build and every padding gives the same bits (tests/unit/test_pmath.py
+ * builds both). Two rows at a time keep independent sums in flight. */
 #ifdef __AVX__
 typedef double lstm_v4 __attribute__((vector_size(32)));
 
-static void lstm_lin4(double *y, const double *W, const double *x, int n, int k) {
+/* inlined where it is called, so the paper's 4 columns get a copy with the stride fixed */
+static inline __attribute__((always_inline))
+void lstm_lin4(double *y, const double *W, const double *x, int n, int k, int nc) {
   int i = 0;
   for (; i + 4 <= n; i += 4) {
     const double *W0 = W + i * k, *W1 = W0 + k, *W2 = W1 + k, *W3 = W2 + k;
     lstm_v4 a0 = {0, 0, 0, 0}, a1 = a0, a2 = a0, a3 = a0;
     for (int j = 0; j < k; j++) {
       lstm_v4 xj;
-      memcpy(&xj, x + 4 * j, sizeof xj);
+      memcpy(&xj, x + nc * j, sizeof xj);
       a0 += W0[j] * xj; a1 += W1[j] * xj; a2 += W2[j] * xj; a3 += W3[j] * xj;
     }
-    memcpy(y + 4 * i, &a0, sizeof a0); memcpy(y + 4 * i + 4, &a1, sizeof a1);
-    memcpy(y + 4 * i + 8, &a2, sizeof a2); memcpy(y + 4 * i + 12, &a3, sizeof a3);
+    memcpy(y + nc * i, &a0, sizeof a0); memcpy(y + nc * (i + 1), &a1, sizeof a1);
+    memcpy(y + nc * (i + 2), &a2, sizeof a2); memcpy(y + nc * (i + 3), &a3, sizeof a3);
   }
   for (; i < n; i++) {
     const double *Wi = W + i * k;
     lstm_v4 a = {0, 0, 0, 0};
     for (int j = 0; j < k; j++) {
       lstm_v4 xj;
-      memcpy(&xj, x + 4 * j, sizeof xj);
+      memcpy(&xj, x + nc * j, sizeof xj);
       a += Wi[j] * xj;
     }
-    memcpy(y + 4 * i, &a, sizeof a);
+    memcpy(y + nc * i, &a, sizeof a);
   }
 }
 #else
 typedef double lstm_v2 __attribute__((vector_size(16)));
 
-static void lstm_lin4(double *y, const double *W, const double *x, int n, int k) {
+/* inlined where it is called, so the paper's 4 columns get a copy with the stride fixed */
+static inline __attribute__((always_inline))
+void lstm_lin4(double *y, const double *W, const double *x, int n, int k, int nc) {
   int i = 0;
   for (; i + 2 <= n; i += 2) {
     const double *W0 = W + i * k, *W1 = W0 + k;
     lstm_v2 a0 = {0, 0}, a1 = a0, c0 = a0, c1 = a0;
     for (int j = 0; j < k; j++) {
       lstm_v2 lo, hi;
-      memcpy(&lo, x + 4 * j, sizeof lo);
-      memcpy(&hi, x + 4 * j + 2, sizeof hi);
+      memcpy(&lo, x + nc * j, sizeof lo);
+      memcpy(&hi, x + nc * j + 2, sizeof hi);
       a0 += W0[j] * lo; c0 += W0[j] * hi;
       a1 += W1[j] * lo; c1 += W1[j] * hi;
     }
-    memcpy(y + 4 * i, &a0, sizeof a0); memcpy(y + 4 * i + 2, &c0, sizeof c0);
-    memcpy(y + 4 * i + 4, &a1, sizeof a1); memcpy(y + 4 * i + 6, &c1, sizeof c1);
+    memcpy(y + nc * i, &a0, sizeof a0); memcpy(y + nc * i + 2, &c0, sizeof c0);
+    memcpy(y + nc * (i + 1), &a1, sizeof a1); memcpy(y + nc * (i + 1) + 2, &c1, sizeof c1);
   }
   for (; i < n; i++) {
     const double *Wi = W + i * k;
     lstm_v2 a = {0, 0}, c = a;
     for (int j = 0; j < k; j++) {
       lstm_v2 lo, hi;
-      memcpy(&lo, x + 4 * j, sizeof lo);
-      memcpy(&hi, x + 4 * j + 2, sizeof hi);
+      memcpy(&lo, x + nc * j, sizeof lo);
+      memcpy(&hi, x + nc * j + 2, sizeof hi);
       a += Wi[j] * lo; c += Wi[j] * hi;
     }
-    memcpy(y + 4 * i, &a, sizeof a); memcpy(y + 4 * i + 2, &c, sizeof c);
+    memcpy(y + nc * i, &a, sizeof a); memcpy(y + nc * i + 2, &c, sizeof c);
   }
 }
 #endif
@@ -145,8 +150,13 @@ static void lstm_lin4(double *y, const double *W, const double *x, int n, int k)
 static void lstm_lin(double *y, const double *W, const double *b, const double *x, int n, int k,
                      int nc) {
   if (nc == 4) {
-    lstm_lin4(y, W, x, n, k);
+    lstm_lin4(y, W, x, n, k, 4);
     if (b) for (int i = 0; i < n; i++) y[4 * i] += b[i];
+    return;
+  }
+  if (nc % 4 == 0) {
+    for (int c = 0; c < nc; c += 4) lstm_lin4(y + c, W, x + c, n, k, nc);
+    if (b) for (int i = 0; i < n; i++) y[nc * i] += b[i];
     return;
   }
   for (int i = 0; i < n; i++) {

@@ -62,9 +62,10 @@ static size_t work_size(const Ctx *m) {
   return (size_t)(2 * nx * nc + 3 * nc + m->mod.n_um * nc + lstm_step_tmp(&m->mod, nc));
 }
 
-/* r, g, Jr, Jg, J and the predictions at p->w (one rollout with 3M tangents) */
+/* r, g, Jr, Jg, J and the predictions at p->w (one rollout with 3M tangents, in the first
+ * nt of nc columns) */
 static void linearize(const Ctx *m, const Par *q, Pt *p, double *work) {
-  const int nc = m->nc, nx = m->mod.n_x, M = m->M, n_w = m->n_w;
+  const int nc = m->nc, nt = 1 + m->nd, nx = m->mod.n_x, M = m->M, n_w = m->n_w;
   const LstmModel *mod = &m->mod;
   double *x = work, *xn = x + nx * nc, *y = xn + nx * nc, *un = y + 3 * nc, *tmp = un + mod->n_um * nc;
   const double *w = p->w;
@@ -93,10 +94,10 @@ static void linearize(const Ctx *m, const Par *q, Pt *p, double *work) {
     p->nx[i] = ni;
     /* torque, NOx, fuel residuals */
     p->r[k] = m->sw_t * (ti - q->t_ref[i]) / m->t_s;
-    for (int c = 1; c < nc; c++) p->Jr[k * n_w + c - 1] = m->sw_t * y[c] / m->t_s;
+    for (int c = 1; c < nt; c++) p->Jr[k * n_w + c - 1] = m->sw_t * y[c] / m->t_s;
     k++;
     p->r[k] = m->sw_n * ni / m->n_s;
-    for (int c = 1; c < nc; c++) p->Jr[k * n_w + c - 1] = m->sw_n * y[2 * nc + c] / m->n_s;
+    for (int c = 1; c < nt; c++) p->Jr[k * n_w + c - 1] = m->sw_n * y[2 * nc + c] / m->n_s;
     k++;
     p->r[k] = m->sw_f * ui[0] / m->f_s;
     p->Jr[k * n_w + 3 * mv] = m->sw_f / m->f_s;
@@ -112,7 +113,7 @@ static void linearize(const Ctx *m, const Par *q, Pt *p, double *work) {
       }
     }
     p->g[i] = ni / m->n_max - 1.0 - s;
-    for (int c = 1; c < nc; c++) p->Jg[i * n_w + c - 1] = y[2 * nc + c] / m->n_max;
+    for (int c = 1; c < nt; c++) p->Jg[i * n_w + c - 1] = y[2 * nc + c] / m->n_max;
     p->Jg[i * n_w + n_w - 1] = -1.0;
   }
   p->r[k] = m->sw_sq * s;
@@ -159,7 +160,9 @@ void *csqp_new(const int *dims, const double *data, int n_data) {
   m->n_w = 3 * m->M + 1;
   m->n_r = 3 * m->P + 3 * m->M + 1;
   m->nd = 3 * m->M;
-  m->nc = 1 + m->nd;
+  /* the value and the tangents, padded with zero columns to a multiple of 4: the model's
+   * vector kernel (lstm_lin) takes 4 columns at a time and gives the scalar loop's bits */
+  m->nc = (1 + m->nd + 3) / 4 * 4;
   const int head = 1 + 15 + 3 * m->n_w;
   const int model = lstm_model_size(dims + 3);
   /* the shapes the kernels assume (the artifact and NmpcConfig guarantee them today) */
