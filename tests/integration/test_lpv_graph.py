@@ -16,8 +16,8 @@ from engine_common.procgraph import NodeSpec, ProcessGraph, isolated_env
 from engine_mpc.runner import launch_file, start_point
 from engine_sim_node.reference import load
 from lpv_mpc_node.closed_loop import LpvLoop
-from lpv_mpc_node.core import LpvConfig
-from lpv_mpc_node.model import DEFAULT_MODEL, load_model
+from lpv_mpc_node.core import SCHEDULED
+from lpv_mpc_node.model import CONTROLLER_MODEL, DEFAULT_MODEL, load_model
 
 BIN = Path(sys.executable).parent
 CYCLES = 150
@@ -34,14 +34,14 @@ def test_the_graph_answers_as_the_pure_core(tmp_path, domain_id):
     status = r.by_cycle(topics.controller_status("lpv"))
     assert sorted(cmds) == list(range(1, CYCLES + 1)) == sorted(status)
     assert not any(s.held for s in status.values()), [s.reason for s in status.values() if s.held]
-    ident = load_model().identity()
-    assert {s.calibration for s in status.values()} == {ident}
+    model = load_model(CONTROLLER_MODEL)       # the controller's default: the scheduled one
+    assert {s.calibration for s in status.values()} == {model.identity()}
     for c in cmds.values():
         assert FQ_MG.contains(c.fq_mg) and SOI_CAD_ATDC.contains(c.soi_cad_atdc) \
             and VGT_PCT.contains(c.vgt_pct)
     # the same run of the pure cores, from the same start: the same commands
     prof = load("paper_1500", cycles=CYCLES)
-    log = LpvLoop(load_model(), LpvConfig(), prof, start_point("paper_1500", CYCLES)[1:]).run()
+    log = LpvLoop(model, SCHEDULED, prof, start_point("paper_1500", CYCLES)[1:]).run()
     graph_u = np.array([[cmds[k].fq_mg, cmds[k].soi_cad_atdc, cmds[k].vgt_pct]
                         for k in range(1, CYCLES + 1)])
     assert np.max(np.abs(graph_u - log["u"])) < 1e-9

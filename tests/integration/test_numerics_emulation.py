@@ -170,7 +170,7 @@ def test_no_blas_or_libm_transcendental_is_reachable_from_the_decision_path(shim
 @pytest.mark.parametrize("bag,controller", [("paper_1500_nmpc", "nmpc"),
                                             ("paper_1200_nmpc_speed", "nmpc_speed"),
                                             ("paper_1200_lpv", "lpv"),
-                                            ("paper_1500_imitation", "imitation"),
+                                            ("paper_1500_imitation_speed", "imitation_speed"),
                                             ("paper_1200_ecu", "ecu")])
 def test_a_reference_bag_replays_exactly_on_the_most_different_machine(bag, controller,
                                                                        host_cache, tmp_path,

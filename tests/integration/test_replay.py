@@ -25,7 +25,7 @@ def replay(domain, *args, timeout=300):
 
 
 @pytest.mark.parametrize("bag,controller", [("paper_1500_nmpc", "nmpc"),
-                                            ("paper_1200_imitation", "imitation"),
+                                            ("paper_1200_imitation_speed", "imitation_speed"),
                                             ("paper_1500_ecu", "ecu"),
                                             # the speed-aware NMPC: references with the speed
                                             # preview (TorqueReference version 2)

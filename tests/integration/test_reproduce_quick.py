@@ -26,8 +26,9 @@ def test_quick_pipeline_end_to_end_and_resumable(tmp_path, domain_id):
               "bags/comparison/results.md"):
         assert (out / f).exists(), f
     rows = json.loads((out / "bags/comparison/results.json").read_text())
-    assert {r["profile"] for r in rows} == {"paper_1500", "paper_1200"}
-    assert {"ecu", "lpv", "nmpc"} <= {r["controller"] for r in rows}
+    assert {r["profile"] for r in rows} == {"paper_1500", "paper_1200", "unseen_sweep"}
+    assert {"ecu", "lpv", "nmpc_speed", "nmpc", "imitation_speed"} <= \
+        {r["controller"] for r in rows}
     assert all(p.stat().st_mtime_ns == t for p, t in committed.items())   # committed untouched
 
     again = reproduce(domain_id, "--quick", "--out", str(out))

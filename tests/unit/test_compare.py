@@ -116,7 +116,7 @@ def test_cli_writes_tables_figures_and_json(two_runs, tmp_path, capsys):
               "paper_1500_zoom.png"):
         assert (out / f).stat().st_size > 0, f
     md = (out / "results.md").read_text()
-    assert "| Benchmark ECU |" in md and "| LSTM-NMPC (paper model) |" in md and "load error [points]" in md
+    assert "| Benchmark ECU |" in md and "| LSTM-NMPC (paper configuration) |" in md and "load error [points]" in md
     assert compare.main([str(two_runs[0][0]), "--no-files"]) == 0
     assert "| Benchmark ECU |" in capsys.readouterr().out
 
@@ -194,6 +194,6 @@ def test_only_clean_runs_are_compared_unless_degraded_ones_are_asked_for(tmp_pat
     rows = json.loads(capsys.readouterr().out)
     assert [r["outcome"] for r in rows] == ["done", "degraded"]
     md = (out / "results.md").read_text()
-    assert "| LSTM-NMPC (paper model) (degraded) |" in md and "7 fallback cycles" in md
-    assert "LSTM-NMPC (paper model) (degraded)" in md.split("Change vs the benchmark ECU")[1]
+    assert "| LSTM-NMPC (paper configuration) (degraded) |" in md and "7 fallback cycles" in md
+    assert "LSTM-NMPC (paper configuration) (degraded)" in md.split("Change vs the benchmark ECU")[1]
     assert "degraded" in (out / "results.csv").read_text()

@@ -220,8 +220,9 @@ def test_the_teachers_identity_is_what_it_does(monkeypatch):
     assert speed["controller"] == "nmpc_speed"
     assert speed["lstm"] != paper["lstm"]
     assert speed["nmpc_behaviour_sha256"] != paper["nmpc_behaviour_sha256"]
-    real = collect.NmpcConfig
-    monkeypatch.setattr(collect, "NmpcConfig", lambda **kw: real(w_nox=2 * real().w_nox, **kw))
+    # a retuned configuration is another teacher
+    real = collect.config_of
+    monkeypatch.setattr(collect, "config_of", lambda c: real(c).replace(w_nox=2 * real(c).w_nox))
     retuned = collect.teacher_identity()
     assert retuned["lstm"] == paper["lstm"]
     assert retuned["nmpc_behaviour_sha256"] != paper["nmpc_behaviour_sha256"]

@@ -19,9 +19,11 @@ def from_yaml(path, controller, **given):
 
 
 def test_every_builtin_controller_is_registered():
-    assert {"ecu", "lpv", "nmpc", "nmpc_speed", "imitation", "fixed"} <= set(controllers())
+    assert {"ecu", "lpv", "nmpc", "nmpc_speed", "imitation", "imitation_speed",
+            "fixed"} <= set(controllers())
+    # the main job's rows: the two baselines, the default NMPC, the paper's, the default's clone
     assert [n for n, s in controllers().items() if s.in_main_job][:5] == [
-        "ecu", "lpv", "nmpc", "nmpc_speed", "imitation"]
+        "ecu", "lpv", "nmpc_speed", "nmpc", "imitation_speed"]
 
 
 @pytest.fixture

@@ -4,6 +4,7 @@ refused with the reason, the QP is the NMPC's problem (its optimum checked again
 search), and a failed QP holds the last good command."""
 import json
 import math
+from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -258,3 +259,16 @@ def test_the_lstms_horizon_predictions_run_on_from_the_estimators_state_with_its
     res = validate(m, U, Y, seg, np.arange(len(U)) >= 200, art, steps=10)
     assert res["steps"] == 10 and set(res["lstm_bias"]) == {"step_10", "steps_1_10"}
     assert res["lstm_bias"]["step_10"] != res["lstm"]["step_10"]
+
+
+def test_the_controller_runs_the_scheduled_model_and_configuration():
+    from lpv_mpc_node import lpv_mpc_node
+    from lpv_mpc_node.core import SCHEDULED
+    from lpv_mpc_node.model import CONTROLLER_MODEL
+    from nmpc_node.config import DEFAULT
+    assert load_model(CONTROLLER_MODEL).structure.speed_degree == 1
+    declared = {p.name: p.default for p in lpv_mpc_node.PARAMS}
+    assert all(declared[f.name] == getattr(SCHEDULED, f.name) for f in fields(SCHEDULED))
+    # the default NMPC's moves and torque weight: the two differ in their model alone
+    assert (SCHEDULED.control_horizon, SCHEDULED.w_torque) == (DEFAULT.control_horizon,
+                                                               DEFAULT.w_torque)

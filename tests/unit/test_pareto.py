@@ -10,6 +10,8 @@ from engine_common.metrics import run_summary
 from engine_mpc.pareto import (Job, _horizons, equal_fuel, front, label, nox_at, plan,
                                run_point)
 from engine_mpc.reproduce import REPO
+from lpv_mpc_node.core import SCHEDULED
+from nmpc_node.config import config_of
 
 
 def pt(fq, nox, err=1.0, **kw):
@@ -67,13 +69,24 @@ def test_the_plan_and_refused_horizons():
             _horizons(bad)
 
 
-@pytest.mark.parametrize("controller", ["ecu", "nmpc"])
+def _own(controller: str) -> Job:
+    """The point of a main-job controller at its own configuration."""
+    if controller == "ecu":
+        return Job("paper_1500", "ecu")
+    if controller == "lpv":        # the controller `lpv` runs the scheduled model
+        c = SCHEDULED
+        return Job("paper_1500", "lpv_speed", c.w_nox, c.w_fq, c.w_torque, c.horizon,
+                   c.control_horizon)
+    c = config_of(controller)
+    return Job("paper_1500", controller, c.w_nox, c.w_fq, c.w_torque, c.horizon,
+               c.control_horizon)
+
+
+@pytest.mark.parametrize("controller", ["ecu", "lpv", "nmpc", "nmpc_speed"])
 def test_a_point_at_the_default_weights_is_the_reference_bags_run(controller):
-    """The fronts are made in the pure-core loops: at a controller's own weights the loop's
-    figures are those of the graph's recorded run."""
-    job = Job("paper_1500", controller) if controller == "ecu" else \
-        Job("paper_1500", "nmpc", 0.2, 0.2, 1.0)
-    row = run_point(job)
+    """The fronts are made in the pure-core loops: at a controller's own configuration the
+    loop's figures are those of the graph's recorded run."""
+    row = run_point(_own(controller))
     bag = BagReader(REPO / "bags" / "reference" / f"paper_1500_{controller}")
     s = run_summary(bag.by_cycle(topics.MEASUREMENT), bag.by_cycle(topics.REFERENCE),
                     bag.by_cycle(topics.controller_status(controller)))

@@ -2,33 +2,11 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 18375758506
+    nanoseconds: 9296742821
   starting_time:
-    nanoseconds_since_epoch: 1797728606146142219
-  message_count: 10342
+    nanoseconds_since_epoch: 1798157929420049644
+  message_count: 7398
   topics_with_message_count:
-    - topic_metadata:
-        name: /clock
-        type: rosgraph_msgs/msg/Clock
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: best_effort
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-      message_count: 1477
     - topic_metadata:
         name: /controller/ecu/command
         type: engine_interfaces/msg/ActuatorCommand
@@ -37,7 +15,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -59,7 +37,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -81,7 +59,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -153,7 +131,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 5
+      message_count: 4
     - topic_metadata:
         name: /reference
         type: engine_interfaces/msg/TorqueReference
@@ -162,7 +140,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -184,7 +162,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -206,7 +184,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -219,7 +197,7 @@ rosbag2_bagfile_information:
               nsec: 0
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1fed53f1d14fac9f920f8da6fd0fb9f05cfacd4a072204f9d5404b2a045d2579
-      message_count: 1476
+      message_count: 10
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -227,23 +205,24 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_ecu_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797728606146142219
+        nanoseconds_since_epoch: 1798157929420049644
       duration:
-        nanoseconds: 18375758506
-      message_count: 10342
+        nanoseconds: 9296742821
+      message_count: 7398
   custom_data:
     numerics.scheme: "1"
     numerics.pmath: 05231368ecd6
-    numerics.sources: 98ebd4ca1d96
+    numerics.sources: 0e62b24f4451
     numerics.isa: x86-64-v3
     numerics.flags: "-O3 -march=x86-64-v3 -ffp-contract=off -fno-fast-math"
     numerics.compiler: "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
-    numerics.cpu: "Intel(R) Xeon(R) Processor @ 2.00GHz"
-    numerics.cpu_simd: sse4_2 avx fma avx2 avx512f avx512dq avx512bw avx512vl
+    numerics.cpu: AMD EPYC
+    numerics.cpu_simd: sse4_2 avx fma avx2 avx512f avx512dq avx512bw avx512vl avx512_vnni avx512_bf16
     numerics.machine: x86_64
     numerics.glibc: glibc 2.36
     numerics.python: "3.11.7"
     numerics.numpy: "2.4.6"
     numerics.casadi: "3.8.2"
     numerics.subnormals: kept
+    numerics.env.OPENBLAS_CORETYPE: Haswell
   ros_distro: jazzy

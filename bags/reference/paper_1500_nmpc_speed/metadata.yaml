@@ -2,33 +2,11 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 23248139820
+    nanoseconds: 16808634183
   starting_time:
-    nanoseconds_since_epoch: 1797728640775356855
-  message_count: 13297
+    nanoseconds_since_epoch: 1798157942687778908
+  message_count: 10360
   topics_with_message_count:
-    - topic_metadata:
-        name: /clock
-        type: rosgraph_msgs/msg/Clock
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: best_effort
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-      message_count: 1477
     - topic_metadata:
         name: /controller/ecu/command
         type: engine_interfaces/msg/ActuatorCommand
@@ -37,7 +15,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -59,7 +37,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -81,7 +59,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -96,6 +74,28 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_f16b2a3063867b38363e0e3fd193f91bdca1968b0f3664c6c051c219ac987c94
       message_count: 1476
     - topic_metadata:
+        name: /engine/command
+        type: engine_interfaces/msg/ActuatorCommand
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 1
+              nsec: 0
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_6e48a3f54fb0f09cadf089a671bcf84bf39f726fc0a12ba21d96ca629916da4a
+      message_count: 1476
+    - topic_metadata:
         name: /engine/measurement
         type: engine_interfaces/msg/EngineMeasurement
         serialization_format: cdr
@@ -103,7 +103,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -204,8 +204,23 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_cf68d20855c348e343b74bc7e3707a2f78b414996e6dced961c068689e1a94be
-      message_count: 8
+      message_count: 6
     - topic_metadata:
         name: /nmpc_speed/status
         type: engine_interfaces/msg/ControllerStatus
@@ -214,7 +229,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -236,7 +251,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -251,28 +266,6 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_f20cb836ea5c813dd197cb4261aa585485eab2bc770f5d88b7b7e49f87f6162d
       message_count: 1476
     - topic_metadata:
-        name: /engine/command
-        type: engine_interfaces/msg/ActuatorCommand
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 1
-              nsec: 0
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_6e48a3f54fb0f09cadf089a671bcf84bf39f726fc0a12ba21d96ca629916da4a
-      message_count: 1476
-    - topic_metadata:
         name: /supervisor/status
         type: engine_interfaces/msg/SupervisorStatus
         serialization_format: cdr
@@ -280,7 +273,7 @@ rosbag2_bagfile_information:
           - history: unknown
             depth: 0
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -293,7 +286,7 @@ rosbag2_bagfile_information:
               nsec: 0
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1fed53f1d14fac9f920f8da6fd0fb9f05cfacd4a072204f9d5404b2a045d2579
-      message_count: 1476
+      message_count: 18
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -301,23 +294,24 @@ rosbag2_bagfile_information:
   files:
     - path: paper_1500_nmpc_speed_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797728640775356855
+        nanoseconds_since_epoch: 1798157942687778908
       duration:
-        nanoseconds: 23248139820
-      message_count: 13297
+        nanoseconds: 16808634183
+      message_count: 10360
   custom_data:
     numerics.scheme: "1"
     numerics.pmath: 05231368ecd6
-    numerics.sources: 98ebd4ca1d96
+    numerics.sources: 0e62b24f4451
     numerics.isa: x86-64-v3
     numerics.flags: "-O3 -march=x86-64-v3 -ffp-contract=off -fno-fast-math"
     numerics.compiler: "gcc (Debian 12.2.0-14+deb12u1) 12.2.0"
-    numerics.cpu: "Intel(R) Xeon(R) Processor @ 2.00GHz"
-    numerics.cpu_simd: sse4_2 avx fma avx2 avx512f avx512dq avx512bw avx512vl
+    numerics.cpu: AMD EPYC
+    numerics.cpu_simd: sse4_2 avx fma avx2 avx512f avx512dq avx512bw avx512vl avx512_vnni avx512_bf16
     numerics.machine: x86_64
     numerics.glibc: glibc 2.36
     numerics.python: "3.11.7"
     numerics.numpy: "2.4.6"
     numerics.casadi: "3.8.2"
     numerics.subnormals: kept
+    numerics.env.OPENBLAS_CORETYPE: Haswell
   ros_distro: jazzy

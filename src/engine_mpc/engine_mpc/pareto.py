@@ -46,7 +46,7 @@ from lpv_mpc_node.closed_loop import LpvLoop
 from lpv_mpc_node.core import LpvConfig
 from lpv_mpc_node.model import SPEED_MODEL, load_model
 from nmpc_node.closed_loop import NmpcLoop
-from nmpc_node.config import ConfigError, NmpcConfig
+from nmpc_node.config import ConfigError, NmpcConfig, config_of
 
 from .runner import start_point
 
@@ -148,9 +148,10 @@ def run_point(job: Job) -> dict:
         path = DEFAULT_ARTIFACT if job.controller == "nmpc" else SPEED_ARTIFACT
         if path not in _cache:
             _cache[path] = load_artifact(path)
-        cfg = NmpcConfig().replace(w_nox=job.w_nox, w_fq=job.w_fq, w_torque=job.w_torque,
-                                   horizon=job.horizon, control_horizon=job.moves,
-                                   **dict(job.nmpc_set))
+        # its controller's configuration, with the point's weights and horizon
+        cfg = config_of(job.controller).replace(
+            w_nox=job.w_nox, w_fq=job.w_fq, w_torque=job.w_torque, horizon=job.horizon,
+            control_horizon=job.moves, **dict(job.nmpc_set))
         loop = NmpcLoop(_cache[path], cfg, prof, initial=start)
         loop.ctrl.step = _thread_timed(loop.ctrl.step, times)
         log = loop.run().arrays()

@@ -146,15 +146,15 @@ def plan(quick: bool, out: Path) -> list[Step]:
         # the LPV model: the same data set as the LSTM; its validation compares with the LSTM
         steps.append(Step("identify-lpv", identify, [lpv_model / "model.json"],
                           [data, art / "model.json", art / "weights.npz"], lpv_code))
-        run += ["--lpv-model", str(lpv_model)]
-        lpv_inputs = [lpv_model / "model.json"]
-        # the LPV model scheduled on load and speed, on the speed-aware LSTM's data set (the
-        # fair linear baseline of `engine-mpc bench pareto`)
+        # the LPV model scheduled on load and speed, on the speed-aware LSTM's data set: the
+        # fair linear baseline, the main job's LPV-MPC (and `engine-mpc bench pareto`'s)
         slpv = out / "lpv_speed" if quick else Path(SPEED_MODEL)
         steps.append(Step("identify-lpv-speed",
                           ["identify-lpv", "--data", str(sdata), "--speed-degree", "1", "--out",
                            str(slpv), "--lstm-artifact", str(sart)], [slpv / "model.json"],
                           [sdata, sart / "model.json", sart / "weights.npz"], lpv_code))
+        run += ["--lpv-model", str(slpv)]
+        lpv_inputs = [slpv / "model.json"]
     # the imitation pipeline (src/imitation_node): NMPC runs on random references, then training
     if "collect-imitation" in COMMANDS and "train-imitation" in COMMANDS:
         idir = out / "imitation" if quick else REPO / "bags" / "imitation"
@@ -177,7 +177,7 @@ def plan(quick: bool, out: Path) -> list[Step]:
                        imit_code + lstm_code)]
         run += ["--policy", str(policy)]
         run_inputs = [policy / "policy.json", policy / "weights.npz"]
-        # the clone of the speed-aware NMPC: its recorded table, then DAgger rounds
+        # the clone of the default NMPC (nmpc_speed): its recorded table, then DAgger rounds
         sdir = out / "imitation_speed" if quick else REPO / "bags" / "imitation_speed"
         if quick:
             spolicy = out / "policy_speed"

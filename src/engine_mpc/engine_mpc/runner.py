@@ -29,11 +29,12 @@ from engine_common.bag import BagError, BagReader
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
 from engine_common.procgraph import default_domain
 from engine_interfaces.msg import EngineMeasurement
-from engine_sim_node.reference import ProfileError, load
+from engine_sim_node.reference import UNSEEN, ProfileError, load
 
 from .compare import last_status, main as compare_main, run_outcome
 
-DEFAULT_PROFILES = ("paper_1500", "paper_1200")
+# the paper's two and the held-out one its weights were never tuned on (docs/results.md)
+DEFAULT_PROFILES = ("paper_1500", "paper_1200", UNSEEN)
 # set in the runs --jobs starts: they leave the job's count lines to the parent
 CHILD_ENV = "ENGINE_MPC_RUN_CHILD"
 

@@ -31,7 +31,7 @@ from engine_interfaces.msg import EngineMeasurement
 from engine_lstm.artifact import ArtifactError, load_artifact
 from engine_sim_node.reference import load as load_profile
 from nmpc_node.closed_loop import NmpcLoop
-from nmpc_node.config import NmpcConfig
+from nmpc_node.config import config_of
 
 from .dagger import run_rounds
 from .features import FEATURE_NAMES, OUTPUT_NAMES, features
@@ -194,7 +194,8 @@ def teacher_identity(artifact: str = "", teacher: str = "nmpc") -> dict:
         out = {"lstm": "", "nmpc_behaviour_sha256": ""}
     else:
         prof = load_profile("random", cycles=IDENTITY_CYCLES, seed=IDENTITY_SEED)
-        log = NmpcLoop(art, NmpcConfig(use_preview=False), prof, initial=START).run()
+        cfg = config_of(teacher).replace(use_preview=False)
+        log = NmpcLoop(art, cfg, prof, initial=START).run()
         h = hashlib.sha256()
         for part in (log.label, log.held, log.status):
             h.update(repr([np.asarray(v).tolist() for v in part]).encode())
@@ -333,7 +334,8 @@ def main(argv: list[str] | None = None) -> int:
         report = run_rounds(out / TABLE, out / "dagger", a.dagger, lstm_art,
                             a.dagger_seconds or a.seconds, a.segment_seconds, a.seed,
                             a.train_fraction, Path(a.policy_out), kw,
-                            log=lambda s: print(s, file=sys.stderr, flush=True))
+                            log=lambda s: print(s, file=sys.stderr, flush=True),
+                            cfg=config_of(a.teacher))
         print(f"wrote {a.policy_out}: DAgger round {report[-1]['round']} policy "
               f"{report[-1]['policy_identity']} ({report[-1]['rows']} rows); rounds in "
               f"{out / 'dagger' / 'dagger.json'}")

@@ -84,9 +84,10 @@ def aggregate(table: dict, rows: list[dict], durations: list[float], train_fract
 
 def run_rounds(table_path: Path, out: Path, rounds: int, lstm_art, seconds: float,
                segment_seconds: float, seed: int, train_fraction: float, policy_out: Path,
-               train_kwargs: dict, log=print) -> list[dict]:
+               train_kwargs: dict, log=print, cfg=None) -> list[dict]:
     """The DAgger rounds after round 0 (table_path); writes each round's table and policy under
-    `out` and the final policy to policy_out; returns the per-round report."""
+    `out` and the final policy to policy_out; returns the per-round report. cfg: the teacher's
+    NMPC settings (its controller's configuration, nmpc_node.config.config_of)."""
     d = np.load(table_path, allow_pickle=False)
     settings = json.loads(str(d["settings_json"]))
     table = {k: d[k] for k in d.files if k != "settings_json"}
@@ -114,7 +115,7 @@ def run_rounds(table_path: Path, out: Path, rounds: int, lstm_art, seconds: floa
         for i in range(n_seg):
             s = round_seed(seed, rnd, i)
             prof, dur = profile_for_seconds(min(segment_seconds, seconds - i * segment_seconds), s)
-            r, summary = rollout(pol, lstm_art, prof, START)
+            r, summary = rollout(pol, lstm_art, prof, START, cfg)
             rows.append(r)
             durs.append(dur)
             runs.append(dict(seed=s, cycles=prof.cycles, avg_nox_ppm=summary["avg_nox_ppm"],

@@ -15,22 +15,21 @@ def _unavailable(options: dict, option: str = "policy", default: str = "paper") 
     return ""
 
 
+# the clone of the paper's NMPC (`nmpc`): not in the main job, whose clone is the default's
 IMITATION = ControllerSpec(
-    name="imitation", label="Imitative LSTM-NMPC", package="imitation_node",
+    name="imitation", label="Imitative LSTM-NMPC (paper's clone)", package="imitation_node",
     nodes=(ControllerNode("imitation_node", "imitation_node", options=("policy",)),),
-    color="tab:orange", order=20, unavailable=_unavailable,
+    color="tab:orange", order=21, in_main_job=False, unavailable=_unavailable,
     option_help=(("policy", "imitation policy artifact (default: the committed one)"),))
 
-# the clone of the speed-aware NMPC (DAgger), on its own executable and option
+# the clone of the default NMPC (`nmpc_speed`, DAgger), on its own executable and option
 IMITATION_SPEED = ControllerSpec(
-    name="imitation_speed", label="Imitative LSTM-NMPC (speed-aware, DAgger)",
+    name="imitation_speed", label="Imitative LSTM-NMPC (clone of the default, DAgger)",
     package="imitation_node",
     nodes=(ControllerNode("imitation_node", "imitation_speed_node", options=("speed_policy",),
                           renames=(("speed_policy", "policy"),),
                           defaults=(("speed_policy", "speed_aware"),)),),
-    # not in the main job (which holds both NMPC rows and the paper's clone within its time
-    # budget): `bench sweep` and `run --controllers imitation_speed` run it
-    color="tab:red", order=21, in_main_job=False,
+    color="tab:red", order=20,
     unavailable=lambda o: _unavailable(o, "speed_policy", "speed_aware"),
     option_help=(("speed_policy", "policy of the speed-aware clone (default: the committed "
                   "one)"),))

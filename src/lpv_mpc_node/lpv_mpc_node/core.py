@@ -24,7 +24,8 @@ from .model import DEFAULT_SPEED_RPM, LpvArx
 _N = NmpcConfig()     # the NMPC's problem: every shared setting starts from its value
 _NMPC_FIELDS = {f.name for f in fields(NmpcConfig)}
 
-__all__ = ["ConfigError", "LpvConfig", "LpvEstimator", "LpvMpcCore", "LpvController"]
+__all__ = ["ConfigError", "LpvConfig", "LpvEstimator", "LpvMpcCore", "LpvController",
+           "SCHEDULED"]
 
 
 def _setting(default, doc: str, range_: tuple | None = None):
@@ -91,6 +92,12 @@ class History:
     refused: bool = False
     initialized: bool = False
     reason: str = ""
+
+
+# What the controller `lpv` runs (on model.CONTROLLER_MODEL): the default NMPC's moves and torque
+# weight (nmpc_node.config.DEFAULT), and the NOx weight at which its average FQ on paper_1500
+# is that NMPC's (33.27 mg, bisected in the pure loops): the paper's way of comparing the two.
+SCHEDULED = LpvConfig(control_horizon=2, w_torque=0.5, w_nox=0.0856)
 
 
 class LpvEstimator:

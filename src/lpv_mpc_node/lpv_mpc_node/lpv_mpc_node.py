@@ -22,14 +22,15 @@ from engine_common.graph import Param, declare_params, run_node
 from engine_common.levels import Level
 from engine_interfaces.msg import EngineMeasurement, TorqueReference
 
-from .core import ConfigError, LpvConfig, LpvController, LpvEstimator, LpvMpcCore
-from .model import DEFAULT_MODEL, LpvModelError, load_model
+from .core import SCHEDULED, ConfigError, LpvConfig, LpvController, LpvEstimator, LpvMpcCore
+from .model import CONTROLLER_MODEL, LpvModelError, load_model
 
-_DEFAULT = LpvConfig()
+_DEFAULT = SCHEDULED     # the controller's configuration: the settings' defaults
 CONFIG_PARAMS = tuple(Param(f.name, getattr(_DEFAULT, f.name), f.metadata["doc"],
                             f.metadata["range"], live=True) for f in fields(LpvConfig))
 PARAMS = (
-    Param("lpv_model", "", "LPV model folder (empty: the committed model)", read_only=True),
+    Param("lpv_model", "", "LPV model folder (empty: the committed one scheduled on load and "
+          "speed)", read_only=True),
     *safe_command_params(live=True),
     Param("fail_cycles", [], "fault injection for tests: make the QP fail at these cycles"),
 ) + CONFIG_PARAMS
@@ -45,7 +46,7 @@ class LpvMpcNode(LockstepController):
         self._core_cls = LpvMpcCore
         p = self.p = declare_params(self, PARAMS)
         try:
-            self.model = load_model(p["lpv_model"] or DEFAULT_MODEL)
+            self.model = load_model(p["lpv_model"] or CONTROLLER_MODEL)
             self.cfg = LpvConfig(**{f.name: p[f.name] for f in fields(LpvConfig)})
             fail_cycles = [int(c) for c in p["fail_cycles"]]
         except (LpvModelError, ConfigError, ValueError) as exc:

@@ -34,6 +34,9 @@ DEFAULT_SPEED_RPM = 1500.0
 DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "lpv"
 # scheduled on load and speed, identified over 1000-2000 rpm (the speed-aware LSTM's data set)
 SPEED_MODEL = Path(__file__).resolve().parent / "models" / "lpv_speed"
+# what the controller `lpv` (the main job's linear baseline) runs when no model is named: the
+# scheduled one, fair off 1500 rpm too
+CONTROLLER_MODEL = SPEED_MODEL
 
 
 class LpvModelError(ValueError):

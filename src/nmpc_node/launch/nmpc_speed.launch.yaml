@@ -1,4 +1,4 @@
-# The speed-aware LSTM-NMPC's part of the closed-loop graph (controller:=nmpc_speed): the
+# The default LSTM-NMPC's part of the closed-loop graph (controller:=nmpc_speed): the
 # estimator and the NMPC on the speed-aware model.
 # Its own args take the values of a file that includes it (closed_loop.launch.yaml), or of the
 # command line; alone it starts this controller only.

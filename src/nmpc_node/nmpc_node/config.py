@@ -195,3 +195,25 @@ class NmpcConfig(Settings):
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+# The configurations the two NMPC controllers run (docs/nmpc.md, "Configurations").
+# The paper's: its horizon (P 5, one move: what its MABX could solve in 12 ms) and weights; the
+# controller `nmpc` runs it on the paper's model, for the paper's tables.
+PAPER = NmpcConfig()
+# The default NMPC, the controller `nmpc_speed` on the speed-aware model: a second move tracks
+# the load to about 1 % (one move: 1.3-1.5 %), so the torque weight gives half of itself back to
+# NOx and fuel, and a NOx weight a little under the paper's holds the fuel within the ECU's
+# + 0.5 % at 1200 rpm, where it binds (at 1500 and 1800 rpm it has room): `engine-mpc bench
+# pareto`, docs/results.md, "The default NMPC".
+DEFAULT = NmpcConfig(control_horizon=2, w_torque=0.5, w_nox=0.18)
+CONFIGS = {"nmpc": PAPER, "nmpc_speed": DEFAULT}
+
+
+def config_of(controller: str) -> NmpcConfig:
+    """The configuration an NMPC controller runs by default (`nmpc`, `nmpc_speed`)."""
+    try:
+        return CONFIGS[controller]
+    except KeyError:
+        raise ConfigError(f"no NMPC configuration for controller '{controller}' (known: "
+                          f"{', '.join(CONFIGS)})") from None

@@ -23,27 +23,34 @@ from engine_common.levels import Level
 from engine_interfaces.msg import EngineMeasurement, LstmState, TorqueReference
 from engine_lstm.artifact import ArtifactError, load_artifact
 
-from .config import ConfigError, NmpcConfig
+from .config import ConfigError, NmpcConfig, config_of
 from .names import STATE
 from .controller import NmpcController
 
-_DEFAULT = NmpcConfig()
-CONFIG_PARAMS = tuple(Param(f.name, getattr(_DEFAULT, f.name), f.metadata["doc"],
-                            f.metadata["range"], live=True) for f in fields(NmpcConfig))
-PARAMS = (
-    Param("artifact", "", "LSTM model artifact folder (empty: the committed model)",
-          read_only=True),
-    Param("budget_ms", 0.0, "real-time mode: wall-clock budget per solve, 0 for none "
-          "(lockstep runs are capped by max_sqp_iter only)", (0.0, 10_000.0), live=True),
-    *safe_command_params(live=True),
-    Param("fail_cycles", [], "fault injection for tests: make the solver fail at these cycles"),
-) + CONFIG_PARAMS
+
+def params_of(cfg: NmpcConfig) -> tuple:
+    """The node's parameters, the settings' defaults those of `cfg` (its controller's)."""
+    return (
+        Param("artifact", "", "LSTM model artifact folder (empty: the committed model)",
+              read_only=True),
+        Param("budget_ms", 0.0, "real-time mode: wall-clock budget per solve, 0 for none "
+              "(lockstep runs are capped by max_sqp_iter only)", (0.0, 10_000.0), live=True),
+        *safe_command_params(live=True),
+        Param("fail_cycles", [], "fault injection for tests: make the solver fail at these "
+              "cycles"),
+    ) + tuple(Param(f.name, getattr(cfg, f.name), f.metadata["doc"], f.metadata["range"],
+                    live=True) for f in fields(NmpcConfig))
+
+
+PARAMS = params_of(config_of("nmpc"))
+SPEED_PARAMS = params_of(config_of("nmpc_speed"))
 
 
 class NmpcNode(LockstepController):
     normal = "solving normally"
     CONTROLLER = "nmpc"    # command source and status topic /<name>/status
     MODEL = "paper"        # the committed model run when `artifact` is empty
+    PARAMS = PARAMS        # its settings' defaults: its controller's configuration
 
     def __init__(self):
         super().__init__("nmpc_node", self.CONTROLLER, {
@@ -53,7 +60,7 @@ class NmpcNode(LockstepController):
         # the core (CasADi) loads with the node, not with --help
         from .core import NmpcCore
         self._core_cls = NmpcCore
-        p = declare_params(self, PARAMS)
+        p = declare_params(self, self.PARAMS)
         self.p = p
         try:
             self.art = load_artifact(p["artifact"] or self.MODEL)
@@ -118,9 +125,11 @@ class NmpcNode(LockstepController):
 
 
 class SpeedAwareNmpcNode(NmpcNode):
-    """The controller `nmpc_speed`: the same node, on the speed-aware model by default."""
+    """The controller `nmpc_speed`, the default NMPC: the same node, on the speed-aware model
+    and the default configuration (config.DEFAULT)."""
     CONTROLLER = "nmpc_speed"
     MODEL = "speed_aware"
+    PARAMS = SPEED_PARAMS
 
 
 def main(args=None) -> int:
@@ -129,4 +138,4 @@ def main(args=None) -> int:
 
 def main_speed(args=None) -> int:
     return run_node(SpeedAwareNmpcNode, args, prog="nmpc_speed_node",
-                    description=__doc__.strip(), params=PARAMS)
+                    description=__doc__.strip(), params=SPEED_PARAMS)
