@@ -157,12 +157,15 @@ def test_a_stalled_recorder_never_slows_a_real_time_run_and_what_it_missed_is_sa
         rc, out, err, status, during = _stall_recorder_in_real_time(
             domain_id if attempt == 0 else new_domain(), bag, depth=3)
         got = sorted(BagReader(bag).by_cycle(topics.MEASUREMENT)) if bag.exists() else []
-        if got and got[-1] == 100 or attempt == 1:
+        if (got and got[-1] == 100 and len(during) >= 20) or attempt == 1:
             break
         # once in CI the bag held cycles 0-19 only: the recorder, resumed, took no measurement
-        # again (not reproduced); a second run, and what the first one said
+        # again; once (2026-12-25) the probe heard 1 measurement in the 2 s of the stall, the bag
+        # whole and no miss counted (neither reproduced in 20 runs alone): a second run, and
+        # what the first one said
         warnings.warn(f"the stalled recorder's bag ended at cycle {got[-1] if got else None}, "
-                      f"run again: {out[-3000:]}")
+                      f"{len(during)} measurement(s) heard during the stall "
+                      f"({[m.cycle for m in during][:5]}), run again: {out[-3000:]}")
     assert rc == 0, out[-2000:] + err
     assert status is not None and status.done and status.misses == 0, status
     assert len(during) >= 20          # the plant went on at its pace while the recorder slept
