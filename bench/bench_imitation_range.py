@@ -19,18 +19,19 @@ import time
 
 import numpy as np
 
-PAIRS = {"paper": ("paper", "paper"), "speed": ("speed_aware", "speed_aware")}
+# pair: (LSTM model, policy, the teacher NMPC's controller: its configuration)
+PAIRS = {"paper": ("paper", "paper", "nmpc"), "speed": ("speed_aware", "speed_aware", "nmpc_speed")}
 
 
-def run(lstm: str, policy: str, profile, clone: bool) -> dict:
+def run(lstm: str, policy: str, teacher: str, profile, clone: bool) -> dict:
     from engine_common.metrics import closed_loop_summary
     from engine_lstm.artifact import load_artifact
     from imitation_node.collect import START
     from imitation_node.core import ImitationCore
     from imitation_node.policy import load_policy
     from nmpc_node.closed_loop import NmpcLoop
-    from nmpc_node.config import NmpcConfig
-    loop = NmpcLoop(load_artifact(lstm), NmpcConfig(), profile, initial=START)
+    from nmpc_node.config import config_of
+    loop = NmpcLoop(load_artifact(lstm), config_of(teacher), profile, initial=START)
     core = ImitationCore(load_policy(policy)) if clone else None
 
     def drive(k1, out, t_ref, speed):
@@ -56,10 +57,10 @@ def main() -> int:
     rows = []
     t0 = time.monotonic()
     for pair in a.pairs.split(","):
-        lstm, policy = PAIRS[pair]
+        lstm, policy, teacher = PAIRS[pair]
         for name, prof in zip(names, profiles):
-            t = run(lstm, policy, prof, clone=False)
-            c = run(lstm, policy, prof, clone=True)
+            t = run(lstm, policy, teacher, prof, clone=False)
+            c = run(lstm, policy, teacher, prof, clone=True)
             row = dict(pair=pair, profile=name, teacher_avg_nox_ppm=t["avg_nox_ppm"],
                        clone_avg_nox_ppm=c["avg_nox_ppm"],
                        teacher_load_error_pct=t["load_error_pct"],

@@ -31,10 +31,10 @@ from engine_sim_node.reference import ReferencePlayer, load
 from imitation_node.core import ImitationCore
 from imitation_node.policy import load_policy
 from lpv_mpc_node.closed_loop import LpvLoop
-from lpv_mpc_node.core import LpvConfig
-from lpv_mpc_node.model import load_model
+from lpv_mpc_node.core import SCHEDULED
+from lpv_mpc_node.model import CONTROLLER_MODEL, load_model
 from nmpc_node.closed_loop import NmpcLoop
-from nmpc_node.config import NmpcConfig
+from nmpc_node.config import config_of
 from nmpc_node.estimator import LstmEstimator
 
 
@@ -72,9 +72,9 @@ def ecu_loop(profile, cycles: int, forms: str) -> str:
     return d.hex()
 
 
-def nmpc_loop(art_name: str, profile, cycles: int, forms: str) -> str:
+def nmpc_loop(controller: str, art_name: str, profile, cycles: int, forms: str) -> str:
     art = load_artifact(art_name)
-    loop = NmpcLoop(art, NmpcConfig(), profile)
+    loop = NmpcLoop(art, config_of(controller), profile)   # the controller's configuration
     if forms == "numpy":
         from engine_lstm.numpy_model import NumpyLstm
         loop.plant, loop.est = plant(forms), LstmEstimator(NumpyLstm(art))
@@ -86,7 +86,8 @@ def nmpc_loop(art_name: str, profile, cycles: int, forms: str) -> str:
 
 
 def lpv_loop(profile, cycles: int, forms: str) -> str:
-    loop = LpvLoop(load_model(), LpvConfig(), profile, initial=(40.0, 4.0, 85.0))
+    # the controller `lpv`'s model and configuration
+    loop = LpvLoop(load_model(CONTROLLER_MODEL), SCHEDULED, profile, initial=(40.0, 4.0, 85.0))
     loop.plant = plant(forms)
     log = loop.run(cycles)
     d = Digest()
@@ -137,8 +138,8 @@ def main() -> int:
         "lstm_steady": lambda: lstm_steady(a.forms),
         "ecu": lambda: ecu_loop(p1200, n, a.forms),
         "lpv": lambda: lpv_loop(p1500, n, a.forms),
-        "nmpc": lambda: nmpc_loop("paper", p1500, n, a.forms),
-        "nmpc_speed": lambda: nmpc_loop("speed_aware", moving, n, a.forms),
+        "nmpc": lambda: nmpc_loop("nmpc", "paper", p1500, n, a.forms),
+        "nmpc_speed": lambda: nmpc_loop("nmpc_speed", "speed_aware", moving, n, a.forms),
         "imitation": lambda: imitation_loop("paper", p1500, n, a.forms),
         "imitation_speed": lambda: imitation_loop("speed_aware", moving, n, a.forms),
     }

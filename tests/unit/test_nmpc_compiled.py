@@ -31,7 +31,7 @@ def _state(art, u, speed=1500.0):
 
 @pytest.mark.parametrize("which,horizon,control,beta", [
     ("paper", 5, 1, 20.0),
-    ("paper", 6, 3, 20.0),            # several moves: 9 tangent directions, the generic kernel
+    ("paper", 6, 3, 20.0),            # several moves: 9 tangent directions, padded to 12 columns
     ("paper", 5, 1, 0.0),             # the exact, kinked network
     ("speed", 5, 1, 20.0),            # a speed-aware (4-input) model
     ("relu_out", 4, 2, 5.0),

@@ -52,7 +52,9 @@ from .runner import start_point
 
 PROFILES = ("paper_1500", "paper_1200", "sweep_1800", UNSEEN)
 CONTROLLERS = ("lpv", "lpv_speed", "nmpc", "nmpc_speed")
-LPVS = {"lpv": None, "lpv_speed": SPEED_MODEL}     # model folders (None: the committed default)
+# the LPV-MPCs by model folder: `lpv` here is the 1500 rpm model (None: `load_model`'s default);
+# `lpv_speed` the scheduled one, which the controller `lpv` of the graph runs
+LPVS = {"lpv": None, "lpv_speed": SPEED_MODEL}
 REFERENCE = "lpv_speed"      # the fair linear baseline the others are compared with at equal fuel
 MAX_LOAD_ERROR_PCT = 1.5
 ECU_FUEL_MARGIN_PCT = 0.5          # the fuel bar: no more than the ECU's plus this

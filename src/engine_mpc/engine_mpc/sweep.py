@@ -1,7 +1,7 @@
 """`engine-mpc bench sweep`: the controllers across the operating range. For each sweep profile
 (paper_1500's torque steps scaled to 1000-2000 rpm, engine_sim_node.reference.SWEEP) it runs the
-closed-loop graph with the benchmark ECU, the LSTM-NMPC on the paper's 1500 rpm model, the
-LSTM-NMPC on the speed-aware model, the imitation controller(s) and, where one is committed, the
+closed-loop graph with the benchmark ECU, the LPV-MPC, the LSTM-NMPC in the paper's configuration,
+the default LSTM-NMPC (speed-aware), both imitation clones and, where one is committed, the
 NMPC on a specialist model trained at that speed only (the yardstick: what an NMPC can take out of
 this engine there). Writes a table (NOx and FQ change vs the ECU, load error, share of cycles
 above the soft NOx limit) as markdown and JSON, and a figure of NOx reduction against speed.
@@ -66,9 +66,11 @@ def write_profiles(folder: Path | None = None) -> list[Path]:
     return out
 
 
-# the rows of the sweep: (row key, controller, options, label); specialists are added per speed
-ROWS = (("ecu", "ecu", {}, None), ("nmpc", "nmpc", {}, None),
-        ("nmpc_speed", "nmpc_speed", {}, None), ("imitation", "imitation", {}, None))
+# the rows of the sweep: (row key, controller, options, label); specialists are added per speed.
+# The main job's controllers and the paper's clone
+ROWS = (("ecu", "ecu", {}, None), ("lpv", "lpv", {}, None), ("nmpc", "nmpc", {}, None),
+        ("nmpc_speed", "nmpc_speed", {}, None), ("imitation", "imitation", {}, None),
+        ("imitation_speed", "imitation_speed", {}, None))
 
 
 def plan(speeds, rows, specialists: dict[int, Path], with_specialists: bool = True):

@@ -1,5 +1,6 @@
 """`engine-mpc bench imitation`: per-cycle execution time of the imitation node's core against the
-NMPC's (nmpc_node.core.NmpcCore, default NmpcConfig: horizon 5, control horizon 1, fast SQP), both
+NMPC's (nmpc_node.core.NmpcCore in its controller's configuration: the paper's for the paper's
+model, the default's two moves for a speed-aware one), both
 timed in one closed-loop run of the pure cores (ESM plant, LSTM estimator, NMPC driving) on the
 same inputs each cycle: the NMPC gets state k, the imitation core measurement k; both reference k+1.
 
@@ -22,7 +23,7 @@ from engine_common.metrics import nrmse_pct
 from engine_lstm.artifact import DEFAULT_ARTIFACT, load_artifact
 from engine_sim_node.reference import load
 from nmpc_node.closed_loop import NmpcLoop
-from nmpc_node.config import NmpcConfig
+from nmpc_node.config import config_of
 
 from .core import ImitationCore
 from .policy import DEFAULT_POLICY, PolicyError, load_policy
@@ -31,8 +32,10 @@ from .policy import DEFAULT_POLICY, PolicyError, load_policy
 def run(profile: str, cycles: int | None, warmup: int, policy: str, artifact: str,
         repeats: int = 5) -> dict:
     prof = load(profile, cycles=cycles)
-    cfg = NmpcConfig()
-    loop = NmpcLoop(load_artifact(artifact), cfg, prof)
+    art = load_artifact(artifact)
+    # the teacher as its controller runs it: `nmpc_speed` on a speed-aware model, else `nmpc`
+    cfg = config_of("nmpc_speed" if art.arch.speed_input else "nmpc")
+    loop = NmpcLoop(art, cfg, prof)
     core = ImitationCore(load_policy(policy))
     speed0 = float(prof.speed_rpm[0])
     out = loop.plant.reset(*loop.initial, speed0)
@@ -119,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"imitation core: mean {res['mean_us']:.1f} us (interleaved with the NMPC: "
               f"{res['interleaved_mean_us']:.1f} us), p99 {res['p99_us']:.1f} us, "
-              f"max {res['max_us']:.1f} us\nNMPC (SQP, P=5, M=1): mean {res['nmpc_mean_us']:.0f} "
-              f"us, p99 {res['nmpc_p99_us']:.0f} us\nratio {res['ratio']:.0f}x "
+              f"max {res['max_us']:.1f} us\nNMPC (SQP, P={res['nmpc']['horizon']}, "
+              f"M={res['nmpc']['control_horizon']}): mean {res['nmpc_mean_us']:.0f} us, "
+              f"p99 {res['nmpc_p99_us']:.0f} us\nratio {res['ratio']:.0f}x "
               f"({res['cycles']} cycles of {res['profile']}, {res['warmup']} warm-up)")
     return 0

@@ -20,7 +20,7 @@ import numpy as np
 
 from engine_common import metrics
 from nmpc_node.closed_loop import NmpcLoop
-from nmpc_node.config import NmpcConfig
+from nmpc_node.config import NmpcConfig, config_of
 
 from .core import ImitationCore
 from .features import features
@@ -90,6 +90,8 @@ def run_rounds(table_path: Path, out: Path, rounds: int, lstm_art, seconds: floa
     NMPC settings (its controller's configuration, nmpc_node.config.config_of)."""
     d = np.load(table_path, allow_pickle=False)
     settings = json.loads(str(d["settings_json"]))
+    if cfg is None:      # the teacher that recorded the table (its identity names it)
+        cfg = config_of(settings.get("teacher", {}).get("controller", "nmpc"))
     table = {k: d[k] for k in d.files if k != "settings_json"}
     out.mkdir(parents=True, exist_ok=True)
     arch = PolicyArchitecture(train_kwargs.pop("n_fc", 32), train_kwargs.pop("n_lstm", 32))
