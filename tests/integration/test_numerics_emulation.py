@@ -63,6 +63,12 @@ def variants(host_cache: Path) -> dict[str, tuple[dict, str]]:
         "glibc without AVX2, FMA, AVX-512": ({"GLIBC_TUNABLES": HWCAPS}, ""),
         "compiled for the host": ({"ENGINE_MPC_MARCH": "native",
                                    "ENGINE_MPC_CACHE": str(host_cache)}, ""),
+        # the compiled parts' SSE2 kernels (the model's products at 4 and at 8 padded columns)
+        # where the default build takes the AVX ones
+        "compiled for the x86-64 baseline": ({"ENGINE_MPC_MARCH": "x86-64",
+                                              "ENGINE_MPC_CACHE": str(host_cache / "baseline")},
+                                             "" if cbuild.march() != "x86-64"
+                                             else "the default build is the baseline"),
     }
     for core, need in CORETYPES.items():
         missing = sorted(need - FLAGS)

@@ -82,8 +82,9 @@ static int lstm_model_load(LstmModel *m, const int *dims, const double *data, in
  * pads its columns so) runs on vectors of 4 columns at a time: one 256-bit vector where the
  * build's ISA has AVX, else two 128-bit ones (SSE2). Either way each lane sums over j in
  * order, one product and one sum at a time, as the scalar loop below does: the vectors change
- * no rounding, and every build and every padding gives the same bits (tests/unit/test_pmath.py
- * builds both). Two rows at a time keep independent sums in flight. */
+ * no rounding, and every build and every padding gives the same bits (the NMPC's loops at one
+ * and two moves, tests/integration/test_numerics_emulation.py, on the default build and on the
+ * x86-64 baseline's). Two rows at a time keep independent sums in flight. */
 #ifdef __AVX__
 typedef double lstm_v4 __attribute__((vector_size(32)));
 
