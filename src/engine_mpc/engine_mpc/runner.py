@@ -28,7 +28,7 @@ from engine_common.ament import package_share
 from engine_common.bag import BagError, BagReader
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
 from engine_common.procgraph import default_domain
-from engine_interfaces.msg import EngineMeasurement
+from engine_interfaces.msg import SupervisorStatus
 from engine_sim_node.reference import UNSEEN, ProfileError, load
 
 from .compare import last_status, main as compare_main, run_outcome
@@ -90,8 +90,11 @@ def run_name(profile: str, controller: str) -> str:
 
 
 class _Progress:
-    """Counts measurements in the run's domain from a background thread and prints a line every
-    10 % (or every 15 s)."""
+    """Follows the run's cycle from a background thread and prints a line every 10 % (or every
+    15 s). It listens to the supervisor's status (about once a second, and at the last cycle),
+    not to the measurement: a reader of every measurement is one more destination of the loop's
+    busiest writer and a process woken every cycle, which made a lockstep ECU run about 10 %
+    longer (BENCHMARKS.md, "The run's progress")."""
 
     def __init__(self, domain_id: int, label: str, total: int, out):
         self.label, self.total, self.out = label, total, out
@@ -103,8 +106,9 @@ class _Progress:
         ctx = Context()
         dds.configure()   # the project's Fast DDS profile (dds.py)
         rclpy.init(context=ctx, domain_id=domain_id)
-        node = rclpy.create_node("run_progress", context=ctx)
-        node.create_subscription(EngineMeasurement, topics.MEASUREMENT, self._on, qos.LOCKSTEP)
+        node = rclpy.create_node("run_progress", context=ctx, start_parameter_services=False)
+        node.create_subscription(SupervisorStatus, topics.SUPERVISOR_STATUS, self._on,
+                                 qos.LOCKSTEP)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         try:
