@@ -82,3 +82,16 @@ def test_a_participant_up_before_the_graph_discovers_a_late_node_within_a_second
     assert out.returncode == 0, out.stderr
     waits = [float(v) for v in out.stdout.split()]
     assert len(waits) == 3 and max(waits) < 1.0, waits
+
+
+def test_the_announcement_period_the_tools_count_on_is_the_profiles():
+    """`topic list`, `node list` and `topic info` trust the graph once it stayed unchanged for
+    two announcement periods: the period they assume is the one the profile sets."""
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    period = ET.parse(dds.PROFILE).find(".//f:leaseAnnouncement", ns)
+    assert int(period.find("f:sec", ns).text) + int(period.find("f:nanosec", ns).text) / 1e9 \
+        == dds.ANNOUNCE_S
+    assert dds.discovery_settle_s({dds.PROFILES_ENV: str(dds.PROFILE)}) == 1.2
+    # a user's own profile may announce at Fast DDS' default period (3 s): the tools wait longer
+    assert dds.discovery_settle_s({dds.PROFILES_ENV: "/elsewhere/profile.xml"}) == 3.2
+    assert dds.discovery_settle_s({}) == 3.2

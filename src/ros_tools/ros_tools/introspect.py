@@ -53,11 +53,12 @@ def spin_for(node, seconds: float) -> None:
         node.executor_.spin_once(timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))
 
 
-def wait_stable(node, probe, timeout: float, settle: float = 3.2):
-    """Poll `probe()` until it stops changing for `settle` s (after it first shows something
-    besides ourselves) or `timeout` passes; returns the last value. `settle` spans one DDS
-    participant announcement period (3 s), so a participant that missed our first
-    announcements under load is still heard."""
+def wait_stable(node, probe, timeout: float, settle: float | None = None):
+    """Poll `probe()` until it stops changing for `settle` s (default: dds.discovery_settle_s,
+    1.2 s under the project's profile) after it first shows something besides ourselves, or
+    until `timeout` passes; returns the last value."""
+    if settle is None:
+        settle = dds.discovery_settle_s()
     deadline = time.monotonic() + timeout
     last, since = None, time.monotonic()
     while True:
