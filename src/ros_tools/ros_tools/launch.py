@@ -518,15 +518,17 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
     old_int = signal.getsignal(signal.SIGINT)
     watch = None
     try:
+        # Ctrl-C stops the graph (the watch's rclpy.init, in a context of its own, installs no
+        # handler of rclpy's over this one)
+        signal.signal(signal.SIGINT, interrupt)
+        graph.start()
+        say(f"started {len(desc.nodes)} node(s): {', '.join(n.spec.name for n in desc.nodes)}")
+        # the watch's participant is made while the nodes start (their imports take a second),
+        # not before them; the run status is latched, so a late watch misses none of it
         try:
             watch = RunStatusWatch(domain_id)
         except Exception as exc:   # no middleware: supervise the processes only
             say(f"not watching /engine/run_status ({exc})")
-        # rclpy.init put its own SIGINT handler in place, which shuts its context down and may
-        # not raise KeyboardInterrupt: Ctrl-C must stop the graph, so ours comes last
-        signal.signal(signal.SIGINT, interrupt)
-        graph.start()
-        say(f"started {len(desc.nodes)} node(s): {', '.join(n.spec.name for n in desc.nodes)}")
         stop_now = False
         while True:
             now = time.monotonic()
