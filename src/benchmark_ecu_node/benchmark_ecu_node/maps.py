@@ -182,6 +182,12 @@ class EcuMaps:
         return self.full_load_fq_mg[i] * (1.0 - t) + self.full_load_fq_mg[i + 1] * t
 
 
+# libyaml's parser where PyYAML has it: the same documents (its scalars are constructed by the
+# same Python code), a tenth of the pure-Python parser's 0.1 s of CPU for the committed maps,
+# which every ECU node and every `engine-mpc run` reads at its start
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def load_maps(path: str | Path | None = None) -> EcuMaps:
     """Read and check a map file (default: the committed calibration)."""
     path = Path(path) if path else default_maps_path()
@@ -190,7 +196,7 @@ def load_maps(path: str | Path | None = None) -> EcuMaps:
     except OSError as exc:
         raise MapError(f"{path}: cannot read map file: {exc.strerror}") from None
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_LOADER)
     except yaml.YAMLError as exc:
         raise MapError(f"{path}: not valid YAML: {exc}") from None
     maps = EcuMaps.from_doc(doc, str(path))
