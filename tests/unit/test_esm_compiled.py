@@ -94,6 +94,9 @@ def test_bad_commands_are_handled_as_the_numpy_form_handles_them():
 
 
 def test_the_compiled_batch_equals_single_engines_exactly():
+    """A batch runs its engines two at a time, their steps interleaved (csrc/esm.c, "one
+    cycle"), the odd one alone: each engine is the bits of its run alone, at speeds (so
+    air-path sub-step counts) that differ within a pair."""
     rng = np.random.default_rng(9)
     n = 5
     u0 = (rng.uniform(20, 70, n), rng.uniform(-2, 11, n), rng.uniform(70, 100, n),
@@ -109,6 +112,26 @@ def test_the_compiled_batch_equals_single_engines_exactly():
         for ob, os_ in zip(out_b, out_s):
             for name in OUTPUT_NAMES:
                 assert getattr(ob, name)[i] == getattr(os_, name), name
+
+
+def test_a_bad_command_in_a_batch_leaves_the_other_engine_of_its_pair_alone():
+    """Engines share a pair's loop: one whose command or speed is not finite, or out of every
+    range, changes nothing in its partner's bits, and gives its own alone-run's bits (NaN where
+    that gives NaN)."""
+    p = EngineParams()
+    one = compiled.CompiledPhysics(p, OUTPUT_NAMES, threads=1)
+    good = (40.0, 2.0, 80.0, 1500.0)
+    bad = [(math.nan, 2.0, 80.0, 1500.0), (40.0, 2.0, 80.0, math.nan), (40.0, 2.0, 80.0, 0.0),
+           (1e9, 50.0, -5.0, 9000.0), (40.0, math.inf, 80.0, 1200.0)]
+    rows = [r for b in bad for r in (b, good, good, b)]      # first and second of a pair
+    cols = [np.array(c, dtype=float) for c in zip(*rows)]
+    s0, _, _ = one.steady(*(np.full(len(rows), v) for v in good))
+    s_b, o_b, _ = one.cycle(s0, *cols, p.j_turbo_kgm2, p.v_im_m3)
+    for i, row in enumerate(rows):
+        s_1, o_1, _ = one.cycle(s0[i:i + 1], *(np.array([v]) for v in row), p.j_turbo_kgm2,
+                                p.v_im_m3)
+        assert np.array_equal(s_b[i], s_1[0], equal_nan=True), (i, row)
+        assert all(np.array_equal(o_b[k][i], o_1[k][0], equal_nan=True) for k in OUTPUT_NAMES)
 
 
 @pytest.mark.parametrize("threads", [2, 3, 8])

@@ -1,10 +1,10 @@
 /* The engine simulation model's cycle in C (engine_sim_node.esm.compiled): the mean-value air
  * path (Wahlstrom & Eriksson 2011, no EGR) coupled once per cycle to the crank-angle resolved
- * closed cycle, one engine at a time. The numpy form (esm/model.py, esm/closed_cycle.py) is the
- * definition and stays as the oracle: this file follows it formula by formula, in its order of
- * operations, and the two agree to ~1e-13 relative (tests/unit/test_esm_compiled.py). Where they
- * differ in the last bits is the math (pmath.h here, numpy's kernels there) and two sums (numpy
- * sums pairwise, this file in order).
+ * closed cycle, a batch two engines at a time ("one cycle", below). The numpy form
+ * (esm/model.py, esm/closed_cycle.py) is the definition and stays as the oracle: this file
+ * follows it formula by formula, in its order of operations, and the two agree to ~1e-13
+ * relative (tests/unit/test_esm_compiled.py). Where they differ in the last bits is the math
+ * (pmath.h here, numpy's kernels there) and two sums (numpy sums pairwise, this file in order).
  *
  * Built with engine_common.cbuild.portable_flags() and pmath.h: a cycle is the same bits on every
  * CPU (docs/design.md, "Numerics").
@@ -48,8 +48,13 @@ typedef struct {
 static const char PARAM_NAMES[] = ESM_PARAMS(X);
 #undef X
 
-enum { N_STATE = 6, N_OUT = 25 };
+/* LANES: the engines esm_cycle runs at once, their steps interleaved ("one cycle", below; 4
+ * ran slower than 2 here, bench/bench_esm_ab.py) */
+enum { N_STATE = 6, N_OUT = 25, LANES = 2 };
 #define R_UNIV 8.314462618
+
+/* one engine's crank-angle work arrays (G each) */
+typedef struct { double *xb, *pres, *temp, *dq, *dts, *t_b; } Work;
 
 typedef struct {
   Params p;
@@ -60,8 +65,10 @@ typedef struct {
   int G;
   double *theta, *vol, *area, *dtheta, *dvol;
   double v_ivc, v_evo;
-  /* per-engine work arrays (G each) */
-  double *xb, *pres, *temp, *qht, *dq, *pvr, *comb, *dts, *hadt, *t_b, *t_u, *s_is;
+  /* (V_ivc / V)^k of the motored pressure, per grid point */
+  double *pvr;
+  /* the work arrays of the engines in their closed cycle at once (esm_cycle's lanes) */
+  Work work[LANES];
 } Esm;
 
 /* numpy's maximum/minimum: a NaN operand wins (np.maximum propagates NaN) */
@@ -125,13 +132,16 @@ void *esm_new(const double *params, int n_params, double pilot_fq_mg, double pil
   const int G = n1 + n2 + n3 + 1;
   if (G < 2 || G > 1000000) { free(e); return NULL; }
   e->G = G;
-  e->theta = malloc(sizeof(double) * 17 * G);
+  /* the grid (6 arrays) and each lane's work arrays (6 each), in one block */
+  e->theta = malloc(sizeof(double) * (6 + 6 * LANES) * G);
   if (!e->theta) { free(e); return NULL; }
   double *w = e->theta;
   e->vol = w + G; e->area = w + 2 * G; e->dtheta = w + 3 * G; e->dvol = w + 4 * G;
-  e->xb = w + 5 * G; e->pres = w + 6 * G; e->temp = w + 7 * G; e->qht = w + 8 * G;
-  e->dq = w + 9 * G; e->pvr = w + 10 * G; e->comb = w + 11 * G; e->dts = w + 12 * G;
-  e->hadt = w + 13 * G; e->t_b = w + 14 * G; e->t_u = w + 15 * G; e->s_is = w + 16 * G;
+  e->pvr = w + 5 * G;
+  for (int l = 0; l < LANES; l++) {
+    double *b = w + (6 + 6 * l) * G;
+    e->work[l] = (Work){b, b + G, b + 2 * G, b + 3 * G, b + 4 * G, b + 5 * G};
+  }
   int k = 0;
   if (n1) k += linspace(e->theta + k, p->ivc_cad, p->fine_start_cad, n1, 0);
   k += linspace(e->theta + k, p->fine_start_cad, p->fine_end_cad, n2, 0);
@@ -183,12 +193,9 @@ static double smooth_min1(double lam, double sharp) {
   return pm_pow(1.0 + pm_pow(lam, -sharp), -1.0 / sharp);
 }
 
-typedef struct {
-  double work_j, p_max, ca50, t_evo, lam, nox_cyl_ppm;
-} Closed;
-
 /* moles of NO per cylinder at EVO (closed_cycle._zeldovich), one engine */
-static double zeldovich(Esm *e, double mfb, double m_max, double p_ivc, double t_ivc) {
+static double zeldovich(const Esm *e, const Work *w, double mfb, double m_max, double p_ivc,
+                        double t_ivc) {
   const Params *p = &e->p;
   const int G = e->G;
   const double ku = p->nox_k_unburned;
@@ -196,13 +203,13 @@ static double zeldovich(Esm *e, double mfb, double m_max, double p_ivc, double t
   const double eu = (ku - 1.0) / ku;
   double num = 0.0, den = 0.0;
   for (int j = 0; j < G; j++) {
-    double dxb = e->xb[j] - (j ? e->xb[j - 1] : 0.0);
+    double dxb = w->xb[j] - (j ? w->xb[j - 1] : 0.0);
     dxb = npmax(dxb, 0.0);
-    const double pr = e->pres[j] / p_ivc;
-    if (dxb == 0.0 && !(e->xb[j] > 1e-6) && pr > 0.0 && pr < INFINITY) {
+    const double pr = w->pres[j] / p_ivc;
+    if (dxb == 0.0 && !(w->xb[j] > 1e-6) && pr > 0.0 && pr < INFINITY) {
       /* nothing burns here and the zone is not active: its sums gain exactly 0 (the numpy
        * form's 0 * finite), its T_b is unused */
-      e->t_b[j] = 0.0;
+      w->t_b[j] = 0.0;
       continue;
     }
     const double lpr = pm_log(pr);
@@ -211,15 +218,15 @@ static double zeldovich(Esm *e, double mfb, double m_max, double p_ivc, double t
     const double t_ad = t_u + p->nox_dt_ad_k;
     num += dxb * t_ad / s_is;
     den += dxb;
-    e->t_b[j] = den > 0 ? s_is * num / npmax(den, 1e-300) : t_u;
+    w->t_b[j] = den > 0 ? s_is * num / npmax(den, 1e-300) : t_u;
   }
   const double afr_b = 1.0 + p->afr_stoich / p->nox_phi_b;
   double nno = 0.0;
   /* the last grid point is never integrated (the numpy slice ends at G - 1) */
   for (int j = 0; j + 1 < G; j++) {
-    const double T = e->t_b[j];
-    if (!(e->xb[j] > 1e-6 && T > p->nox_freeze_k)) continue;
-    const double conc = e->pres[j] / (R_UNIV * T) * 1e-6;        /* mol/cm3 */
+    const double T = w->t_b[j];
+    if (!(w->xb[j] > 1e-6 && T > p->nox_freeze_k)) continue;
+    const double conc = w->pres[j] / (R_UNIV * T) * 1e-6;        /* mol/cm3 */
     const double o2 = p->nox_x_o2 * conc, n2 = p->nox_x_n2 * conc, h2o = p->nox_x_h2o * conc;
     const double o_e = 3.97e2 * (1.0 / sqrt(T)) * sqrt(o2) * pm_exp(-31090.0 / T);
     const double no_e = sqrt(20.3 * pm_exp(-21650.0 / T) * o2 * n2);
@@ -234,24 +241,99 @@ static double zeldovich(Esm *e, double mfb, double m_max, double p_ivc, double t
     const double n_e = k1f * o_e * n2 / (k1r * no_e);
     const double r3 = k3f * n_e * oh_e;
     const double kk = r1 / (r2 + r3);
-    const double mb = npmin(e->xb[j] * (mfb * afr_b), m_max);
+    const double mb = npmin(w->xb[j] * (mfb * afr_b), m_max);
     const double vb = (mb / p->nox_molar_mass_kg) / conc;         /* cm3 */
     const double two_r1 = 2.0 * r1 * 1.0;
     const double c = vb > 0 ? nno / npmax(vb, 1e-300) : 0.0;
     const double al = c / no_e;
     const double rate = two_r1 * (1.0 - al * al) / (1.0 + al * kk);
-    double cn = c + rate * e->dts[j];
+    double cn = c + rate * w->dts[j];
     cn = rate > 0 ? npmin(cn, no_e) : npmax(cn, npmin(no_e, c));
     nno = cn * vb;
   }
   return nno;
 }
 
-static Closed closed_cycle(Esm *e, double p_ivc, double t_ivc, double m_cyl, double m_air,
-                           double mf_main, double mf_pilot, double soi, double speed) {
+/* ---------------- air path ---------------- */
+
+typedef struct { double w_c, p_c, t_im; } Comp;
+
+static Comp compressor(const Esm *e, double p_im, double omega) {
   const Params *p = &e->p;
+  Comp r;
+  const double pi_c = p_im / p->p_amb_pa;
+  const double tau = pm_pow(pi_c, e->kc) - 1.0;
+  const double u = p->r_comp_m * omega;
+  const double psi = 2.0 * p->cp_air * p->t_amb_k * tau / (u * u);
+  const double x = 1.0 - psi / p->comp_psi_max;
+  const double xs = 0.5 * (x + sqrt(x * x + 1e-4));        /* smooth max(x, 0) */
+  const double phi = p->comp_phi_max * xs / sqrt(xs + 0.02) * sqrt(1.02);
+  r.w_c = e->comp_k * omega * phi;
+  const double d1 = phi / p->comp_phi_opt - 1.0, d2 = npmax(pi_c, 1.0) - p->comp_pi_opt;
+  double eta = p->comp_eta_max - p->comp_q_phi * (d1 * d1) - p->comp_q_pi * (d2 * d2);
+  eta = npmin(npmax(eta, p->comp_eta_min), p->comp_eta_max);
+  r.p_c = r.w_c * p->cp_air * p->t_amb_k * tau / eta;
+  const double t_c = p->t_amb_k * (1.0 + tau / eta);
+  r.t_im = t_c - p->ic_effectiveness * (t_c - p->t_cool_k);
+  return r;
+}
+
+static double eta_vol(const Params *p, double p_im, double p_em) {
+  return npmin(npmax(p->eta_v0 - p->eta_v_bp * (p_em / p_im - 1.0), 0.5), 0.98);
+}
+
+/* ---------------- one cycle (model._Physics.cycle), in stages ----------------
+ *
+ * A cycle is bound by two sequential chains: the closed cycle's Woschni integration over the
+ * crank angle and the air path's sub-steps, each step waiting for the one before. Two engines'
+ * chains are independent, so esm_cycle runs the engines of a batch two at a time, their steps
+ * interleaved in one loop (a lane each), and the CPU overlaps them. A lane does exactly the
+ * operations, in exactly the order, of an engine run alone (the same statements; this file is
+ * built without contraction or reassociation): the interleaving changes no bit
+ * (tests/unit/test_esm_compiled.py: a batch equals its engines run one at a time). */
+
+/* one engine's cycle between its stages */
+typedef struct {
+  /* inputs */
+  const double *st;
+  double fq, soi, vgt, speed, j_turbo, v_im;
+  double *ns, *o;
+  Work *w;
+  /* the charge and the closed cycle */
+  double m_air, m_cyl, p_ivc, t_ivc, mf, mfp, mf_tot, lam, eta_b, soc_p;
+  /* the Woschni integration's constants and state */
+  double w1, w2f, hk, inv_m, mr, pk, tk;
+  /* the closed cycle's results */
+  double work_j, p_max, ca50, t_evo, nox_cyl_ppm;
+  /* the cycle's results and the air path's constants and state */
+  double torque, imep, fmep, pmep, bmep, power_w, eff, bsfc, t_cyc, t_em, fuel_rate, dt, a_vgt,
+      k_im, k_em, vd_tot_n, sq_rt, cpe_tem;
+  int nsub;
+  double s[4];
+} Cyc;
+
+/* the charge at IVC, the heat release, and the Woschni integration's start */
+static void stage_charge(const Esm *e, Cyc *y) {
+  const Params *p = &e->p;
+  const double *st = y->st;
+  const double p_im = st[0], p_em = st[1], omega = st[2], t_res = st[5];
+  const double soi = y->soi, speed = y->speed;
+  const Comp c0 = compressor(e, p_im, omega);
+  const double eta_v = eta_vol(p, p_im, p_em);
+  /* charge at IVC: fresh air + residual gas (clearance volume at p_em, T_res) */
+  const double m_air = eta_v * p_im * e->v_disp_cyl / (p->r_air * c0.t_im);
+  const double m_res = p_em * e->v_clear / (p->r_exh * t_res);
+  const double m_cyl = m_air + m_res;
+  const double t_ivc = (m_air * (c0.t_im + p->t_intake_heating_k) + m_res * t_res) / m_cyl;
+  const double p_ivc = m_cyl * p->r_air * t_ivc / e->v_ivc;
+  const double mf = y->fq * 1e-6, mfp = e->pilot_fq_mg * 1e-6;
+  y->m_air = m_air; y->m_cyl = m_cyl; y->p_ivc = p_ivc; y->t_ivc = t_ivc; y->mf = mf;
+  y->mfp = mfp;
+  /* the closed cycle (closed_cycle.closed_cycle) */
+  const double mf_main = mf, mf_pilot = mfp;
   const int G = e->G;
   const double *theta = e->theta;
+  Work *w = y->w;
   const double mf_tot = mf_main + mf_pilot;
   const double lam = m_air / npmax(mf_tot * p->afr_stoich, 1e-12);
   const double eta_b = p->eta_comb * smooth_min1(lam, p->rich_sharpness);
@@ -293,149 +375,91 @@ static Closed closed_cycle(Esm *e, double p_ivc, double t_ivc, double m_cyl, dou
     const double th = theta[j];
     const double pil = wiebe2(th, soc_p, p->pilot_beta, l_pp, mp_ + 1.0, l_pd, md_ + 1.0, a);
     const double mai = wiebe2(th, soc_m, beta_m, l_mp, mp_ + 1.0, l_md, md_ + 1.0, a);
-    e->xb[j] = (mf_pilot * pil + mf_main * mai) / mf_div;
+    w->xb[j] = (mf_pilot * pil + mf_main * mai) / mf_div;
   }
-  for (int j = 0; j + 1 < G; j++) e->dq[j] = q_tot * (e->xb[j + 1] - e->xb[j]);
+  for (int j = 0; j + 1 < G; j++) w->dq[j] = q_tot * (w->xb[j + 1] - w->xb[j]);
   /* Woschni */
   const double sp = 2.0 * p->stroke_m * speed / 60.0;
-  const double w1 = p->woschni_c1 * sp;
-  const double w2f = p->woschni_c2 * e->v_disp_cyl * t_ivc / (p_ivc * e->v_ivc);
-  const double hk = 3.26 * pm_pow(p->bore_m, -0.2) * pm_pow(1e-3, 0.8) * p->ht_mult;
-  const double ca = p->cv_a, cb = p->cv_b, R = p->r_air;
-  const double inv_m = 1.0 / m_cyl, mr = m_cyl * R, tw = p->t_wall_k;
-  double pk = p_ivc, tk = t_ivc;
-  e->pres[0] = p_ivc;
-  e->temp[0] = t_ivc;
+  y->w1 = p->woschni_c1 * sp;
+  y->w2f = p->woschni_c2 * e->v_disp_cyl * t_ivc / (p_ivc * e->v_ivc);
+  y->hk = 3.26 * pm_pow(p->bore_m, -0.2) * pm_pow(1e-3, 0.8) * p->ht_mult;
+  y->inv_m = 1.0 / m_cyl;
+  y->mr = m_cyl * p->r_air;
+  y->pk = p_ivc;
+  y->tk = t_ivc;
+  w->pres[0] = p_ivc;
+  w->temp[0] = t_ivc;
+  y->mf_tot = mf_tot; y->lam = lam; y->eta_b = eta_b; y->soc_p = soc_p;
+}
+
+/* the Woschni integration of L engines, their steps interleaved */
+static inline __attribute__((always_inline)) void stage_woschni(const Esm *e, Cyc *const *y,
+                                                                const int L) {
+  const Params *p = &e->p;
+  const int G = e->G;
+  const double *theta = e->theta;
+  const double ca = p->cv_a, cb = p->cv_b, R = p->r_air, tw = p->t_wall_k;
   for (int j = 0; j + 1 < G; j++) {
-    const double p_mot = p_ivc * e->pvr[j];
-    const double comb_on = (theta[j] >= soc_p ? 1.0 : 0.0) * w2f;
-    const double dt_s = e->dtheta[j] / (6.0 * speed);
-    e->dts[j] = dt_s;
-    const double hadt = hk * e->area[j] * dt_s;
-    const double half_r_dv_over_v = 0.5 * R * e->dvol[j] / e->vol[j + 1];
-    const double w = w1 + comb_on * npmax(pk - p_mot, 0.0);
-    const double h = pm_exp(0.8 * pm_log(pk * w) - 0.55 * pm_log(tk));
-    const double dqh = h * hadt * (tk - tw);
-    const double c = tk * (ca + 0.5 * cb * tk) + (e->dq[j] - dqh - 0.5 * pk * e->dvol[j]) * inv_m;
-    const double bb = ca + half_r_dv_over_v;
-    tk = 2.0 * c / (bb + sqrt(bb * bb + 2.0 * cb * c));
-    pk = mr * tk / e->vol[j + 1];
-    e->pres[j + 1] = pk;
-    e->temp[j + 1] = tk;
+    for (int l = 0; l < L; l++) {
+      Cyc *c_ = y[l];
+      Work *w = c_->w;
+      const double speed = c_->speed, pk = c_->pk, tk = c_->tk;
+      const double p_mot = c_->p_ivc * e->pvr[j];
+      const double comb_on = (theta[j] >= c_->soc_p ? 1.0 : 0.0) * c_->w2f;
+      const double dt_s = e->dtheta[j] / (6.0 * speed);
+      w->dts[j] = dt_s;
+      const double hadt = c_->hk * e->area[j] * dt_s;
+      const double half_r_dv_over_v = 0.5 * R * e->dvol[j] / e->vol[j + 1];
+      const double ww = c_->w1 + comb_on * npmax(pk - p_mot, 0.0);
+      const double h = pm_exp(0.8 * pm_log(pk * ww) - 0.55 * pm_log(tk));
+      const double dqh = h * hadt * (tk - tw);
+      const double c = tk * (ca + 0.5 * cb * tk) + (w->dq[j] - dqh - 0.5 * pk * e->dvol[j])
+                       * c_->inv_m;
+      const double bb = ca + half_r_dv_over_v;
+      const double tn = 2.0 * c / (bb + sqrt(bb * bb + 2.0 * cb * c));
+      const double pn = c_->mr * tn / e->vol[j + 1];
+      c_->tk = tn;
+      c_->pk = pn;
+      w->pres[j + 1] = pn;
+      w->temp[j + 1] = tn;
+    }
   }
-  Closed out;
+}
+
+/* the closed cycle's results, the exhaust, the torque, and the air path's start */
+static void stage_torque(const Esm *e, Cyc *y) {
+  const Params *p = &e->p;
+  const int G = e->G;
+  const double *theta = e->theta;
+  const Work *w = y->w;
   double work = 0.0;
   int jmax = 0;
-  for (int j = 0; j + 1 < G; j++) work += 0.5 * (e->pres[j + 1] + e->pres[j]) * e->dvol[j];
+  for (int j = 0; j + 1 < G; j++) work += 0.5 * (w->pres[j + 1] + w->pres[j]) * e->dvol[j];
   for (int j = 1; j < G; j++)
-    if (e->pres[j] > e->pres[jmax] || (e->pres[j] != e->pres[j] && e->pres[jmax] == e->pres[jmax]))
+    if (w->pres[j] > w->pres[jmax] || (w->pres[j] != w->pres[j] && w->pres[jmax] == w->pres[jmax]))
       jmax = j;           /* np.argmax: the first maximum (a NaN counts as the maximum) */
-  out.work_j = work;
-  out.p_max = e->pres[jmax];
+  y->work_j = work;
+  y->p_max = w->pres[jmax];
   /* CA50 of the cumulative heat release */
-  const double target = 0.5 * e->xb[G - 1];
+  const double target = 0.5 * w->xb[G - 1];
   int idx = 0;
-  for (int j = 0; j < G; j++) if (e->xb[j] >= target) { idx = j; break; }
+  for (int j = 0; j < G; j++) if (w->xb[j] >= target) { idx = j; break; }
   if (idx < 1) idx = 1;
   if (idx > G - 1) idx = G - 1;
-  const double x0 = e->xb[idx - 1], x1 = e->xb[idx];
+  const double x0 = w->xb[idx - 1], x1 = w->xb[idx];
   const double frac = (target - x0) / npmax(x1 - x0, 1e-300);
-  out.ca50 = theta[idx - 1] + npmin(npmax(frac, 0.0), 1.0) * (theta[idx] - theta[idx - 1]);
-  out.t_evo = e->temp[G - 1];
-  out.lam = lam;
-  const double nox_mol = zeldovich(e, eta_b * mf_tot, m_cyl + mf_tot, p_ivc, t_ivc);
+  y->ca50 = theta[idx - 1] + npmin(npmax(frac, 0.0), 1.0) * (theta[idx] - theta[idx - 1]);
+  y->t_evo = w->temp[G - 1];
+  const double mf_tot = y->mf_tot, m_cyl = y->m_cyl;
+  const double nox_mol = zeldovich(e, w, y->eta_b * mf_tot, m_cyl + mf_tot, y->p_ivc, y->t_ivc);
   const double n_exh = (m_cyl + mf_tot) / p->nox_molar_mass_kg;
-  out.nox_cyl_ppm = p->nox_mult * 1e6 * nox_mol / n_exh;
-  return out;
-}
-
-/* ---------------- air path ---------------- */
-
-typedef struct { double w_c, p_c, t_im; } Comp;
-
-static Comp compressor(const Esm *e, double p_im, double omega) {
-  const Params *p = &e->p;
-  Comp r;
-  const double pi_c = p_im / p->p_amb_pa;
-  const double tau = pm_pow(pi_c, e->kc) - 1.0;
-  const double u = p->r_comp_m * omega;
-  const double psi = 2.0 * p->cp_air * p->t_amb_k * tau / (u * u);
-  const double x = 1.0 - psi / p->comp_psi_max;
-  const double xs = 0.5 * (x + sqrt(x * x + 1e-4));        /* smooth max(x, 0) */
-  const double phi = p->comp_phi_max * xs / sqrt(xs + 0.02) * sqrt(1.02);
-  r.w_c = e->comp_k * omega * phi;
-  const double d1 = phi / p->comp_phi_opt - 1.0, d2 = npmax(pi_c, 1.0) - p->comp_pi_opt;
-  double eta = p->comp_eta_max - p->comp_q_phi * (d1 * d1) - p->comp_q_pi * (d2 * d2);
-  eta = npmin(npmax(eta, p->comp_eta_min), p->comp_eta_max);
-  r.p_c = r.w_c * p->cp_air * p->t_amb_k * tau / eta;
-  const double t_c = p->t_amb_k * (1.0 + tau / eta);
-  r.t_im = t_c - p->ic_effectiveness * (t_c - p->t_cool_k);
-  return r;
-}
-
-static double eta_vol(const Params *p, double p_im, double p_em) {
-  return npmin(npmax(p->eta_v0 - p->eta_v_bp * (p_em / p_im - 1.0), 0.5), 0.98);
-}
-
-/* the air-path sub-steps of one cycle (model._air_scalar) */
-static void air_path(const Esm *e, double *s, double vgt, double t_em, double fuel_rate,
-                     double dt, int nsub, double a_vgt, double k_im, double k_em, double vd_tot_n,
-                     double j_turbo) {
-  const Params *p = &e->p;
-  double p_im = s[0], p_em = s[1], omega = s[2], u_s = s[3];
-  const double sq_dlt = sqrt(1.0 + p->turb_delta);
-  const double sq_rt = sqrt(p->r_exh * t_em);
-  const double cpe_tem = p->cp_exh * t_em;
-  const double pim_min = 0.3 * p->p_amb_pa, pem_min = 0.5 * p->p_amb_pa;
-  for (int it = 0; it < nsub; it++) {
-    const Comp c = compressor(e, p_im, omega);
-    const double ev = eta_vol(p, p_im, p_em);
-    const double w_ei = ev * p_im * vd_tot_n / (p->r_air * c.t_im);
-    /* turbine */
-    const double pi_t = npmin(p->p_amb_pa / p_em, 1.0);
-    const double lpt = pm_log(pi_t);
-    const double xt = 1.0 - pm_exp(p->turb_kt * lpt);
-    const double f = xt / sqrt(xt + p->turb_delta) * sq_dlt;
-    const double uv = u_s / 100.0;
-    const double area = p->a_turb_max_m2 * (1.0 - p->vgt_close_k * (uv * uv));
-    const double w_t = area * p_em * f / sq_rt;
-    const double taut = 1.0 - pm_exp(e->ke * lpt);
-    const double bsr = p->r_turb_m * omega / sqrt(2.0 * cpe_tem * taut + 1.0);
-    const double db = bsr - p->turb_bsr_opt;
-    const double etat = npmin(npmax(p->turb_eta_max - p->turb_c_m * (db * db), p->turb_eta_min),
-                              p->turb_eta_max);
-    const double p_t = etat * w_t * cpe_tem * taut;
-    const double dp_im = k_im * c.t_im * (c.w_c - w_ei);
-    const double dp_em = k_em * (w_ei + fuel_rate - w_t);
-    const double dom = (p_t - c.p_c) / (j_turbo * omega);
-    p_im = p_im + dt * dp_im;
-    p_em = p_em + dt * dp_em;
-    omega = npmax(omega + dt * dom, p->omega_min);
-    u_s = u_s + a_vgt * (vgt - u_s);
-    p_im = npmax(p_im, pim_min);
-    p_em = npmax(p_em, pem_min);
-  }
-  s[0] = p_im; s[1] = p_em; s[2] = omega; s[3] = u_s;
-}
-
-/* ---------------- one cycle (model._Physics.cycle) ---------------- */
-
-static void cycle1(Esm *e, const double *st, double fq, double soi, double vgt, double speed,
-                   double j_turbo, double v_im, double *ns, double *o) {
-  const Params *p = &e->p;
-  const double p_im = st[0], p_em = st[1], omega = st[2], nox_s = st[4], t_res = st[5];
-  const Comp c0 = compressor(e, p_im, omega);
-  const double eta_v = eta_vol(p, p_im, p_em);
-  /* charge at IVC: fresh air + residual gas (clearance volume at p_em, T_res) */
-  const double m_air = eta_v * p_im * e->v_disp_cyl / (p->r_air * c0.t_im);
-  const double m_res = p_em * e->v_clear / (p->r_exh * t_res);
-  const double m_cyl = m_air + m_res;
-  const double t_ivc = (m_air * (c0.t_im + p->t_intake_heating_k) + m_res * t_res) / m_cyl;
-  const double p_ivc = m_cyl * p->r_air * t_ivc / e->v_ivc;
-  const double mf = fq * 1e-6, mfp = e->pilot_fq_mg * 1e-6;
-  const Closed cc = closed_cycle(e, p_ivc, t_ivc, m_cyl, m_air, mf, mfp, soi, speed);
+  y->nox_cyl_ppm = p->nox_mult * 1e6 * nox_mol / n_exh;
   /* exhaust: mass-averaged enthalpy of the gas leaving the cylinder */
-  const double t_evo = cc.t_evo;
+  const double *st = y->st;
+  const double p_im = st[0], p_em = st[1], t_res = st[5];
+  const double speed = y->speed;
+  const double m_res = p_em * e->v_clear / (p->r_exh * t_res);
+  const double t_evo = y->t_evo;
   const double cv_bar = p->cv_a + 0.5 * p->cv_b * t_evo;
   const double ge = p->gamma_exh;
   const double h_out = m_cyl * cv_bar * t_evo + p_em * (e->v_evo - e->v_clear)
@@ -445,38 +469,152 @@ static void cycle1(Esm *e, const double *st, double fq, double soi, double vgt, 
   double t_em = p->t_amb_k + p->exh_port_retention * (t_out - p->t_amb_k);
   t_em = npmax(t_em, p->t_amb_k);
   /* work, friction, torque */
-  const double imep = cc.work_j / e->v_disp_cyl;
+  const double imep = y->work_j / e->v_disp_cyl;
   const double pmep = p_em - p_im;
   const double sp = 2.0 * p->stroke_m * speed / 60.0;
-  const double fmep = p->cf_a_pa + p->cf_b * cc.p_max + p->cf_c_pa_s_per_m * sp
+  const double fmep = p->cf_a_pa + p->cf_b * y->p_max + p->cf_c_pa_s_per_m * sp
                       + p->cf_d_pa_s2_per_m2 * sp * sp;
   const double bmep = imep - pmep - fmep;
   const double torque = bmep * e->v_disp / (4.0 * M_PI);
   const double power_w = torque * speed * (2.0 * M_PI / 60.0);
-  const double fuel_rate = (mf + mfp) * p->n_cyl * speed / 120.0;
+  const double fuel_rate = (y->mf + y->mfp) * p->n_cyl * speed / 120.0;
   const double eff = power_w / (fuel_rate * p->lhv_j_per_kg);
   const double bsfc = power_w > 0 ? fuel_rate * 3.6e9 / npmax(power_w, 1e-9) : INFINITY;
   /* the air path over the cycle */
   const double t_cyc = 120.0 / speed;
   const int nsub = ceil_pos(t_cyc / p->max_substep_s - 1e-9);
   const double dt = t_cyc / nsub;
-  const double a_vgt = -pm_expm1(-dt / p->tau_vgt_s);
-  const double k_im = p->r_air / v_im;
-  const double k_em = p->r_exh * t_em / p->v_em_m3;
-  const double vd_tot_n = e->v_disp * speed / 120.0;
-  double s[4] = {st[0], st[1], st[2], st[3]};
-  air_path(e, s, vgt, t_em, fuel_rate, dt, nsub, a_vgt, k_im, k_em, vd_tot_n, j_turbo);
+  y->a_vgt = -pm_expm1(-dt / p->tau_vgt_s);
+  y->k_im = p->r_air / y->v_im;
+  y->k_em = p->r_exh * t_em / p->v_em_m3;
+  y->vd_tot_n = e->v_disp * speed / 120.0;
+  y->sq_rt = sqrt(p->r_exh * t_em);
+  y->cpe_tem = p->cp_exh * t_em;
+  y->torque = torque; y->imep = imep; y->fmep = fmep; y->pmep = pmep; y->bmep = bmep;
+  y->power_w = power_w; y->eff = eff; y->bsfc = bsfc; y->t_cyc = t_cyc; y->t_em = t_em;
+  y->fuel_rate = fuel_rate; y->dt = dt; y->nsub = nsub;
+  y->s[0] = st[0]; y->s[1] = st[1]; y->s[2] = st[2]; y->s[3] = st[3];
+}
+
+/* `steps` air-path sub-steps (model._air_scalar) of L engines, their steps interleaved */
+static inline __attribute__((always_inline)) void stage_air(const Esm *e, Cyc *const *y,
+                                                            const int L, int steps) {
+  const Params *p = &e->p;
+  const double sq_dlt = sqrt(1.0 + p->turb_delta);
+  const double pim_min = 0.3 * p->p_amb_pa, pem_min = 0.5 * p->p_amb_pa;
+  for (int it = 0; it < steps; it++) {
+    for (int l = 0; l < L; l++) {
+      Cyc *c_ = y[l];
+      double p_im = c_->s[0], p_em = c_->s[1], omega = c_->s[2], u_s = c_->s[3];
+      const double cpe_tem = c_->cpe_tem;
+      const Comp c = compressor(e, p_im, omega);
+      const double ev = eta_vol(p, p_im, p_em);
+      const double w_ei = ev * p_im * c_->vd_tot_n / (p->r_air * c.t_im);
+      /* turbine */
+      const double pi_t = npmin(p->p_amb_pa / p_em, 1.0);
+      const double lpt = pm_log(pi_t);
+      const double xt = 1.0 - pm_exp(p->turb_kt * lpt);
+      const double f = xt / sqrt(xt + p->turb_delta) * sq_dlt;
+      const double uv = u_s / 100.0;
+      const double area = p->a_turb_max_m2 * (1.0 - p->vgt_close_k * (uv * uv));
+      const double w_t = area * p_em * f / c_->sq_rt;
+      const double taut = 1.0 - pm_exp(e->ke * lpt);
+      const double bsr = p->r_turb_m * omega / sqrt(2.0 * cpe_tem * taut + 1.0);
+      const double db = bsr - p->turb_bsr_opt;
+      const double etat = npmin(npmax(p->turb_eta_max - p->turb_c_m * (db * db),
+                                      p->turb_eta_min), p->turb_eta_max);
+      const double p_t = etat * w_t * cpe_tem * taut;
+      const double dp_im = c_->k_im * c.t_im * (c.w_c - w_ei);
+      const double dp_em = c_->k_em * (w_ei + c_->fuel_rate - w_t);
+      const double dom = (p_t - c.p_c) / (c_->j_turbo * omega);
+      const double dt = c_->dt;
+      p_im = p_im + dt * dp_im;
+      p_em = p_em + dt * dp_em;
+      omega = npmax(omega + dt * dom, p->omega_min);
+      u_s = u_s + c_->a_vgt * (c_->vgt - u_s);
+      p_im = npmax(p_im, pim_min);
+      p_em = npmax(p_em, pem_min);
+      c_->s[0] = p_im; c_->s[1] = p_em; c_->s[2] = omega; c_->s[3] = u_s;
+    }
+  }
+}
+
+/* the NOx sensor, the new state and the outputs */
+static void stage_outputs(const Esm *e, Cyc *y) {
+  const Params *p = &e->p;
+  const double *s = y->s;
+  const double nox_s = y->st[4];
   const Comp c1 = compressor(e, s[0], s[2]);
   /* NOx sensor */
-  const double a_nox = -pm_expm1(-t_cyc / p->tau_nox_sensor_s);
-  const double nox_new = nox_s + a_nox * (cc.nox_cyl_ppm - nox_s);
-  ns[0] = s[0]; ns[1] = s[1]; ns[2] = s[2]; ns[3] = s[3]; ns[4] = nox_new; ns[5] = t_em;
+  const double a_nox = -pm_expm1(-y->t_cyc / p->tau_nox_sensor_s);
+  const double nox_new = nox_s + a_nox * (y->nox_cyl_ppm - nox_s);
+  double *ns = y->ns, *o = y->o;
+  ns[0] = s[0]; ns[1] = s[1]; ns[2] = s[2]; ns[3] = s[3]; ns[4] = nox_new; ns[5] = y->t_em;
   /* EngineOutputs, in its field order */
-  o[0] = torque; o[1] = s[0]; o[2] = nox_new; o[3] = cc.nox_cyl_ppm; o[4] = s[1];
-  o[5] = c1.t_im; o[6] = t_em; o[7] = s[2] * 60.0 / (2.0 * M_PI); o[8] = cc.lam;
-  o[9] = cc.p_max; o[10] = cc.ca50; o[11] = bsfc; o[12] = eff; o[13] = imep; o[14] = fmep;
-  o[15] = pmep; o[16] = bmep; o[17] = power_w / 1e3; o[18] = m_air * 1e6; o[19] = c1.w_c;
-  o[20] = s[3]; o[21] = fq; o[22] = soi; o[23] = vgt; o[24] = speed;
+  o[0] = y->torque; o[1] = s[0]; o[2] = nox_new; o[3] = y->nox_cyl_ppm; o[4] = s[1];
+  o[5] = c1.t_im; o[6] = y->t_em; o[7] = s[2] * 60.0 / (2.0 * M_PI); o[8] = y->lam;
+  o[9] = y->p_max; o[10] = y->ca50; o[11] = y->bsfc; o[12] = y->eff; o[13] = y->imep;
+  o[14] = y->fmep; o[15] = y->pmep; o[16] = y->bmep; o[17] = y->power_w / 1e3;
+  o[18] = y->m_air * 1e6; o[19] = c1.w_c; o[20] = s[3]; o[21] = y->fq; o[22] = y->soi;
+  o[23] = y->vgt; o[24] = y->speed;
+}
+
+static void cyc_init(Esm *e, Cyc *y, int lane, const double *st, double fq, double soi,
+                     double vgt, double speed, double j_turbo, double v_im, double *ns,
+                     double *o) {
+  y->st = st; y->fq = fq; y->soi = soi; y->vgt = vgt; y->speed = speed; y->j_turbo = j_turbo;
+  y->v_im = v_im; y->ns = ns; y->o = o; y->w = &e->work[lane];
+}
+
+/* one engine's cycle */
+static void cycle1(Esm *e, const double *st, double fq, double soi, double vgt, double speed,
+                   double j_turbo, double v_im, double *ns, double *o) {
+  Cyc a;
+  Cyc *y[1] = {&a};
+  cyc_init(e, &a, 0, st, fq, soi, vgt, speed, j_turbo, v_im, ns, o);
+  stage_charge(e, &a);
+  stage_woschni(e, y, 1);
+  stage_torque(e, &a);
+  stage_air(e, y, 1, a.nsub);
+  stage_outputs(e, &a);
+}
+
+/* LANES engines' cycles, their chains interleaved: each the bits of cycle1 */
+static void cycle_lanes(Esm *e, const double *st, const double *fq, const double *soi,
+                        const double *vgt, const double *speed, double j_turbo, double v_im,
+                        double *ns, double *o) {
+  Cyc c[LANES];
+  Cyc *y[LANES];
+  int left[LANES];
+  for (int l = 0; l < LANES; l++) {
+    y[l] = &c[l];
+    cyc_init(e, y[l], l, st + N_STATE * l, fq[l], soi[l], vgt[l], speed[l], j_turbo, v_im,
+             ns + N_STATE * l, o + N_OUT * l);
+    stage_charge(e, y[l]);
+  }
+  stage_woschni(e, y, LANES);
+  for (int l = 0; l < LANES; l++) {
+    stage_torque(e, y[l]);
+    left[l] = c[l].nsub > 0 ? c[l].nsub : 0;   /* below 1 (a speed not finite): none, as cycle1 */
+  }
+  /* the air path's sub-steps: those every engine still has to take, together, then the rest
+   * of those left (the counts differ where the speeds do) */
+  for (;;) {
+    Cyc *act[LANES];
+    int k = 0, steps = 0;
+    for (int l = 0; l < LANES; l++)
+      if (left[l] > 0) {
+        steps = k == 0 || left[l] < steps ? left[l] : steps;
+        act[k++] = y[l];
+      }
+    if (k == 0) break;
+    if (k == LANES)
+      stage_air(e, act, LANES, steps);
+    else
+      for (int l = 0; l < k; l++) stage_air(e, &act[l], 1, steps);
+    for (int l = 0; l < LANES; l++) if (left[l] > 0) left[l] -= steps;
+  }
+  for (int l = 0; l < LANES; l++) stage_outputs(e, y[l]);
 }
 
 /* one cycle of n engines: state (n x 6) -> new_state (n x 6), outs (n x 25) */
@@ -484,7 +622,11 @@ void esm_cycle(void *h, int n, const double *state, const double *fq, const doub
                const double *vgt, const double *speed, double j_turbo, double v_im,
                double *new_state, double *outs) {
   Esm *e = h;
-  for (int i = 0; i < n; i++)
+  int i = 0;
+  for (; i + LANES <= n; i += LANES)
+    cycle_lanes(e, state + N_STATE * i, fq + i, soi + i, vgt + i, speed + i, j_turbo, v_im,
+                new_state + N_STATE * i, outs + N_OUT * i);
+  for (; i < n; i++)
     cycle1(e, state + N_STATE * i, fq[i], soi[i], vgt[i], speed[i], j_turbo, v_im,
            new_state + N_STATE * i, outs + N_OUT * i);
 }
