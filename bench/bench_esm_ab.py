@@ -91,8 +91,12 @@ def main(argv=None) -> int:
             dt = time.perf_counter() - t0
             rates[name].append(n * args.steps / dt)
             finals[name] = (st.copy(), np.array(digest))
-        same = same and all(np.array_equal(a, b, equal_nan=True)
-                            for a, b in zip(finals["old"], finals["new"]))
+        # bit patterns where both are numbers (-0.0 is not 0.0); NaN where either is NaN (an
+        # old source may give a NaN either sign)
+        same = same and all(
+            np.array_equal(np.isnan(a), np.isnan(b))
+            and np.array_equal(a[~np.isnan(a)].view(np.uint64), b[~np.isnan(b)].view(np.uint64))
+            for a, b in zip(finals["old"], finals["new"]))
         print(f"old {rates['old'][-1]:9.0f}  new {rates['new'][-1]:9.0f} cycles/s  "
               f"ratio {rates['new'][-1] / rates['old'][-1]:.3f}", flush=True)
     ratios = [b / a for a, b in zip(rates["old"], rates["new"])]

@@ -93,6 +93,12 @@ def test_bad_commands_are_handled_as_the_numpy_form_handles_them():
         assert not agree(x, y, {n: max(abs(getattr(x, n)), 1.0) for n in OUTPUT_NAMES})
 
 
+def bits(x) -> bytes:
+    """The IEEE bit patterns: -0.0 is not 0.0, and a NaN must be the same NaN (csrc/esm.c writes
+    one NaN for every NaN)."""
+    return np.asarray(x, dtype=np.float64).tobytes()
+
+
 def test_the_compiled_batch_equals_single_engines_exactly():
     """A batch runs its engines two at a time, their steps interleaved (csrc/esm.c, "one
     cycle"), the odd one alone: each engine is the bits of its run alone, at speeds (so
@@ -111,13 +117,14 @@ def test_the_compiled_batch_equals_single_engines_exactly():
         out_s = [m.reset(*(x[i] for x in u0))] + [m.step(*(x[i] for x in u)) for u in seq]
         for ob, os_ in zip(out_b, out_s):
             for name in OUTPUT_NAMES:
-                assert getattr(ob, name)[i] == getattr(os_, name), name
+                assert bits(getattr(ob, name)[i]) == bits(getattr(os_, name)), name
 
 
 def test_a_bad_command_in_a_batch_leaves_the_other_engine_of_its_pair_alone():
     """Engines share a pair's loop: one whose command or speed is not finite, or out of every
-    range, changes nothing in its partner's bits, and gives its own alone-run's bits (NaN where
-    that gives NaN)."""
+    range, changes nothing in its partner's bits, and gives its own alone-run's bits, NaNs
+    included (the compiler may give a NaN another sign in a pair than alone: the C writes one
+    NaN for every NaN)."""
     p = EngineParams()
     one = compiled.CompiledPhysics(p, OUTPUT_NAMES, threads=1)
     good = (40.0, 2.0, 80.0, 1500.0)
@@ -130,8 +137,9 @@ def test_a_bad_command_in_a_batch_leaves_the_other_engine_of_its_pair_alone():
     for i, row in enumerate(rows):
         s_1, o_1, _ = one.cycle(s0[i:i + 1], *(np.array([v]) for v in row), p.j_turbo_kgm2,
                                 p.v_im_m3)
-        assert np.array_equal(s_b[i], s_1[0], equal_nan=True), (i, row)
-        assert all(np.array_equal(o_b[k][i], o_1[k][0], equal_nan=True) for k in OUTPUT_NAMES)
+        assert bits(s_b[i]) == bits(s_1[0]), (i, row)
+        assert all(bits(o_b[k][i]) == bits(o_1[k][0]) for k in OUTPUT_NAMES), (i, row)
+    assert any(math.isnan(o_b["torque_nm"][i]) for i in range(len(rows)))   # NaN rows are in
 
 
 @pytest.mark.parametrize("threads", [2, 3, 8])

@@ -12,7 +12,8 @@
  * State per engine: p_im [Pa], p_em [Pa], omega_t [rad/s], u_vgt [%], NOx sensor [ppm], T_em
  * of the last cycle [K]. Outputs: the 25 fields of esm.model.EngineOutputs, in their order.
  */
-#include <math.h>       /* M_PI, INFINITY, isfinite: no libm call */
+#include <limits.h>
+#include <math.h>       /* M_PI, INFINITY, NAN, isfinite: no libm call */
 #include <stdlib.h>
 #include <string.h>
 
@@ -74,7 +75,15 @@ typedef struct {
 /* numpy's maximum/minimum: a NaN operand wins (np.maximum propagates NaN) */
 static double npmax(double a, double b) { return a != a || b != b ? a + b : (a > b ? a : b); }
 static double npmin(double a, double b) { return a != a || b != b ? a + b : (a < b ? a : b); }
-static int ceil_pos(double x) { int n = (int)x; return (double)n < x ? n + 1 : n; }
+/* ceil of x for the sub-step count; x not finite, or out of int's range, gives INT_MIN (what
+ * x86's conversion gives, without the undefined behaviour of converting it) */
+static int ceil_pos(double x) {
+  const int n = x > -2147483649.0 && x < 2147483648.0 ? (int)x : INT_MIN;
+  return (double)n < x && n < INT_MAX ? n + 1 : n;
+}
+/* one NaN for every NaN: C leaves a NaN's sign and payload to the compiler, which picks them
+ * differently where it lays two lanes side by side; an output NaN is the same bits either way */
+static double canon(double x) { return x == x ? x : NAN; }
 
 const char *esm_param_names(void) { return PARAM_NAMES; }
 int esm_n_outputs(void) { return N_OUT; }
@@ -557,6 +566,8 @@ static void stage_outputs(const Esm *e, Cyc *y) {
   o[14] = y->fmep; o[15] = y->pmep; o[16] = y->bmep; o[17] = y->power_w / 1e3;
   o[18] = y->m_air * 1e6; o[19] = c1.w_c; o[20] = s[3]; o[21] = y->fq; o[22] = y->soi;
   o[23] = y->vgt; o[24] = y->speed;
+  for (int q = 0; q < N_STATE; q++) ns[q] = canon(ns[q]);
+  for (int q = 0; q < N_OUT; q++) o[q] = canon(o[q]);
 }
 
 static void cyc_init(Esm *e, Cyc *y, int lane, const double *st, double fq, double soi,
