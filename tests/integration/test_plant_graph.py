@@ -38,10 +38,12 @@ def assert_complete(mon, cycles):
 def test_lockstep_run_is_complete_and_reproducible(domain_id, new_domain):
     runs = []
     for d in (domain_id, new_domain()):
-        mon, status, codes, _ = run_graph(d)
+        mon, status, codes, output = run_graph(d)
         assert status.done and status.misses == 0 and status.rejected == 0 and status.reproducible
         assert status.cycles == CYCLES + 1
-        assert codes == {"engine_sim_node": 0, "reference_node": 0, "fixed_command_node": 0}
+        # each node leaves once the run is over; one that did not says why in its output
+        assert codes == {"engine_sim_node": 0, "reference_node": 0, "fixed_command_node": 0}, \
+            {k: output.get(k, [])[-15:] for k, c in codes.items() if c != 0}
         meas = assert_complete(mon, CYCLES)
         assert all(math.isfinite(m.torque_nm) and not m.held for m in meas.values())
         runs.append([(m.torque_nm, m.p_man_pa, m.nox_ppm, m.header.stamp.sec,

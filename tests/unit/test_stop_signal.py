@@ -96,3 +96,34 @@ def test_a_teardown_that_hangs_is_ended_with_the_tracebacks(domain_id):
                          text=True, timeout=60)
     assert res.returncode == 1
     assert "Timeout (0:00:01)!" in res.stderr and "in destroy_node" in res.stderr
+
+
+LOST_LEAVE_TIMER = textwrap.dedent('''
+    import sys, time
+    from engine_common import graph
+    from engine_common.graph import GraphNode, run_node
+
+    class NeverFires:
+        def cancel(self):
+            pass
+
+    class Leaver(GraphNode):
+        """Asks to leave at once, its leave timer lost (as if the executor never ran it)."""
+        def __init__(self):
+            super().__init__("leaver_probe")
+            graph.steady_timer = lambda node, period, callback: NeverFires()
+            self.t0 = time.monotonic()
+            self.leave(3, within_s=0.2)
+
+    sys.exit(run_node(Leaver))
+''')
+
+
+def test_a_node_whose_leave_timer_never_fires_still_leaves_with_its_code(domain_id):
+    """A node that asked to leave (the end of the run) must not outlive its bound: run_node's
+    loop ends it if the timer that should have does not."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    res = subprocess.run([sys.executable, "-c", LOST_LEAVE_TIMER], env=env, capture_output=True,
+                         text=True, timeout=30)
+    assert res.returncode == 3, res.stderr
+    assert "its leave timer did not fire: leaving" in res.stderr

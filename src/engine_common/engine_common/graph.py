@@ -153,6 +153,7 @@ class GraphNode(Node):
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
         self.exit_code: int | None = None
+        self.leave_by: tuple[float, int] | None = None    # `leave`: (when at the latest, code)
         self.malformed: dict[str, int] = {}        # topic -> messages that did not decode
         self._malformed_log: dict[str, LogBudget] = {}
 
@@ -198,6 +199,10 @@ class GraphNode(Node):
         each test) a second at its end."""
         deadline = time.monotonic() + within_s
         zero = Duration(nanoseconds=0)
+        # run_node's loop ends the node here should this timer never fire (a fixed-command node
+        # was once still up 15 s after its run, with the final status heard by its neighbours;
+        # a timer made inside a callback is the one part of its way out not otherwise bounded)
+        self.leave_by = (deadline + LEAVE_GRACE_S, code)
 
         def check() -> None:
             if time.monotonic() >= deadline or all(p.wait_for_all_acked(zero)
@@ -318,6 +323,7 @@ def default_executor() -> Callable[[], object]:
 
 
 TEARDOWN_S = 10.0   # a node's teardown takes milliseconds; past this it is hung
+LEAVE_GRACE_S = 0.5  # past `leave`'s own bound: its timer did not fire
 
 
 def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
@@ -347,6 +353,10 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         stop.deferred = True
         while rclpy.ok() and node.exit_code is None and not stop.pending:
             executor.spin_once(timeout_sec=0.1)
+            late = getattr(node, "leave_by", None)
+            if late is not None and node.exit_code is None and time.monotonic() >= late[0]:
+                node.get_logger().warn("its leave timer did not fire: leaving")
+                node.finish(late[1])
         stop.deferred = False
         if stop.pending:
             raise KeyboardInterrupt
