@@ -28,14 +28,12 @@ from engine_sim_node.esm import compiled
 from engine_sim_node.esm.params import EngineParams
 
 REPO = Path(__file__).resolve().parents[1]
-_dp = ctypes.POINTER(ctypes.c_double)
 
 
 def load(so: Path):
-    lib = ctypes.CDLL(str(so))
-    for name, (res, args) in compiled.SIGNATURES.items():
-        f = getattr(lib, name)
-        f.restype, f.argtypes = res, args
+    lib, why = cbuild.load(lambda: so, compiled.SIGNATURES)
+    if lib is None:
+        raise SystemExit(f"bench_esm_ab: {so}: {why}")
     return lib
 
 
@@ -64,7 +62,7 @@ def main(argv=None) -> int:
     vgt, speed = rng.uniform(60, 95, n), rng.uniform(1000, 2000, n)
     cmds = [(fq + rng.normal(0, 3, n), soi + rng.normal(0, 1, n),
              np.clip(vgt + rng.normal(0, 3, n), 0, 100)) for _ in range(args.steps)]
-    ptr = lambda a: a.ctypes.data_as(_dp)   # noqa: E731
+    ptr = compiled._ptr
     state0 = {}
     handles = {}
     for name, lib in libs.items():

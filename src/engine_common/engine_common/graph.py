@@ -353,7 +353,7 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         stop.deferred = True
         while rclpy.ok() and node.exit_code is None and not stop.pending:
             executor.spin_once(timeout_sec=0.1)
-            late = getattr(node, "leave_by", None)
+            late = node.leave_by
             if late is not None and node.exit_code is None and time.monotonic() >= late[0]:
                 node.get_logger().warn("its leave timer did not fire: leaving")
                 node.finish(late[1])

@@ -93,8 +93,8 @@ class _Progress:
     """Follows the run's cycle from a background thread and prints a line every 10 % (or every
     15 s). It listens to the supervisor's status (about once a second, and at the last cycle),
     not to the measurement: a reader of every measurement is one more destination of the loop's
-    busiest writer and a process woken every cycle, which made a lockstep ECU run about 10 %
-    longer (BENCHMARKS.md, "The run's progress")."""
+    busiest writer and a process woken every cycle (without it a lockstep ECU run took 0.88-0.96
+    of the time: BENCHMARKS.md, "Three costs of a run, made smaller")."""
 
     def __init__(self, domain_id: int, label: str, total: int, out):
         self.label, self.total, self.out = label, total, out
