@@ -123,9 +123,11 @@ fi
 # 5. the compiled parts of the decision path (docs/design.md, "Numerics"): the engine model, the
 #    LSTM step, the NMPC's SQP and the imitation policy, built once per machine into the cache
 #    so that no node compiles at start-up (where one cannot be built, its node says why and runs
-#    the numpy or Python form, whose last bits then depend on the CPU)
+#    the numpy or Python form, whose last bits then depend on the CPU); and the timer that ends
+#    a process whose middleware teardown hung (engine_common/exitguard.py)
 mkdir -p "$ROOT/build"
-for part in engine_sim_node.esm.compiled engine_lstm.clstm nmpc_node.csqp imitation_node.cpolicy; do
+for part in engine_sim_node.esm.compiled engine_lstm.clstm nmpc_node.csqp imitation_node.cpolicy \
+            engine_common.exitguard; do
   "$VPY" -c "import sys; from $part import shared_object; shared_object()" \
     >/dev/null 2>"$ROOT/build/compiled.log" \
     || say "$part could not be built ($(tail -1 "$ROOT/build/compiled.log")): its node will say so"

@@ -1,7 +1,7 @@
 """Ctrl-C and SIGTERM of a node process (engine_common.graph.run_node): before the node spins, a
 signal stops it at once; while it spins, the signal is only noted and the loop ends at its next
 turn, so that the node's `interrupted` always runs (the plant says there why the run stopped).
-A teardown that hangs is ended, with the tracebacks on stderr."""
+A teardown that hangs is ended, with the tracebacks on stderr and the node's own exit code."""
 import os
 import select
 import signal
@@ -82,7 +82,7 @@ HUNG_TEARDOWN = textwrap.dedent('''
     class Node(graph.GraphNode):
         def __init__(self):
             super().__init__("hung_teardown")
-            self.finish(0)
+            self.finish(3)      # what the run came to: the process must still say it
         def destroy_node(self):
             while True:     # holds the GIL, as Fast DDS' spinning participant destruction did
                 pass
@@ -90,12 +90,14 @@ HUNG_TEARDOWN = textwrap.dedent('''
 ''')
 
 
-def test_a_teardown_that_hangs_is_ended_with_the_tracebacks(domain_id):
+def test_a_teardown_that_hangs_is_ended_with_the_tracebacks_and_the_nodes_own_exit_code(domain_id):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     res = subprocess.run([sys.executable, "-c", HUNG_TEARDOWN], env=env, capture_output=True,
                          text=True, timeout=60)
-    assert res.returncode == 1
+    assert res.returncode == 3, res.stderr[-2000:]
     assert "Timeout (0:00:01)!" in res.stderr and "in destroy_node" in res.stderr
+    assert "node 'hung_teardown' hung for 1 s in the middleware's teardown" in res.stderr
+    assert "leaving with exit code 3" in res.stderr
 
 
 LOST_LEAVE_TIMER = textwrap.dedent('''

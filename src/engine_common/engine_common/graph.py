@@ -1,12 +1,12 @@
 """rclpy side of the lockstep protocol: readiness handshake, end-of-run, and a node `main`."""
 from __future__ import annotations
 
-import faulthandler
 import os
 import signal
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 import rclpy
@@ -24,7 +24,7 @@ from rclpy.serialization import deserialize_message
 from engine_interfaces.msg import NodeReady, RunStatus
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from . import dds, qos, topics
+from . import dds, exitguard, qos, topics
 from .lockstep import LogBudget
 
 
@@ -322,7 +322,7 @@ def default_executor() -> Callable[[], object]:
     return EXECUTORS[name]
 
 
-TEARDOWN_S = 10.0   # a node's teardown takes milliseconds; past this it is hung
+TEARDOWN_S = exitguard.TEARDOWN_S   # a node's teardown takes milliseconds; past this it is hung
 LEAVE_GRACE_S = 0.5  # past `leave`'s own bound: its timer did not fire
 
 
@@ -345,52 +345,65 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
     # Python leaves SIGINT ignored in a process started so (a background job's child), where
     # rclpy's handler used to catch it anyway
     signal.signal(signal.SIGINT, stop)
-    node = executor = None
+    life = _Life()
+    code = 1   # an error no branch below handles: it propagates after the teardown
     try:
-        executor = (executor_class or default_executor())()
-        node = factory()
-        executor.add_node(node)
-        stop.deferred = True
-        while rclpy.ok() and node.exit_code is None and not stop.pending:
-            executor.spin_once(timeout_sec=0.1)
-            late = node.leave_by
-            if late is not None and node.exit_code is None and time.monotonic() >= late[0]:
-                node.get_logger().warn("its leave timer did not fire: leaving")
-                node.finish(late[1])
-        stop.deferred = False
-        if stop.pending:
-            raise KeyboardInterrupt
-        return node.exit_code or 0
+        code = _spin(life, factory, executor_class, stop)
     except KeyboardInterrupt:
-        if node is not None and executor is not None and rclpy.ok():
+        node = life.node
+        if node is not None and life.executor is not None and rclpy.ok():
             # a second Ctrl-C, or the SIGTERM that follows, must not cut it short
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             try:
-                node.interrupted(executor)
+                node.interrupted(life.executor)
             except Exception as exc:   # noqa: BLE001 (the process is stopping either way)
                 print(f"error while stopping: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 0 if node is None or node.exit_code is None else node.exit_code
+        code = 0 if node is None or node.exit_code is None else node.exit_code
     except ExternalShutdownException:
-        return 0 if node is None or node.exit_code is None else node.exit_code
+        node = life.node
+        code = 0 if node is None or node.exit_code is None else node.exit_code
     except ParameterException as exc:   # out of range / wrong type: refuse with the reason
         print(f"error: parameter refused: {exc}", file=sys.stderr)
-        return 2
+        code = 2
     except ValueError as exc:            # a core refusing its configuration
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        code = 2
     finally:
         stop.deferred = False    # a hang in the teardown below can still be interrupted
-        # Fast DDS 2.14 deadlocked once in a participant's destruction: a discovery callback
-        # (a peer leaving at that moment) waited on a lock that the destruction held while it
-        # spun waiting for the callback, at 94 % of a core for 12 minutes, in a replayer whose
-        # work was done. A teardown that hangs is ended after TEARDOWN_S, with every thread's
-        # traceback on stderr and exit code 1, by faulthandler's own thread (it needs no GIL,
-        # which the spinning call holds).
-        faulthandler.dump_traceback_later(TEARDOWN_S, exit=True)
-        try:
+        node = life.node
+        # Fast DDS 2.14 deadlocks, rarely, in a participant's or a reader's destruction against
+        # a discovery callback of a peer leaving at that moment (engine_common.exitguard): a
+        # recorder hung so after it had closed its bag, a replayer whose work was done spun 12
+        # minutes. Past TEARDOWN_S the process leaves with the code it had decided on, every
+        # thread's traceback on stderr.
+        who = node.get_name() if node is not None else (prog or Path(argv[0]).name)
+        with exitguard.bounded(TEARDOWN_S, code, f"node '{who}'"):
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()
-        finally:
-            faulthandler.cancel_dump_traceback_later()
+    return code
+
+
+class _Life:
+    """What run_node tears down, whatever happened while the node ran."""
+    node: GraphNode | None = None
+    executor: object | None = None
+
+
+def _spin(life: _Life, factory, executor_class, stop) -> int:
+    """run_node's life of the node: make it, spin it until it finishes; its exit code."""
+    life.executor = executor = (executor_class or default_executor())()
+    life.node = node = factory()
+    executor.add_node(node)
+    stop.deferred = True
+    while rclpy.ok() and node.exit_code is None and not stop.pending:
+        executor.spin_once(timeout_sec=0.1)
+        late = node.leave_by
+        if late is not None and node.exit_code is None and time.monotonic() >= late[0]:
+            node.get_logger().warn("its leave timer did not fire: leaving")
+            node.finish(late[1])
+    stop.deferred = False
+    if stop.pending:
+        raise KeyboardInterrupt
+    return node.exit_code or 0

@@ -16,7 +16,7 @@ from rclpy.executors import SingleThreadedExecutor
 from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, RunStatus,
                                    TorqueReference)
 
-from . import dds, qos, topics
+from . import dds, exitguard, qos, topics
 from .graph import GraphNode, ReadyAnnouncer, RunDoneWatcher
 
 DEFAULT_TOPICS = {
@@ -81,9 +81,12 @@ class Collector:
         return out
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        # a teardown that hangs in the middleware ends the process (exit code 1) rather than
+        # hang the tool or test for good (engine_common.exitguard)
+        with exitguard.bounded(exitguard.TEARDOWN_S, 1, f"the collector '{self.node.get_name()}'"):
+            self.executor.shutdown()
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self.context)
 
     def __enter__(self) -> "Collector":
         return self

@@ -1,0 +1,97 @@
+"""A middleware teardown that hangs ends the process, with the exit code it had decided on.
+
+Fast DDS 2.14 deadlocks, rarely, while a participant or a reader is destroyed: a discovery
+callback for a peer that leaves at that moment (or the participant's own event thread) waits on a
+lock that the destruction holds while it waits for that callback. It was seen at the end of runs
+whose work was done: a bag recorder destroying its subscriptions after it had closed the bag, a
+bag replayer destroying its participant. The hung call holds the GIL, so no Python thread can act;
+a thread of C code (csrc/exitguard.c) can. `bounded()` arms it around a teardown: past its bound,
+every Python thread's traceback goes to stderr (faulthandler), then a line saying what hung, and
+the process leaves with `_exit(code)`. `code` is what the process would have returned: a node
+whose run went well still exits 0, and what it recorded is already on disk. Peers see it leave
+at its lease's end instead of at once.
+
+Where the C timer cannot be built (no compiler), faulthandler alone ends the process, with exit
+code 1.
+
+A tool's own participants (the launcher's ear on the run status) live as long as its process:
+they are `register`ed, and `close_all(code)` tears them down, bounded so, at the end of `main`
+with the code `main` returns (an `atexit` fallback closes what is left with code 1).
+"""
+from __future__ import annotations
+
+import atexit
+import ctypes
+import faulthandler
+import functools
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable
+
+from . import cbuild
+
+SOURCE = Path(__file__).parent / "csrc" / "exitguard.c"
+SIGNATURES = {"exitguard_arm": (ctypes.c_int, [ctypes.c_double, ctypes.c_int, ctypes.c_char_p]),
+              "exitguard_disarm": (None, [])}
+# the tracebacks are written this long before the exit, so that they come out first
+TRACEBACK_LEAD_S = 0.2
+# a teardown takes milliseconds; past this it is hung
+TEARDOWN_S = 10.0
+
+
+def shared_object() -> Path:
+    """Build (where missing) and return the cached library (set-up calls this)."""
+    return cbuild.shared_object(SOURCE, "exitguard", cbuild.portable_flags("-O2"),
+                                link=["-pthread"], what="the teardown guard")
+
+
+@functools.cache
+def _lib():
+    lib, _why = cbuild.load(shared_object, SIGNATURES)
+    return lib
+
+
+@contextmanager
+def bounded(seconds: float, code: int, what: str):
+    """Run the block (a teardown); if it has not returned after `seconds`, leave the process
+    with `code`, saying that `what` hung."""
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()     # _exit flushes nothing
+        except (OSError, ValueError):
+            pass
+    lib = _lib()
+    armed = lib is not None and lib.exitguard_arm(
+        seconds + TRACEBACK_LEAD_S, int(code),
+        (f"{what} hung for {seconds:g} s in the middleware's teardown (tracebacks above): "
+         f"leaving with exit code {int(code)}\n").encode(errors="replace")) == 0
+    faulthandler.dump_traceback_later(seconds, exit=not armed)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        if armed:
+            lib.exitguard_disarm()
+
+
+_OPEN: list[tuple[str, Callable[[], None]]] = []   # (what, close) of `register`
+
+
+def register(what: str, close: Callable[[], None]) -> None:
+    """Tear `close` down at `close_all` (the process's end), bounded as `bounded` does."""
+    if not _OPEN:
+        atexit.register(close_all, 1)
+    _OPEN.append((what, close))
+
+
+def close_all(code: int, seconds: float = TEARDOWN_S) -> None:
+    """Close what was registered, newest first, each bounded; a hang leaves with `code`."""
+    while _OPEN:
+        what, close = _OPEN.pop()
+        with bounded(seconds, code, what):
+            close()
+
+
+if __name__ == "__main__":
+    cbuild.main(shared_object)
