@@ -48,3 +48,10 @@ def new_domain():
 def domain_id(new_domain) -> int:
     """A fresh ROS domain per test."""
     return new_domain()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The participants an in-process launch kept (the launcher's watch) go with the session,
+    bounded: a teardown that hangs in the middleware ends pytest with its own exit status."""
+    from engine_common import exitguard
+    exitguard.close_all(int(exitstatus))

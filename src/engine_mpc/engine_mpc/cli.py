@@ -11,6 +11,8 @@ import inspect
 import sys
 from importlib.metadata import EntryPoint, entry_points
 
+from engine_common import exitguard
+
 GROUP = "engine-mpc.commands"
 
 
@@ -58,7 +60,15 @@ def dispatch(prog: str, group: str, argv: list[str], what: str = "COMMAND") -> i
 
 
 def main(argv: list[str] | None = None) -> int:
-    return dispatch("engine-mpc", GROUP, list(sys.argv[1:] if argv is None else argv))
+    try:
+        rc = dispatch("engine-mpc", GROUP, list(sys.argv[1:] if argv is None else argv))
+    except BaseException:
+        exitguard.close_all(1)
+        raise
+    # the command's own participants (a launcher's watch) go now, with its exit code should
+    # their teardown hang (engine_common.exitguard)
+    exitguard.close_all(rc)
+    return rc
 
 
 if __name__ == "__main__":

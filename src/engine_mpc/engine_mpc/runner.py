@@ -16,13 +16,9 @@ import threading
 import time
 from pathlib import Path
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-
 from benchmark_ecu_node.ecu import BenchmarkEcu
 from benchmark_ecu_node.maps import load_maps
-from engine_common import auth, dds, loopgraph, outcome, qos, topics
+from engine_common import auth, loopgraph, outcome, topics
 from ros_tools import launch
 from engine_common.ament import package_share
 from engine_common.bag import BagError, BagReader
@@ -90,40 +86,26 @@ def run_name(profile: str, controller: str) -> str:
 
 
 class _Progress:
-    """Follows the run's cycle from a background thread and prints a line every 10 % (or every
-    15 s). It listens to the supervisor's status (about once a second, and at the last cycle),
-    not to the measurement: a reader of every measurement is one more destination of the loop's
-    busiest writer and a process woken every cycle (without it a lockstep ECU run took 0.88-0.96
-    of the time: BENCHMARKS.md, "Three costs of a run, made smaller")."""
+    """Follows the run's cycle and prints a line every 10 % (or every 15 s) from a background
+    thread. It hears the supervisor's status (about once a second, and at the last cycle)
+    through the launcher's watch (`launch.run(follow=...)`: no participant of its own), not the
+    measurement: a reader of every measurement is one more destination of the loop's busiest
+    writer and a process woken every cycle (without it a lockstep ECU run took 0.88-0.96 of the
+    time: BENCHMARKS.md, "Three costs of a run, made smaller")."""
 
-    def __init__(self, domain_id: int, label: str, total: int, out):
+    def __init__(self, label: str, total: int, out):
         self.label, self.total, self.out = label, total, out
         self.count, self.last_k = 0, -1
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, args=(domain_id,), daemon=True)
 
-    def _spin(self, domain_id: int) -> None:
-        ctx = Context()
-        dds.configure()   # the project's Fast DDS profile (dds.py)
-        rclpy.init(context=ctx, domain_id=domain_id)
-        node = rclpy.create_node("run_progress", context=ctx, start_parameter_services=False)
-        node.create_subscription(SupervisorStatus, topics.SUPERVISOR_STATUS, self._on,
-                                 qos.LOCKSTEP)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        try:
-            while not self._stop.is_set():
-                ex.spin_once(timeout_sec=0.1)
-        finally:
-            ex.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+    def follow(self) -> dict:
+        """launch.run's `follow`."""
+        return {topics.SUPERVISOR_STATUS: (SupervisorStatus, self._on)}
 
     def _on(self, m) -> None:
         self.last_k = max(self.last_k, int(m.cycle))
 
     def start(self) -> "_Progress":
-        self._thread.start()
         self.t0 = time.monotonic()
         self._reporter = threading.Thread(target=self._report, daemon=True)
         self._reporter.start()
@@ -152,7 +134,6 @@ class _Progress:
             self.last_k = max(self.last_k, final)
         self._stop.set()
         self._reporter.join(5.0)
-        self._thread.join(5.0)
 
 
 def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domain_id: int = 0,
@@ -193,7 +174,7 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     print(f"[run] {name}: {total} cycles, start {fq:.2f} mg / {soi:.2f} CAD / {vgt:.1f} % at "
           f"{speed:.0f} rpm (domain {domain_id}, log {logs / (name + '.log')})", file=out, flush=True)
     t0 = time.monotonic()
-    progress = _Progress(domain_id, name, total, out).start()
+    progress = _Progress(name, total, out).start()
     with open(logs / f"{name}.log", "w") as log:
         timed_out = threading.Event()
 
@@ -204,7 +185,7 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
         watchdog.daemon = True
         watchdog.start()
         try:
-            rc = launch.run(desc, domain_id, grace_s=10.0, out=log)
+            rc = launch.run(desc, domain_id, grace_s=10.0, out=log, follow=progress.follow())
         finally:
             watchdog.cancel()
             progress.stop(final_cycle(bag))

@@ -37,7 +37,7 @@ import yaml
 
 from engine_interfaces.msg import RunStatus
 
-from engine_common import auth, dds, outcome, qos, topics
+from engine_common import auth, dds, exitguard, outcome, qos, topics
 from engine_common.ament import PackageNotFound, package_share
 from engine_common.procgraph import NodeSpec, ProcessGraph, resolve_executable
 
@@ -462,10 +462,18 @@ def _describe_exit(code: int) -> str:
 
 class RunStatusWatch:
     """The launcher's ear on the plant's latched /engine/run_status (end of run: a run with
-    misses ends the launch non-zero). A hidden node in its own context; `poll()` spins it."""
+    misses ends the launch non-zero). A hidden node in its own context; `poll()` spins it.
+
+    One per process and domain (`for_domain`), kept for every launch of the process and torn
+    down once, at its end (engine_common.exitguard.close_all): each participant a process makes
+    and destroys is one more chance of Fast DDS' rare teardown deadlock, and one more round of
+    discovery for every node of the graph. `follow` lends it to a caller for one launch (the
+    run's progress line reads the supervisor's status through it)."""
 
     def __init__(self, domain_id: int | None):
         self.status = None
+        self._taken = 0
+        self._follow: dict[str, object] = {}    # topic -> the callback of this launch, or None
         self.context = Context()
         kwargs = {} if domain_id is None else {"domain_id": domain_id}
         dds.configure()   # the project's Fast DDS profile (dds.py)
@@ -476,7 +484,44 @@ class RunStatusWatch:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
+    @classmethod
+    def for_domain(cls, domain_id: int | None) -> "RunStatusWatch":
+        watch = _WATCHES.get(domain_id)
+        if watch is None:
+            watch = _WATCHES[domain_id] = cls(domain_id)
+            exitguard.register(f"the launcher's watch of domain {domain_id}", watch.close)
+        return watch
+
+    def unfollow(self) -> None:
+        self._follow = dict.fromkeys(self._follow)
+
+    def begin(self) -> None:
+        """A new launch: take what an earlier one left queued (its run status among it), forget
+        it, and follow nothing."""
+        self.unfollow()
+        for _ in range(1000):
+            taken = self._taken
+            self.executor.spin_once(timeout_sec=0.0)
+            if self._taken == taken:
+                break
+        self.status = None
+
+    def follow(self, topic: str, msg_type, callback) -> None:
+        """Hand `topic`'s messages to `callback` until the next `begin` (one subscription per
+        topic, made on first use)."""
+        if topic not in self._follow:
+            self.node.create_subscription(msg_type, topic, lambda m, t=topic: self._on(t, m),
+                                          qos.LOCKSTEP)
+        self._follow[topic] = callback
+
+    def _on(self, topic: str, msg) -> None:
+        self._taken += 1
+        cb = self._follow.get(topic)
+        if cb is not None:
+            cb(msg)
+
     def _on_status(self, msg) -> None:
+        self._taken += 1
         if msg.done and self.status is None:
             self.status = msg
 
@@ -484,16 +529,24 @@ class RunStatusWatch:
         self.executor.spin_once(timeout_sec=timeout)
 
     def close(self) -> None:
+        if self.context is None:
+            return
+        _WATCHES.pop(next((d for d, w in _WATCHES.items() if w is self), None), None)
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        self.context = None
+
+
+_WATCHES: dict[int | None, RunStatusWatch] = {}
 
 
 def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
-        out=sys.stdout, fail_fast: bool = False) -> int:
+        out=sys.stdout, fail_fast: bool = False, follow: dict | None = None) -> int:
     """Supervise the graph; returns the launch's exit code (0: every node ended cleanly).
     fail_fast: a node that dies (and is not respawned) stops the whole graph, as if it had
-    `on_exit: shutdown` (a tool's graph that is useless without any one of its nodes)."""
+    `on_exit: shutdown` (a tool's graph that is useless without any one of its nodes).
+    follow: {topic: (message type, callback)} the launcher's watch hands on during the launch."""
     for n in desc.nodes:
         try:
             resolve_executable(n.spec.executable, n.package)
@@ -516,19 +569,27 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
         raise KeyboardInterrupt
     old_term = signal.signal(signal.SIGTERM, interrupt)
     old_int = signal.getsignal(signal.SIGINT)
-    watch = None
+    watch = _WATCHES.get(domain_id)
+    if watch is not None:
+        watch.begin()
     try:
         # Ctrl-C stops the graph (the watch's rclpy.init, in a context of its own, installs no
         # handler of rclpy's over this one)
         signal.signal(signal.SIGINT, interrupt)
         graph.start()
         say(f"started {len(desc.nodes)} node(s): {', '.join(n.spec.name for n in desc.nodes)}")
-        # the watch's participant is made while the nodes start (their imports take a second),
-        # not before them; the run status is latched, so a late watch misses none of it
-        try:
-            watch = RunStatusWatch(domain_id)
-        except Exception as exc:   # no middleware: supervise the processes only
-            say(f"not watching /engine/run_status ({exc})")
+        # the process's first watch of the domain is made while the nodes start (their imports
+        # take a second), not before them; the run status is latched, so a late watch misses
+        # none of it
+        if watch is None:
+            try:
+                watch = RunStatusWatch.for_domain(domain_id)
+                watch.begin()
+            except Exception as exc:   # no middleware: supervise the processes only
+                say(f"not watching /engine/run_status ({exc})")
+        for topic, (msg_type, callback) in (follow or {}).items():
+            if watch is not None:
+                watch.follow(topic, msg_type, callback)
         stop_now = False
         while True:
             now = time.monotonic()
@@ -589,7 +650,7 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
         signal.signal(signal.SIGTERM, old_term)
         signal.signal(signal.SIGINT, old_int)
         if watch is not None:
-            watch.close()
+            watch.unfollow()     # the callbacks of `follow` are this launch's only
     if restarted:
         say("restarted: " + ", ".join(f"{n} ({k}x)" for n, k in restarted.items()))
     status = watch.status if watch is not None else None
