@@ -253,3 +253,30 @@ class LogBudget:
     def hit(self) -> bool:
         self.count += 1
         return self.count <= self.first or self.count % self.every == 0
+
+
+# A lockstep cycle takes milliseconds and a tool hears of the cycle at least once a second: this
+# long without a new cycle is a graph that hangs (a node deadlocked, or stopped), not a slow one.
+STALL_S = 120.0
+
+
+class StallWatch:
+    """A tool's judgement that a running graph hangs: no new cycle for `stall_s` seconds after
+    the first one heard (start-up is the plant's to time out; 0 turns it off). `stalled` is true
+    once, at the first check past the bound."""
+
+    def __init__(self, stall_s: float = STALL_S):
+        self.stall_s = stall_s
+        self.cycle: int | None = None
+        self.since = 0.0
+        self.fired = False
+
+    def saw(self, cycle: int, now: float) -> None:
+        if self.cycle is None or cycle > self.cycle:
+            self.cycle, self.since = cycle, now
+
+    def stalled(self, now: float) -> bool:
+        if self.fired or self.stall_s <= 0 or self.cycle is None:
+            return False
+        self.fired = now - self.since > self.stall_s
+        return self.fired

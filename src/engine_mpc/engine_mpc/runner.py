@@ -18,7 +18,7 @@ from pathlib import Path
 
 from benchmark_ecu_node.ecu import BenchmarkEcu
 from benchmark_ecu_node.maps import load_maps
-from engine_common import auth, loopgraph, outcome, topics
+from engine_common import auth, lockstep, loopgraph, outcome, topics
 from ros_tools import launch
 from engine_common.ament import package_share
 from engine_common.bag import BagError, BagReader
@@ -91,11 +91,14 @@ class _Progress:
     through the launcher's watch (`launch.run(follow=...)`: no participant of its own), not the
     measurement: a reader of every measurement is one more destination of the loop's busiest
     writer and a process woken every cycle (without it a lockstep ECU run took 0.88-0.96 of the
-    time: BENCHMARKS.md, "Three costs of a run, made smaller")."""
+    time: BENCHMARKS.md, "Three costs of a run, made smaller"). A run whose cycle stops advancing
+    (engine_common.lockstep.StallWatch) it hands to `on_stall`."""
 
-    def __init__(self, label: str, total: int, out):
+    def __init__(self, label: str, total: int, out, stall_s: float = 0.0, on_stall=None):
         self.label, self.total, self.out = label, total, out
         self.count, self.last_k = 0, -1
+        # no new cycle for stall_s (> 0) calls on_stall, once
+        self.stall, self.on_stall = lockstep.StallWatch(stall_s), on_stall
         self._stop = threading.Event()
 
     def follow(self) -> dict:
@@ -104,6 +107,7 @@ class _Progress:
 
     def _on(self, m) -> None:
         self.last_k = max(self.last_k, int(m.cycle))
+        self.stall.saw(int(m.cycle), time.monotonic())
 
     def start(self) -> "_Progress":
         self.t0 = time.monotonic()
@@ -118,6 +122,9 @@ class _Progress:
     def _report(self) -> None:
         shown, t_shown = 0, time.monotonic()
         while not self._stop.wait(0.5):
+            # a graph without the supervisor (a launch file's) is never heard, never judged
+            if self.stall.stalled(time.monotonic()):
+                self.on_stall()
             pct = int(100 * max(self.last_k, 0) / max(self.total, 1))
             if pct >= shown + 10 or (time.monotonic() - t_shown > 15 and self.last_k > 0):
                 shown, t_shown = pct - pct % 10, time.monotonic()
@@ -138,10 +145,12 @@ class _Progress:
 
 def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domain_id: int = 0,
             options: dict | None = None, launch_path: Path | None = None,
-            timeout_s: float = 1800.0, out=sys.stderr, live: dict | None = None) -> Path:
+            timeout_s: float = 1800.0, out=sys.stderr, live: dict | None = None,
+            stall_s: float = lockstep.STALL_S) -> Path:
     """One closed-loop run, recorded into out_dir/<profile>_<controller>; returns the bag.
     The graph is engine_common.loopgraph's; `launch_path`: a launch file's instead. live: the
-    live view's host and port (the graph gains its bridge)."""
+    live view's host and port (the graph gains its bridge). stall_s: stop the run when no new
+    cycle came for that long (0: never)."""
     options = dict(options or {})
     name = run_name(profile, controller)
     bag = out_dir / name
@@ -174,13 +183,19 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     print(f"[run] {name}: {total} cycles, start {fq:.2f} mg / {soi:.2f} CAD / {vgt:.1f} % at "
           f"{speed:.0f} rpm (domain {domain_id}, log {logs / (name + '.log')})", file=out, flush=True)
     t0 = time.monotonic()
-    progress = _Progress(name, total, out).start()
-    with open(logs / f"{name}.log", "w") as log:
-        timed_out = threading.Event()
+    timed_out = threading.Event()
+    why_stopped = [""]
 
-        def time_out():
+    def time_out(why: str = f"no end of run after {timeout_s:.0f} s") -> None:
+        if not timed_out.is_set():
+            why_stopped[0] = why
             timed_out.set()
             os.kill(os.getpid(), 15)
+
+    progress = _Progress(name, total, out, stall_s, lambda: time_out(
+        f"no new cycle for {stall_s:.0f} s (the graph stalled after cycle "
+        f"{progress.last_k})")).start()
+    with open(logs / f"{name}.log", "w") as log:
         watchdog = threading.Timer(timeout_s, time_out)
         watchdog.daemon = True
         watchdog.start()
@@ -192,8 +207,8 @@ def run_one(profile: str, controller: str, out_dir: Path, cycles: int = 0, domai
     if rc == 130 and not timed_out.is_set():
         raise KeyboardInterrupt    # Ctrl-C stops the whole job, not only this run
     if timed_out.is_set():
-        raise RunError(f"{name}: no end of run after {timeout_s:.0f} s: stopped (the bag "
-                       "keeps what was recorded, with an aborted run status)")
+        raise RunError(f"{name}: {why_stopped[0]}: stopped (the bag keeps what was recorded; "
+                       f"the nodes' output: {logs / (name + '.log')})")
     result, text = bag_outcome(bag)
     if rc == 1 and result == outcome.DEGRADED:
         raise DegradedRun(bag, text)   # the launch fails a run with misses: it did finish
@@ -239,6 +254,7 @@ def _run_parallel(args, profiles: list[str], chosen: list[str], domain: int,
             passed += ["--" + flag.replace("_", "-"), str(v)]
     if args.allow_degraded:
         passed.append("--allow-degraded")
+    passed += ["--stall-timeout", repr(args.stall_timeout)]
     todo = [(p, c) for p in profiles for c in chosen]
     running: dict = {}       # (profile, controller) -> (process, slot)
     rcs: dict = {}
@@ -305,7 +321,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--allow-degraded", action="store_true",
                     help="compare runs that finished degraded too (marked in every table); "
                          "without it they are left out and the job exits 1")
+    ap.add_argument("--stall-timeout", type=float, default=lockstep.STALL_S, metavar="S",
+                    help="stop a run (it fails; the others go on) when no new cycle came for S "
+                         "seconds after its first (default %(default)g; 0: never)")
     args = ap.parse_args(argv)
+    if args.stall_timeout < 0:
+        ap.error("--stall-timeout must be >= 0")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = args.domain_id if args.domain_id is not None else default_domain()
     if domain < 0 or domain + max(args.jobs, 1) - 1 > 232:
@@ -370,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[run] run {i}/{total}: {c} on {p}", file=sys.stderr, flush=True)
         try:
             bags.append(run_one(p, c, out, args.cycles, domain, options, launch_path,
-                                live=live))
+                                live=live, stall_s=args.stall_timeout))
         except KeyboardInterrupt:
             print(f"engine-mpc run: interrupted during {run_name(p, c)} (its bag says "
                   "aborted); the remaining runs are not started", file=sys.stderr)

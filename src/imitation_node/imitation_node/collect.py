@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine_common import topics
+from engine_common import lockstep, topics
 from engine_common.bag import BagError, BagReader
 from engine_common.loopgraph import closed_loop_graph
 from engine_common.monitor import Collector
@@ -84,8 +84,10 @@ class _GraphEnded(Exception):
 
 def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain: int,
                    timeout_s: float, progress: bool, artifact: str = "",
-                   preview: int = COLLECT_PREVIEW, teacher: str = "nmpc") -> float:
-    """Run one segment's graph; returns its wall time. Raises RuntimeError on a failed run."""
+                   preview: int = COLLECT_PREVIEW, teacher: str = "nmpc",
+                   stall_s: float = lockstep.STALL_S) -> float:
+    """Run one segment's graph; returns its wall time. Raises RuntimeError on a failed run, and
+    on a graph whose cycle stopped advancing for `stall_s` (a hung node): it is retried."""
     if bag_dir.exists():
         shutil.rmtree(bag_dir)
     specs = graph_specs(bag_dir, cycles, seed, speed0, artifact, preview, teacher)
@@ -95,12 +97,17 @@ def record_segment(bag_dir: Path, cycles: int, seed: int, speed0: float, domain:
                    needs=[]) as mon, ProcessGraph(specs, domain) as g:
         seen = [0]
         ended_at = [None]
+        stall = lockstep.StallWatch(stall_s)
 
         def count():
             msgs = mon.messages[topics.MEASUREMENT]
             if msgs:
                 seen[0] = max(seen[0], msgs[-1].cycle)
+                stall.saw(msgs[-1].cycle, time.monotonic())
                 msgs.clear()
+            if stall.stalled(time.monotonic()):
+                raise RuntimeError(f"segment {bag_dir.name}: no new cycle for {stall_s:.0f} s "
+                                   f"(the graph stalled after cycle {seen[0]})")
             bar.update(max(0, min(seen[0], cycles) - bar.n))
             dead = g.died()
             if dead:

@@ -1,0 +1,63 @@
+"""A lockstep graph that hangs mid-run (the plant stopped, as a deadlocked node would be) fails
+its run after --stall-timeout, with the cycle it stalled at, instead of holding the job for the
+run's 30 min timeout; what was recorded stays in the bag."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from engine_common import topics
+from engine_common.bag import BagReader
+from engine_common.procgraph import isolated_env
+
+BIN = Path(sys.executable).parent
+
+
+def pids_of(executable: str, domain: int) -> list[int]:
+    mark = f"ROS_DOMAIN_ID={domain}".encode()
+    found = []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            cmd = (proc / "cmdline").read_bytes().split(b"\0")
+            if any(c.endswith(executable.encode()) for c in cmd[:2]) and \
+                    mark in (proc / "environ").read_bytes().split(b"\0"):
+                found.append(int(proc.name))
+        except OSError:
+            pass
+    return found
+
+
+def test_a_run_whose_graph_stops_advancing_fails_after_the_stall_timeout(tmp_path, domain_id):
+    proc = subprocess.Popen(
+        [str(BIN / "engine-mpc"), "run", "--profiles", "paper_1500", "--controllers", "ecu",
+         "--out", str(tmp_path), "--no-compare", "--domain-id", str(domain_id),
+         "--stall-timeout", "3"],
+        env=isolated_env(domain_id), stderr=subprocess.PIPE, text=True, start_new_session=True)
+    plant = []
+    try:
+        for line in proc.stderr:          # the first progress line: the loop runs
+            if " cycle " in line and "/1476" in line:
+                plant = pids_of("engine_sim_node", domain_id)
+                break
+        assert len(plant) == 1, plant
+        os.kill(plant[0], signal.SIGSTOP)
+        t_stop = time.monotonic()
+        err = proc.stderr.read()
+        rc = proc.wait(120)
+        waited = time.monotonic() - t_stop
+    finally:
+        for pid in plant:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert rc == 1, err
+    assert "paper_1500_ecu: no new cycle for 3 s (the graph stalled after cycle" in err, err
+    assert "0 of 1 run(s) done" in err
+    assert waited < 60, waited     # the stall (3 s) and the graph's stop, not the 30 min timeout
+    # what was recorded before the stall is kept
+    assert len(BagReader(tmp_path / "paper_1500_ecu").by_cycle(topics.MEASUREMENT)) > 10
