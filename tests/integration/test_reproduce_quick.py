@@ -1,6 +1,8 @@
 """`engine-mpc reproduce --quick`: the whole pipeline at tiny sizes into a scratch folder, end to
 end; a second call finds every step current; a changed input reruns only what depends on it."""
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -11,9 +13,32 @@ from engine_mpc.reproduce import REPO
 BIN = Path(sys.executable).parent
 
 
+def _kill_domain(domain):
+    # `run --jobs 2` in domain d uses d + 1 too
+    marks = {f"ROS_DOMAIN_ID={d}".encode() for d in (domain, domain + 1)}
+    for env in Path("/proc").glob("[0-9]*/environ"):
+        try:
+            if env.parent.name != str(os.getpid()) and marks & set(env.read_bytes().split(b"\0")):
+                os.kill(int(env.parent.name), signal.SIGKILL)
+        except (OSError, ValueError):
+            pass
+
+
 def reproduce(domain, *args, timeout=600):
-    return subprocess.run([str(BIN / "engine-mpc"), "reproduce", *args], env=isolated_env(domain),
-                          capture_output=True, text=True, timeout=timeout)
+    # its own session, so that a hang is killed with every process it started, and the failure
+    # says at which step it hung instead of only that it timed out
+    proc = subprocess.Popen([str(BIN / "engine-mpc"), "reproduce", *args], env=isolated_env(domain),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        _kill_domain(domain)         # its nodes run in sessions of their own
+        out, err = proc.communicate()
+        raise AssertionError(f"reproduce {' '.join(args)} ran past {timeout} s; the end of its "
+                             f"stderr:\n{err[-4000:]}") from None
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def test_quick_pipeline_end_to_end_and_resumable(tmp_path, domain_id):
