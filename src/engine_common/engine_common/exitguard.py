@@ -42,7 +42,7 @@ TEARDOWN_S = 10.0
 
 def shared_object() -> Path:
     """Build (where missing) and return the cached library (set-up calls this)."""
-    return cbuild.shared_object(SOURCE, "exitguard", cbuild.portable_flags("-O2"),
+    return cbuild.shared_object(SOURCE, "exitguard", cbuild.portable_flags(),
                                 link=["-pthread"], what="the teardown guard")
 
 
