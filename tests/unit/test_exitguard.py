@@ -54,6 +54,42 @@ def test_a_teardown_that_hangs_holding_the_gil_leaves_with_the_code_given():
             "leaving with exit code 7") in r.stderr
 
 
+def test_two_threads_keep_their_own_bounds():
+    # a quick teardown on one thread ending must not lift the bound of one hung on another
+    r = _run("""
+        import ctypes, threading, time
+        from engine_common import exitguard
+        libc = ctypes.PyDLL(None)
+        def quick():
+            time.sleep(0.1)
+            with exitguard.bounded(5.0, 9, "quick"):
+                time.sleep(0.1)
+        t = threading.Thread(target=quick)
+        t.start()
+        with exitguard.bounded(1.0, 6, "hung"):
+            libc.pause()
+    """)
+    assert r.returncode == 6, (r.returncode, r.stderr)
+    assert "hung hung for 1 s" in r.stderr
+
+
+def test_a_stderr_without_a_descriptor_neither_breaks_the_bound_nor_fires_it_late():
+    # pytest's capture, an embedding: sys.stderr is a Python object with no fileno()
+    r = _run("""
+        import ctypes, io, sys, time
+        from engine_common import exitguard
+        real, sys.stderr = sys.stderr, io.StringIO()
+        with exitguard.bounded(0.3, 5, "quick"):
+            pass
+        time.sleep(0.8)
+        print("survived", flush=True)
+        with exitguard.bounded(0.5, 8, "hung"):
+            ctypes.PyDLL(None).pause()
+    """)
+    assert r.stdout.strip() == "survived", r.stderr
+    assert r.returncode == 8 and "hung hung for 0.5 s" in r.stderr
+
+
 def test_registered_closes_run_newest_first_at_close_all_and_a_hang_takes_its_code():
     r = _run("""
         import ctypes

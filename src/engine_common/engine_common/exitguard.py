@@ -12,7 +12,8 @@ whose run went well still exits 0, and what it recorded is already on disk. Peer
 at its lease's end instead of at once.
 
 Where the C timer cannot be built (no compiler), faulthandler alone ends the process, with exit
-code 1.
+code 1. Each `bounded` block has a timer of its own: teardowns on two threads keep their own
+bounds (faulthandler's tracebacks, one timer per process, come from the latest block only).
 
 A tool's own participants (the launcher's ear on the run status) live as long as its process:
 they are `register`ed, and `close_all(code)` tears them down, bounded so, at the end of `main`
@@ -32,8 +33,8 @@ from typing import Callable
 from . import cbuild
 
 SOURCE = Path(__file__).parent / "csrc" / "exitguard.c"
-SIGNATURES = {"exitguard_arm": (ctypes.c_int, [ctypes.c_double, ctypes.c_int, ctypes.c_char_p]),
-              "exitguard_disarm": (None, [])}
+SIGNATURES = {"exitguard_arm": (ctypes.c_long, [ctypes.c_double, ctypes.c_int, ctypes.c_char_p]),
+              "exitguard_disarm": (None, [ctypes.c_long])}
 # the tracebacks are written this long before the exit, so that they come out first
 TRACEBACK_LEAD_S = 0.2
 # a teardown takes milliseconds; past this it is hung
@@ -48,8 +49,24 @@ def shared_object() -> Path:
 
 @functools.cache
 def _lib():
-    lib, _why = cbuild.load(shared_object, SIGNATURES)
+    # plain ctypes, not cbuild.load: a timer computes nothing, the numerics checks are not its
+    try:
+        lib = ctypes.CDLL(str(shared_object()))
+    except (RuntimeError, OSError):
+        return None
+    for name, (restype, argtypes) in SIGNATURES.items():
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = restype, argtypes
     return lib
+
+
+def _traceback_fd() -> int:
+    """Where faulthandler writes: stderr's descriptor, or 2 where sys.stderr has none (a
+    captured stream)."""
+    try:
+        return sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        return 2
 
 
 @contextmanager
@@ -62,17 +79,22 @@ def bounded(seconds: float, code: int, what: str):
         except (OSError, ValueError):
             pass
     lib = _lib()
-    armed = lib is not None and lib.exitguard_arm(
-        seconds + TRACEBACK_LEAD_S, int(code),
-        (f"{what} hung for {seconds:g} s in the middleware's teardown (tracebacks above): "
-         f"leaving with exit code {int(code)}\n").encode(errors="replace")) == 0
-    faulthandler.dump_traceback_later(seconds, exit=not armed)
+    handle = -1
     try:
+        if lib is not None:
+            handle = lib.exitguard_arm(
+                seconds + TRACEBACK_LEAD_S, int(code),
+                (f"{what} hung for {seconds:g} s in the middleware's teardown (tracebacks "
+                 f"above): leaving with exit code {int(code)}\n").encode(errors="replace"))
+        try:
+            faulthandler.dump_traceback_later(seconds, exit=handle <= 0, file=_traceback_fd())
+        except (OSError, ValueError, RuntimeError):
+            pass        # no tracebacks; the C timer (where armed) still bounds the block
         yield
     finally:
         faulthandler.cancel_dump_traceback_later()
-        if armed:
-            lib.exitguard_disarm()
+        if handle > 0:
+            lib.exitguard_disarm(handle)
 
 
 _OPEN: list[tuple[str, Callable[[], None]]] = []   # (what, close) of `register`

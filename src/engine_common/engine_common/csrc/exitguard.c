@@ -1,6 +1,8 @@
-/* A timer that ends the process with a chosen exit code unless it is disarmed in time
- * (engine_common/exitguard.py). It runs on a thread of its own and needs no Python: the call it
- * guards (a middleware teardown that deadlocked) holds the GIL, so no Python thread could act. */
+/* Timers that end the process with a chosen exit code unless they are disarmed in time
+ * (engine_common/exitguard.py). Each runs on a thread of its own and needs no Python: the call
+ * it guards (a middleware teardown that deadlocked) holds the GIL, so no Python thread could
+ * act. Each arm is its own timer with its own handle, so that teardowns on two threads never
+ * cancel each other's bound. */
 #include <errno.h>
 #include <pthread.h>
 #include <stdlib.h>
@@ -8,17 +10,20 @@
 #include <time.h>
 #include <unistd.h>
 
-typedef struct {
+typedef struct Arm {
   struct timespec until;
   int code;
-  unsigned gen;
+  long id;
+  int cancelled;
+  struct Arm *next;
   char msg[1024];
 } Arm;
 
 static pthread_mutex_t mu = PTHREAD_MUTEX_INITIALIZER;
 static pthread_cond_t cv;
 static pthread_once_t once = PTHREAD_ONCE_INIT;
-static unsigned gen; /* bumped by every arm and disarm: a timer whose generation is old is void */
+static Arm *armed;   /* the timers whose thread still runs, under mu */
+static long last_id;
 
 static void init(void) {
   pthread_condattr_t a;
@@ -28,16 +33,26 @@ static void init(void) {
   pthread_condattr_destroy(&a);
 }
 
+static void unlink_arm(Arm *a) { /* under mu */
+  for (Arm **p = &armed; *p; p = &(*p)->next) {
+    if (*p == a) {
+      *p = a->next;
+      return;
+    }
+  }
+}
+
 static void *watch(void *p) {
   Arm *a = p;
   int fire = 0;
   pthread_mutex_lock(&mu);
-  while (gen == a->gen) {
+  while (!a->cancelled) {
     if (pthread_cond_timedwait(&cv, &mu, &a->until) == ETIMEDOUT) {
-      fire = gen == a->gen;
+      fire = !a->cancelled;
       break;
     }
   }
+  if (!fire) unlink_arm(a);
   pthread_mutex_unlock(&mu);
   if (fire) {
     size_t n = strlen(a->msg), off = 0;
@@ -52,9 +67,9 @@ static void *watch(void *p) {
   return NULL;
 }
 
-/* arm: after `seconds`, write `msg` to stderr and _exit(code); replaces an armed timer.
- * 0 on success, -1 where no thread could be started (the caller falls back). */
-int exitguard_arm(double seconds, int code, const char *msg) {
+/* arm: after `seconds`, write `msg` to stderr and _exit(code), unless disarmed with the handle
+ * returned (> 0); -1 where no thread could be started (the caller falls back). */
+long exitguard_arm(double seconds, int code, const char *msg) {
   pthread_once(&once, init);
   Arm *a = calloc(1, sizeof *a);
   if (!a) return -1;
@@ -69,8 +84,10 @@ int exitguard_arm(double seconds, int code, const char *msg) {
   a->code = code;
   strncpy(a->msg, msg ? msg : "", sizeof a->msg - 1);
   pthread_mutex_lock(&mu);
-  a->gen = ++gen;
-  pthread_cond_broadcast(&cv);
+  a->id = ++last_id;
+  a->next = armed;
+  armed = a;
+  const long id = a->id;
   pthread_mutex_unlock(&mu);
   pthread_attr_t attr;
   pthread_t t;
@@ -79,17 +96,22 @@ int exitguard_arm(double seconds, int code, const char *msg) {
   const int rc = pthread_create(&t, &attr, watch, a);
   pthread_attr_destroy(&attr);
   if (rc != 0) {
+    pthread_mutex_lock(&mu);
+    unlink_arm(a);
+    pthread_mutex_unlock(&mu);
     free(a);
     return -1;
   }
-  return 0;
+  return id;
 }
 
-/* disarm: the armed timer, if any, ends without firing */
-void exitguard_disarm(void) {
+/* disarm: the timer of that handle, if it still runs, ends without firing */
+void exitguard_disarm(long id) {
   pthread_once(&once, init);
   pthread_mutex_lock(&mu);
-  ++gen;
+  for (Arm *a = armed; a; a = a->next) {
+    if (a->id == id) a->cancelled = 1;
+  }
   pthread_cond_broadcast(&cv);
   pthread_mutex_unlock(&mu);
 }
