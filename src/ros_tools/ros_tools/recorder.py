@@ -319,10 +319,16 @@ class BagRecorder(GraphNode):
                 break
 
     def destroy_node(self):
+        # the bag is closed before any subscription is destroyed: the middleware's teardown is
+        # where Fast DDS can hang (engine_common.exitguard), and what is recorded is then on
+        # disk, whole, whatever happens there
+        tap = getattr(self, "tap", None)
         try:
-            if getattr(self, "tap", None) is not None:
-                self.tap.close()
+            if tap is not None:
+                tap.stop()
             self.close_bag("shutdown")
+            if tap is not None:
+                tap.close()
         finally:
             return super().destroy_node()
 

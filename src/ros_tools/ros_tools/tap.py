@@ -93,12 +93,16 @@ class RawTap:
     def alive(self) -> bool:
         return self._thread.is_alive()
 
-    def close(self, timeout_s: float = 2.0) -> None:
-        """Stop the thread (after the message it is handling) and destroy the subscriptions."""
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread, after the message it is handling: no callback comes after this."""
         self._stop = True
         self._wake.trigger_guard_condition()
         if self._thread is not threading.current_thread():
             self._thread.join(timeout_s)
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread and destroy the subscriptions."""
+        self.stop(timeout_s)
         with self._changed:
             subs, self._subs = self._subs, []
         for _, _, handle, events in subs:
