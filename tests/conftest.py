@@ -50,8 +50,16 @@ def domain_id(new_domain) -> int:
     return new_domain()
 
 
+_exit_status = [1]
+
+
 def pytest_sessionfinish(session, exitstatus):
-    """The participants an in-process launch kept (the launcher's watch) go with the session,
-    bounded: a teardown that hangs in the middleware ends pytest with its own exit status."""
+    _exit_status[0] = int(exitstatus)
+
+
+def pytest_unconfigure(config):
+    """The participants an in-process launch kept (the launcher's watch) go after the session's
+    summary is written, bounded: a teardown that hangs in the middleware ends pytest with the
+    session's own exit status."""
     from engine_common import exitguard
-    exitguard.close_all(int(exitstatus))
+    exitguard.close_all(_exit_status[0])

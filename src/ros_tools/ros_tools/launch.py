@@ -570,9 +570,9 @@ def run(desc: LaunchDescription, domain_id: int | None, grace_s: float = 10.0,
     old_term = signal.signal(signal.SIGTERM, interrupt)
     old_int = signal.getsignal(signal.SIGINT)
     watch = _WATCHES.get(domain_id)
-    if watch is not None:
-        watch.begin()
     try:
+        if watch is not None:
+            watch.begin()      # inside: the signal handlers are restored whatever it raises
         # Ctrl-C stops the graph (the watch's rclpy.init, in a context of its own, installs no
         # handler of rclpy's over this one)
         signal.signal(signal.SIGINT, interrupt)
