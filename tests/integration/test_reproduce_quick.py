@@ -5,20 +5,22 @@ import os
 import signal
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 from engine_common.procgraph import isolated_env
 from engine_mpc.reproduce import REPO
 
 BIN = Path(sys.executable).parent
+MARK = "ENGINE_MPC_TEST_REPRODUCE"
 
 
-def _kill_domain(domain):
-    # `run --jobs 2` in domain d uses d + 1 too
-    marks = {f"ROS_DOMAIN_ID={d}".encode() for d in (domain, domain + 1)}
+def _kill_marked(token: str) -> None:
+    """Every process that inherited this call's token: the nodes run in sessions of their own."""
+    mark = f"{MARK}={token}".encode()
     for env in Path("/proc").glob("[0-9]*/environ"):
         try:
-            if env.parent.name != str(os.getpid()) and marks & set(env.read_bytes().split(b"\0")):
+            if mark in env.read_bytes().split(b"\0"):
                 os.kill(int(env.parent.name), signal.SIGKILL)
         except (OSError, ValueError):
             pass
@@ -27,15 +29,20 @@ def _kill_domain(domain):
 def reproduce(domain, *args, timeout=600):
     # its own session, so that a hang is killed with every process it started, and the failure
     # says at which step it hung instead of only that it timed out
-    proc = subprocess.Popen([str(BIN / "engine-mpc"), "reproduce", *args], env=isolated_env(domain),
+    token = uuid.uuid4().hex
+    proc = subprocess.Popen([str(BIN / "engine-mpc"), "reproduce", *args],
+                            env=dict(isolated_env(domain), **{MARK: token}),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
-        _kill_domain(domain)         # its nodes run in sessions of their own
-        out, err = proc.communicate()
+        _kill_marked(token)
+        try:
+            out, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            out, err = "", "(its output could not be read)"
         raise AssertionError(f"reproduce {' '.join(args)} ran past {timeout} s; the end of its "
                              f"stderr:\n{err[-4000:]}") from None
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)

@@ -2,9 +2,11 @@
 its run after --stall-timeout, with the cycle it stalled at, instead of holding the job for the
 run's 30 min timeout; what was recorded stays in the bag."""
 import os
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -35,18 +37,27 @@ def test_a_run_whose_graph_stops_advancing_fails_after_the_stall_timeout(tmp_pat
          "--out", str(tmp_path), "--no-compare", "--domain-id", str(domain_id),
          "--stall-timeout", "3"],
         env=isolated_env(domain_id), stderr=subprocess.PIPE, text=True, start_new_session=True)
-    plant = []
+    lines: queue.Queue = queue.Queue()     # read on a thread: no read here can hang the test
+    threading.Thread(target=lambda: [lines.put(x) for x in proc.stderr], daemon=True).start()
+    plant, seen = [], []
     try:
-        for line in proc.stderr:          # the first progress line: the loop runs
-            if " cycle " in line and "/1476" in line:
+        deadline = time.monotonic() + 120
+        while not plant and time.monotonic() < deadline:   # the first progress line: it runs
+            try:
+                seen.append(lines.get(timeout=1.0))
+            except queue.Empty:
+                continue
+            if " cycle " in seen[-1] and "/1476" in seen[-1]:
                 plant = pids_of("engine_sim_node", domain_id)
-                break
-        assert len(plant) == 1, plant
+        assert len(plant) == 1, (plant, "".join(seen))
         os.kill(plant[0], signal.SIGSTOP)
         t_stop = time.monotonic()
-        err = proc.stderr.read()
         rc = proc.wait(120)
         waited = time.monotonic() - t_stop
+        time.sleep(0.5)
+        while not lines.empty():
+            seen.append(lines.get())
+        err = "".join(seen)
     finally:
         for pid in plant:
             try:

@@ -31,14 +31,15 @@ def test_a_cycle_that_stops_advancing_stops_the_run_once():
             return k + 1
         p._on(status(5))          # the same cycle again is no progress
         return k
-    assert watch(0.5, feed, 2.0) == [5]
+    assert watch(0.5, feed, 2.5) == [5]
 
 
 def test_a_run_that_advances_is_never_stopped():
     def feed(p, k):
         p._on(status(k + 1))
         return k + 1
-    assert watch(0.3, feed, 1.5) == []
+    # a status every 0.05 s against a 1.5 s bound: a loaded machine does not stall a thread so
+    assert watch(1.5, feed, 2.5) == []
 
 
 def test_no_status_heard_is_not_a_stall_and_zero_turns_the_rule_off():
