@@ -7,7 +7,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-from engine_common import dds, exitguard, qos, topics
+from engine_common import dds, qos, topics
+from engine_common.graph import close_participant
 from engine_interfaces.msg import RunStatus, SupervisorStatus
 from ros_tools import launch
 
@@ -27,10 +28,7 @@ class Peer:
         self.ex.add_node(self.node)
 
     def close(self):
-        with exitguard.bounded(exitguard.TEARDOWN_S, 1, "the test's peer"):
-            self.ex.shutdown()
-            self.node.destroy_node()
-            rclpy.try_shutdown(context=self.ctx)
+        close_participant("the test's peer", self.node, self.ctx, self.ex)
 
 
 def until(watch, pred, timeout=15.0):

@@ -345,23 +345,34 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
     # Python leaves SIGINT ignored in a process started so (a background job's child), where
     # rclpy's handler used to catch it anyway
     signal.signal(signal.SIGINT, stop)
-    life = _Life()
+    node = executor = None
     code = 1   # an error no branch below handles: it propagates after the teardown
     try:
-        code = _spin(life, factory, executor_class, stop)
+        executor = (executor_class or default_executor())()
+        node = factory()
+        executor.add_node(node)
+        stop.deferred = True
+        while rclpy.ok() and node.exit_code is None and not stop.pending:
+            executor.spin_once(timeout_sec=0.1)
+            late = node.leave_by
+            if late is not None and node.exit_code is None and time.monotonic() >= late[0]:
+                node.get_logger().warn("its leave timer did not fire: leaving")
+                node.finish(late[1])
+        stop.deferred = False
+        if stop.pending:
+            raise KeyboardInterrupt
+        code = node.exit_code or 0
     except KeyboardInterrupt:
-        node = life.node
-        if node is not None and life.executor is not None and rclpy.ok():
+        if node is not None and executor is not None and rclpy.ok():
             # a second Ctrl-C, or the SIGTERM that follows, must not cut it short
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             try:
-                node.interrupted(life.executor)
+                node.interrupted(executor)
             except Exception as exc:   # noqa: BLE001 (the process is stopping either way)
                 print(f"error while stopping: {type(exc).__name__}: {exc}", file=sys.stderr)
         code = 0 if node is None or node.exit_code is None else node.exit_code
     except ExternalShutdownException:
-        node = life.node
         code = 0 if node is None or node.exit_code is None else node.exit_code
     except ParameterException as exc:   # out of range / wrong type: refuse with the reason
         print(f"error: parameter refused: {exc}", file=sys.stderr)
@@ -371,7 +382,6 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         code = 2
     finally:
         stop.deferred = False    # a hang in the teardown below can still be interrupted
-        node = life.node
         # Fast DDS 2.14 deadlocks, rarely, in a participant's or a reader's destruction against
         # a discovery callback of a peer leaving at that moment (engine_common.exitguard): a
         # recorder hung so after it had closed its bag, a replayer whose work was done spun 12
@@ -385,25 +395,12 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
     return code
 
 
-class _Life:
-    """What run_node tears down, whatever happened while the node ran."""
-    node: GraphNode | None = None
-    executor: object | None = None
-
-
-def _spin(life: _Life, factory, executor_class, stop) -> int:
-    """run_node's life of the node: make it, spin it until it finishes; its exit code."""
-    life.executor = executor = (executor_class or default_executor())()
-    life.node = node = factory()
-    executor.add_node(node)
-    stop.deferred = True
-    while rclpy.ok() and node.exit_code is None and not stop.pending:
-        executor.spin_once(timeout_sec=0.1)
-        late = node.leave_by
-        if late is not None and node.exit_code is None and time.monotonic() >= late[0]:
-            node.get_logger().warn("its leave timer did not fire: leaving")
-            node.finish(late[1])
-    stop.deferred = False
-    if stop.pending:
-        raise KeyboardInterrupt
-    return node.exit_code or 0
+def close_participant(what: str, node, context, executor=None, code: int = 1) -> None:
+    """A tool's own participant (a collector, a command's node, a probe): its executor, node and
+    context torn down under run_node's bound; a hang leaves the process with `code`, saying that
+    `what` hung (engine_common.exitguard)."""
+    with exitguard.bounded(TEARDOWN_S, code, what):
+        if executor is not None:
+            executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -16,8 +16,8 @@ from rclpy.executors import SingleThreadedExecutor
 from engine_interfaces.msg import (ActuatorCommand, EngineMeasurement, RunStatus,
                                    TorqueReference)
 
-from . import dds, exitguard, qos, topics
-from .graph import GraphNode, ReadyAnnouncer, RunDoneWatcher
+from . import dds, qos, topics
+from .graph import GraphNode, ReadyAnnouncer, RunDoneWatcher, close_participant
 
 DEFAULT_TOPICS = {
     topics.MEASUREMENT: EngineMeasurement,
@@ -82,11 +82,9 @@ class Collector:
 
     def close(self) -> None:
         # a teardown that hangs in the middleware ends the process (exit code 1) rather than
-        # hang the tool or test for good (engine_common.exitguard)
-        with exitguard.bounded(exitguard.TEARDOWN_S, 1, f"the collector '{self.node.get_name()}'"):
-            self.executor.shutdown()
-            self.node.destroy_node()
-            rclpy.try_shutdown(context=self.context)
+        # hang the tool or test for good
+        close_participant(f"the collector '{self.node.get_name()}'", self.node, self.context,
+                          self.executor)
 
     def __enter__(self) -> "Collector":
         return self

@@ -96,7 +96,7 @@ class _Progress:
 
     def __init__(self, label: str, total: int, out, stall_s: float = 0.0, on_stall=None):
         self.label, self.total, self.out = label, total, out
-        self.count, self.last_k = 0, -1
+        self.last_k = -1
         # no new cycle for stall_s (> 0) calls on_stall, once
         self.stall, self.on_stall = lockstep.StallWatch(stall_s), on_stall
         self._stop = threading.Event()

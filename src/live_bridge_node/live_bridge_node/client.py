@@ -88,7 +88,8 @@ def bridge_takes(domain: int, wanted, timeout: float = 30.0, node_name: str = "l
     watches them); TimeoutError after `timeout`."""
     # rclpy loads for the probe alone: the client itself needs no ROS
     import rclpy
-    from engine_common import dds, exitguard
+    from engine_common import dds
+    from engine_common.graph import close_participant
     from rclpy.context import Context
     ctx = Context()
     dds.configure()   # the project's Fast DDS profile (dds.py)
@@ -102,7 +103,4 @@ def bridge_takes(domain: int, wanted, timeout: float = 30.0, node_name: str = "l
                 raise TimeoutError(f"the bridge did not subscribe to {', '.join(wanted)}")
             time.sleep(0.05)
     finally:
-        # bounded: a hang in the middleware's teardown ends the process (engine_common.exitguard)
-        with exitguard.bounded(exitguard.TEARDOWN_S, 1, "the live probe"):
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+        close_participant("the live probe", node, ctx)   # bounded

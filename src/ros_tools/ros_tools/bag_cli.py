@@ -10,7 +10,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
-from engine_common import dds, exitguard, qos as project_qos
+from engine_common import dds, qos as project_qos
+from engine_common.graph import close_participant
 from engine_common.msgs import stamp
 from engine_common.procgraph import param_value
 from .recorder import main as recorder_main
@@ -187,11 +188,7 @@ def play(args) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
-        # bounded: a hang in the middleware's teardown ends the command (engine_common.exitguard)
-        with exitguard.bounded(exitguard.TEARDOWN_S, 1, "bag play's participant"):
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+        close_participant("bag play's participant", node, ctx, executor)   # bounded
 
 
 def _play_once(queue, pubs, clock_pub, rate, clock_hz, executor) -> None:

@@ -21,7 +21,8 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy
 import yaml
 
-from engine_common import dds, exitguard, topics
+from engine_common import dds, topics
+from engine_common.graph import close_participant
 from engine_common.bag.errors import BagError
 from engine_common.bag.typesupport import message_class
 from .msgyaml import get_field, is_message, to_yaml
@@ -42,11 +43,7 @@ def graph_node():
     except KeyboardInterrupt:
         pass
     finally:
-        # bounded: a hang in the middleware's teardown ends the command (engine_common.exitguard)
-        with exitguard.bounded(exitguard.TEARDOWN_S, 1, "the command's participant"):
-            ex.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+        close_participant("the command's participant", node, ctx, ex)   # bounded
 
 
 def spin_for(node, seconds: float) -> None:
