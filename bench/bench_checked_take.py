@@ -60,8 +60,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    dds.configure()
-    rclpy.init()
+    dds.init()
     rows = []
     for name, typ in TYPES.items():
         for k in range(args.pairs):

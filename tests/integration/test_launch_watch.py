@@ -18,8 +18,7 @@ class Peer:
 
     def __init__(self, domain):
         self.ctx = Context()
-        dds.configure()
-        rclpy.init(args=[], context=self.ctx, domain_id=domain)
+        dds.init(args=[], context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("peer", context=self.ctx, start_parameter_services=False)
         self.status = self.node.create_publisher(RunStatus, topics.RUN_STATUS, qos.LATCHED)
         self.sup = self.node.create_publisher(SupervisorStatus, topics.SUPERVISOR_STATUS,

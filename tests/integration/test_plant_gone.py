@@ -19,9 +19,8 @@ BIN = Path(sys.executable).parent
 def test_a_node_leaves_once_the_plant_left_without_a_final_status(domain_id):
     ecu = subprocess.Popen([str(BIN / "benchmark_ecu_node")], env=isolated_env(domain_id),
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    dds.configure()
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
+    dds.init(context=ctx, domain_id=domain_id)
     node = rclpy.create_node("plant_stand_in", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from engine_common import auth, msgs, qos, topics
+from engine_common import auth, dds, msgs, qos, topics
 from engine_common.bag import BagReader
 from engine_common.monitor import Collector
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, NodeReady, SupervisorStatus
@@ -251,7 +251,7 @@ def test_rogue_publisher_applies_no_command(domain_id, tmp_path):
     proc = launch(domain_id, "controller:=ecu", "cycles:=120", f"bag:={bag}",
                   "--set", "engine_sim_node.expected_nodes=[rogue]")
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
+    dds.init(context=ctx, domain_id=domain_id)   # the project's Fast DDS profile
     node = rclpy.create_node("rogue", context=ctx)
     pub = node.create_publisher(ActuatorCommand, topics.COMMAND, qos.LOCKSTEP)
     # the recorder must hear the rogue from the first cycle on: a participant that started

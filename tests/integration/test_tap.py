@@ -10,13 +10,14 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Int64, String
 
+from engine_common import dds
 from ros_tools.tap import RawTap
 
 
 @pytest.fixture
 def node(domain_id):
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
+    dds.init(context=ctx, domain_id=domain_id)   # the project's Fast DDS profile
     n = rclpy.create_node("tap_test", context=ctx)
     yield n
     n.destroy_node()

@@ -9,7 +9,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
-from engine_common import graph
+from engine_common import dds, graph
 from engine_common.graph import Alarm, GraphNode, steady_timer
 
 # timers fire within wall-clock windows
@@ -20,7 +20,7 @@ pytestmark = pytest.mark.wallclock
 def spun(request, domain_id):
     """(node, spin(seconds)) on a context of its own, spun by one of the node executors."""
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
+    dds.init(context=ctx, domain_id=domain_id)   # the project's Fast DDS profile
     node = GraphNode("timer_probe", context=ctx,
                      parameter_overrides=[Parameter("use_sim_time", value=True)])
     ex = graph.EXECUTORS[request.param](context=ctx)

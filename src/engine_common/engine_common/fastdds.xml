@@ -22,8 +22,11 @@
   port (and the buffers it held of other processes' segments) in a state its respawned successor
   inherits: in the fault tests a respawned controller then stayed alive to the supervisor but
   heard nothing for the rest of the run, and a killed supervisor cut the plant off from the
-  recorder. Over the loopback interface UDP costs the lockstep graph no more per cycle
-  (BENCHMARKS.md, "Graph").
+  recorder; and a process stopped while its listener held its port's lock held every writer
+  that sent to it. Over the loopback interface UDP costs the ECU's lockstep graph about 10 % more
+  per cycle (BENCHMARKS.md, "A stalled peer's shared-memory port"). Under
+  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps adds shared memory to any profile:
+  fastdds_localhost.xml, beside this file, is loaded instead.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>

@@ -338,8 +338,7 @@ def run_node(factory: Callable[[], GraphNode], args: list[str] | None = None, *,
         return 0
     # rclpy's own handler would shut the context down at once; ours lets a node still publish
     # why it stops (the plant's aborted run status). SIGTERM (a launch's second step) alike.
-    dds.configure()   # the project's Fast DDS profile (dds.py)
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    dds.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)   # profile: dds.py
     stop = StopSignal()
     signal.signal(signal.SIGTERM, stop)
     # Python leaves SIGINT ignored in a process started so (a background job's child), where

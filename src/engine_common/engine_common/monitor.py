@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 from collections import defaultdict
 
-import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
@@ -32,8 +31,7 @@ class Collector:
     def __init__(self, domain_id: int, name: str = "monitor", listen: dict | None = None,
                  needs: list[str] | None = None):
         self.context = Context()
-        dds.configure()   # the project's Fast DDS profile (dds.py)
-        rclpy.init(context=self.context, domain_id=domain_id)
+        dds.init(context=self.context, domain_id=domain_id)   # the project's profile (dds.py)
         self.node = GraphNode(name, context=self.context)
         self.listen = dict(DEFAULT_TOPICS if listen is None else listen)
         self.messages: dict[str, list] = defaultdict(list)

@@ -92,8 +92,7 @@ def bridge_takes(domain: int, wanted, timeout: float = 30.0, node_name: str = "l
     from engine_common.graph import close_participant
     from rclpy.context import Context
     ctx = Context()
-    dds.configure()   # the project's Fast DDS profile (dds.py)
-    rclpy.init(context=ctx, domain_id=domain)
+    dds.init(context=ctx, domain_id=domain)   # the project's Fast DDS profile (dds.py)
     node = rclpy.create_node("live_probe", context=ctx)
     try:
         deadline = time.monotonic() + timeout

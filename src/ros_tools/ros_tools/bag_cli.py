@@ -145,8 +145,7 @@ def play(args) -> int:
     queue = sorted(reader.playable_messages(names), key=lambda m: m.log_time_ns)
 
     ctx = Context()
-    dds.configure()   # the project's Fast DDS profile (dds.py)
-    rclpy.init(args=[], context=ctx)
+    dds.init(args=[], context=ctx)   # the project's Fast DDS profile (dds.py)
     node = rclpy.create_node("rosbag2_player", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)

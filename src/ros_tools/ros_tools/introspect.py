@@ -31,8 +31,7 @@ from .recorder import request_qos
 @contextmanager
 def graph_node():
     ctx = Context()
-    dds.configure()   # the project's Fast DDS profile (dds.py)
-    rclpy.init(args=[], context=ctx)
+    dds.init(args=[], context=ctx)   # the project's Fast DDS profile (dds.py)
     node = rclpy.create_node(f"_engine_mpc_cli_{os.getpid()}", context=ctx,
                              start_parameter_services=False)
     ex = SingleThreadedExecutor(context=ctx)

@@ -476,8 +476,7 @@ class RunStatusWatch:
         self._follow: dict[str, object] = {}    # topic -> the callback of this launch, or None
         self.context = Context()
         kwargs = {} if domain_id is None else {"domain_id": domain_id}
-        dds.configure()   # the project's Fast DDS profile (dds.py)
-        rclpy.init(args=[], context=self.context, **kwargs)
+        dds.init(args=[], context=self.context, **kwargs)   # the project's profile (dds.py)
         self.node = rclpy.create_node(f"_launch_{os.getpid()}", context=self.context,
                                       start_parameter_services=False)
         self.node.create_subscription(RunStatus, topics.RUN_STATUS, self._on_status, qos.LATCHED)
