@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import pytest
@@ -146,34 +145,23 @@ def _stall_recorder_in_real_time(domain, bag, depth):
     return proc.returncode, out, err, status, during
 
 
-def _stall_recorder_twice(domain_id, new_domain, tmp_path, depth):
-    """_stall_recorder_in_real_time, run a second time (in a new domain) when the first falls
-    short; returns (bag, rc, stdout, stderr, status, during, the bag's measurement cycles)."""
-    for attempt in (0, 1):
-        bag = tmp_path / f"stalled{attempt}"
-        rc, out, err, status, during = _stall_recorder_in_real_time(
-            domain_id if attempt == 0 else new_domain(), bag, depth)
-        got = sorted(BagReader(bag).by_cycle(topics.MEASUREMENT)) if bag.exists() else []
-        if (got and got[-1] == 100 and len(during) >= 20) or attempt == 1:
-            return bag, rc, out, err, status, during, got
-        # once in CI the bag held cycles 0-19 only: the recorder, resumed, took no measurement
-        # again; twice (2026-12-25) the probe heard 1 and 0 measurements in the 2 s of the stall,
-        # the bag whole and no miss counted, once with one plant overrun (none reproduced in 20
-        # runs alone): a second run, and what the first one said
-        warnings.warn(f"the stalled recorder's bag ended at cycle {got[-1] if got else None}, "
-                      f"{len(during)} measurement(s) heard during the stall "
-                      f"({[m.cycle for m in during][:5]}), overruns "
-                      f"{status.overruns if status else None}, run again: {out[-3000:]}")
+def _stalled_run(domain_id, tmp_path, depth):
+    """_stall_recorder_in_real_time once; returns (bag, rc, stdout, stderr, status, during, the
+    bag's measurement cycles). No second run: the probe heard 0 or 1 measurements during the
+    stall, with one plant overrun, while shared memory was in use (rmw_fastrtps adds it under
+    LOCALHOST): the recorder, stopped while it held its port's lock, held the plant's writer."""
+    bag = tmp_path / "stalled"
+    rc, out, err, status, during = _stall_recorder_in_real_time(domain_id, bag, depth)
+    got = sorted(BagReader(bag).by_cycle(topics.MEASUREMENT)) if bag.exists() else []
+    return bag, rc, out, err, status, during, got
 
 
 @pytest.mark.wallclock
 def test_a_stalled_recorder_never_slows_a_real_time_run_and_what_it_missed_is_said(domain_id,
-                                                                                  new_domain,
                                                                                   tmp_path):
     # the recorder's queue holds 3 measurements: a 2 s stall (25 cycles) overflows it, the loop
     # does not wait, and the recorder says which cycles its bag misses
-    bag, rc, out, err, status, during, got = _stall_recorder_twice(domain_id, new_domain,
-                                                                   tmp_path, depth=3)
+    bag, rc, out, err, status, during, got = _stalled_run(domain_id, tmp_path, depth=3)
     assert rc == 0, out[-2000:] + err
     assert status is not None and status.done and status.misses == 0, status
     assert len(during) >= 20          # the plant went on at its pace while the recorder slept
@@ -189,10 +177,8 @@ def test_a_stalled_recorder_never_slows_a_real_time_run_and_what_it_missed_is_sa
 
 @pytest.mark.wallclock
 def test_a_stalled_recorder_with_its_default_queue_loses_nothing_in_real_time(domain_id,
-                                                                               new_domain,
                                                                                tmp_path):
-    bag, rc, out, err, status, during, got = _stall_recorder_twice(domain_id, new_domain,
-                                                                   tmp_path, depth=1000)
+    bag, rc, out, err, status, during, got = _stalled_run(domain_id, tmp_path, depth=1000)
     assert rc == 0, out[-2000:] + err
     assert status.done and status.misses == 0 and len(during) >= 20, (status, out[-3000:])
     assert got == list(range(101))
