@@ -18,12 +18,11 @@
   could hear a run only after it had ended. The traffic: one small message per participant and
   peer every 0.5 s.
 
-  Transport: UDP only, no shared memory. A process killed with SIGKILL can leave its shared-memory
-  port (and the buffers it held of other processes' segments) in a state its respawned successor
-  inherits: in the fault tests a respawned controller then stayed alive to the supervisor but
-  heard nothing for the rest of the run, and a killed supervisor cut the plant off from the
-  recorder; and a process stopped while its listener held its port's lock held every writer
-  that sent to it. Over the loopback interface UDP costs the ECU's lockstep graph about 10 % more
+  Transport: UDP only, no shared memory. A process stopped (SIGSTOP, a debugger) while its
+  listener held its shared-memory port's lock held every writer that sent to it: the real-time
+  plant stopped with a stopped recorder. A process killed with SIGKILL may also leave its port
+  (and the buffers it held of other processes' segments) to its respawned successor in a broken
+  state (suspected, not shown, when a respawned controller heard nothing more in the fault tests). Over the loopback interface UDP costs the ECU's lockstep graph about 15 % more
   per cycle (BENCHMARKS.md, "A stalled peer's shared-memory port"). Under
   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps adds shared memory to any profile:
   fastdds_localhost.xml, beside this file, is loaded instead.
