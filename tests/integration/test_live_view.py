@@ -175,3 +175,47 @@ def test_run_and_demo_refuse_a_busy_live_port_before_starting(command, tmp_path)
     assert out.returncode == 2, out.stderr
     assert f"cannot serve on 127.0.0.1:{port}" in out.stderr and "--live-port" in out.stderr
     assert "Traceback" not in out.stderr and not (tmp_path / "bags").exists()
+
+
+@pytest.mark.wallclock
+def test_a_stopped_bridge_never_slows_a_real_time_run(domain_id, tmp_path):
+    """The bridge stopped (SIGSTOP) for 2 s at cycle 20 of a 1x real-time run, a client
+    watching: the loop keeps its pace (a listener hears the measurements of the stall), misses
+    no deadline, and the bag is whole. Over shared memory a stopped peer could hold the writers
+    that sent to it."""
+    import os
+    import signal
+    port, cycles = free_port(), 100
+    nodes = closed_loop_graph("ecu", PROFILE, start_point(PROFILE, cycles), cycles=cycles,
+                              bag=str(tmp_path / "rt"), monitors=["live_gate"],
+                              live=dict(host="127.0.0.1", port=port),
+                              plant=dict(mode="realtime", real_time_factor=1.0)).nodes
+    client = None
+    with ProcessGraph(nodes, domain_id) as g:
+        wait_for(lambda: any("live view on ws://" in line for line in g.output[LIVE]), 60,
+                 "the bridge's server")
+        client = Client(port, until=WANTED).start()
+        wait_for(lambda: client.subscribed >= set(WANTED) or client.error, 60,
+                 "the client's subscriptions")
+        bridge_takes(domain_id, WANTED)
+        listen = {topics.MEASUREMENT: EngineMeasurement}
+        with Collector(domain_id, "live_gate", listen=listen) as gate:
+            assert gate.spin_until(lambda: len(gate.messages[topics.MEASUREMENT]) >= 20, 60)
+            os.kill(g.procs[LIVE].pid, signal.SIGSTOP)
+            stopped_at = time.monotonic()
+            try:
+                gate.spin_until(lambda: False, 2.0)
+            finally:
+                os.kill(g.procs[LIVE].pid, signal.SIGCONT)
+            status = gate.wait_done(60)
+            arrivals = list(gate.arrival[topics.MEASUREMENT])
+        codes = g.wait(20)
+        out = dict(g.output)
+    client.stop()
+    during = [t for t in arrivals if stopped_at <= t <= stopped_at + 2.0]
+    assert status is not None and status.done and status.misses == 0, status
+    assert len(during) >= 20, (len(during), out["engine_sim_node"][-5:])   # 25 at its pace
+    assert all(c == 0 for c in codes.values()), codes
+    recorded = BagReader(tmp_path / "rt").by_cycle(topics.MEASUREMENT)
+    assert sorted(recorded) == list(range(cycles + 1))
+    assert client.error is None, client.error
