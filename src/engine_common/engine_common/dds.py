@@ -50,7 +50,7 @@ def init(**kwargs) -> None:
     """`rclpy.init(**kwargs)` under the project's profile (configure). Where the profile is the
     localhost one, rclpy is handed the range as SUBNET for the call (rcl reads it there), so that
     rmw_fastrtps adds no transport to the profile's; the environment is left as it was."""
-    import rclpy
+    import rclpy   # configure() and discovery_settle_s serve tools that load no middleware
     configure()
     if not (_localhost(os.environ) and _ours(os.environ.get(PROFILES_ENV, ""))):
         rclpy.init(**kwargs)
