@@ -24,26 +24,11 @@ from pathlib import Path
 
 from engine_common import topics
 from engine_common.monitor import Collector
-from engine_common.procgraph import isolated_env
+from engine_common.procgraph import child_pid, isolated_env
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "ros_ws" / "launch" / "plant_demo.launch.yaml"
 BIN = Path(sys.executable).parent
-
-
-def child(parent: int, executable: str, timeout: float = 30.0) -> int:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        for task in Path(f"/proc/{parent}/task").iterdir():
-            for pid in (task / "children").read_text().split():
-                try:
-                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-                except OSError:
-                    continue
-                if any(Path(c.decode()).name == executable for c in cmd[:2]):
-                    return int(pid)
-        time.sleep(0.05)
-    raise RuntimeError(f"no {executable} under the launcher")
 
 
 def threads(pid: int, stacks: bool) -> list[str]:
@@ -70,7 +55,8 @@ def one_run(domain: int, depth: int, env: dict, bag: Path, stacks: bool) -> dict
     col = Collector(domain, "stall_probe", {topics.MEASUREMENT: EngineMeasurement})
     seen: list[str] = []
     try:
-        recorder, plant = child(proc.pid, "bag_recorder"), child(proc.pid, "engine_sim_node")
+        recorder = child_pid(proc.pid, "bag_recorder")
+        plant = child_pid(proc.pid, "engine_sim_node")
         if not col.spin_until(lambda: len(col.messages[topics.MEASUREMENT]) >= 20, 60):
             raise RuntimeError("the run never reached cycle 20")
         os.kill(recorder, signal.SIGSTOP)

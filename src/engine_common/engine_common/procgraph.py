@@ -75,6 +75,25 @@ def isolated_env(domain_id: int, base: dict | None = None) -> dict:
     return env
 
 
+def child_pid(parent: int, executable: str, timeout: float = 30.0, not_pid: int = 0) -> int:
+    """The pid of `parent`'s child process running `executable` (a launcher's node, from /proc:
+    a process's own children only), other than `not_pid` (a respawned node's new process);
+    TimeoutError after `timeout`."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for task in Path(f"/proc/{parent}/task").iterdir():
+            for pid in (task / "children").read_text().split():
+                try:
+                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                except OSError:
+                    continue
+                if int(pid) != not_pid and any(Path(c.decode()).name == executable
+                                               for c in cmd[:2]):
+                    return int(pid)
+        time.sleep(0.05)
+    raise TimeoutError(f"no child {executable} of {parent}")
+
+
 def resolve_executable(name: str, package: str = "") -> str:
     """Entry scripts live beside the running interpreter (the venv's bin/), or, in a colcon
     install, in <prefix>/lib/<package>/ of a prefix on AMENT_PREFIX_PATH (as `ros2 run` finds
