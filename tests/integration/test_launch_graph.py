@@ -12,7 +12,7 @@ import pytest
 
 from engine_common import topics
 from engine_common.bag import BagReader
-from procs import child_pid
+from engine_common.procgraph import child_pid
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "ros_ws" / "launch" / "plant_demo.launch.yaml"

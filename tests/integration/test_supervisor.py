@@ -17,9 +17,9 @@ import pytest
 from engine_common import auth, dds, msgs, qos, topics
 from engine_common.bag import BagReader
 from engine_common.monitor import Collector
+from engine_common.procgraph import child_pid
 from engine_interfaces.msg import ActuatorCommand, EngineMeasurement, NodeReady, SupervisorStatus
 from engine_sim_node.reference import load
-from procs import child_pid
 
 NMPC_STATUS = topics.controller_status("nmpc")
 
