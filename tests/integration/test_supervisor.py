@@ -76,7 +76,7 @@ def finish(proc, timeout=180):
             proc.communicate(timeout=30)
 
 
-def with_output(exc: AssertionError, proc) -> AssertionError:
+def with_output(exc: Exception, proc) -> AssertionError:
     """`exc` with what the graph said: the launcher stopped, and its output's tail."""
     proc.send_signal(signal.SIGINT)
     try:
@@ -96,7 +96,7 @@ def kill_at(domain, cycle: int, executable: str, *args):
         watch.until(cycle, 120)
         os.kill(child_pid(proc.pid, executable), signal.SIGKILL)
         out, err = finish(proc)
-    except AssertionError as exc:
+    except (AssertionError, TimeoutError) as exc:   # TimeoutError: no such child
         raise with_output(exc, proc) from None
     finally:
         watch.close()
@@ -190,7 +190,7 @@ def _stop_then_kill(domain, bag):
         watch.until(watch.cycle() + 5, 30)
         os.kill(pid, signal.SIGKILL)
         out, err = finish(proc)
-    except AssertionError as exc:
+    except (AssertionError, TimeoutError) as exc:   # TimeoutError: no such child
         raise with_output(exc, proc) from None
     finally:
         watch.close()
@@ -374,7 +374,7 @@ def test_the_command_key_is_in_no_environment_command_line_log_or_bag(domain_id,
             if p.name.isdigit():
                 seen[int(p.name)] = _readable(p / "environ") + b"\0" + _readable(p / "cmdline")
         out, err = finish(proc)
-    except AssertionError as exc:
+    except (AssertionError, TimeoutError) as exc:   # TimeoutError: no such child
         raise with_output(exc, proc) from None
     finally:
         watch.close()
