@@ -30,6 +30,8 @@ REPLAYER = "bag_replayer"
 TOOLS_PACKAGE = "ros_tools"
 LIVE = "live_bridge"            # the live view (package live_bridge_node): a passive listener
 SUPERVISOR_PACKAGE = "supervisor_node"
+#: the nodes of every closed-loop graph, whatever its controller (procgraph.warm)
+COMMON_NODES = (PLANT, REFERENCE, SUPERVISOR, RECORDER)
 FALLBACK = "ecu"
 # what every closed-loop bag holds besides the controllers' own commands and statuses
 # (not /clock: nothing in the graph runs on sim time; the plant publishes it while it is heard)

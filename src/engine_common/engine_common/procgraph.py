@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from .auth import KEY_ENV, hand_over
+from . import forkserver
+from .auth import KEY_ENV, KEY_FD_ENV, hand_over
 
 # a graph's recording session, one per graph: a recorder that its launcher respawns continues
 # the bag that the same session began (bag.BagWriter), and no other
@@ -75,21 +76,40 @@ def isolated_env(domain_id: int, base: dict | None = None) -> dict:
     return env
 
 
+def node_processes(parent: int) -> dict[int, list[str]]:
+    """pid -> command line of each process `parent` started as a node (from /proc): its own
+    children and those of its fork servers (engine_common.forkserver)."""
+    found, todo = {}, [parent]
+    while todo:
+        for pid in _children(todo.pop()):
+            try:
+                cmd = [c.decode(errors="replace") for c in
+                       Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") if c]
+            except OSError:
+                continue
+            if any(w == forkserver.__name__ for w in cmd[:3]):
+                todo.append(pid)
+            else:
+                found[pid] = cmd
+    return found
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for task in Path(f"/proc/{pid}/task").iterdir()
+                for c in (task / "children").read_text().split()]
+    except OSError:
+        return []
+
+
 def child_pid(parent: int, executable: str, timeout: float = 30.0, not_pid: int = 0) -> int:
-    """The pid of `parent`'s child process running `executable` (a launcher's node, from /proc:
-    a process's own children only), other than `not_pid` (a respawned node's new process);
-    TimeoutError after `timeout`."""
+    """The pid of `parent`'s node process running `executable` (node_processes), other than
+    `not_pid` (a respawned node's new process); TimeoutError after `timeout`."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        for task in Path(f"/proc/{parent}/task").iterdir():
-            for pid in (task / "children").read_text().split():
-                try:
-                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-                except OSError:
-                    continue
-                if int(pid) != not_pid and any(Path(c.decode()).name == executable
-                                               for c in cmd[:2]):
-                    return int(pid)
+        for pid, cmd in node_processes(parent).items():
+            if pid != not_pid and any(Path(c).name == executable for c in cmd[:2]):
+                return pid
         time.sleep(0.05)
     raise TimeoutError(f"no child {executable} of {parent}")
 
@@ -110,6 +130,23 @@ def resolve_executable(name: str, package: str = "") -> str:
     if not found:
         raise FileNotFoundError(f"node executable '{name}' not found (is the venv set up?)")
     return found
+
+
+def warm(executables=(), env: dict | None = None) -> None:
+    """Start the fork server that a graph of these node executables will be forked from
+    (engine_common.forkserver), in the environment ProcessGraph gives its nodes (`env` as
+    ProcessGraph takes it), and have it import their modules while the caller sets up: a
+    command that launches a graph calls this first. Costs nothing where nodes start the plain
+    way; a server for another environment is simply not used."""
+    node_env = isolated_env(0) if env is None else dict(env, PYTHONUNBUFFERED="1")
+    node_env.pop(KEY_ENV, None)
+    scripts = []
+    for name in executables:
+        try:
+            scripts.append(resolve_executable(name))
+        except FileNotFoundError:
+            pass
+    forkserver.warm(node_env, scripts, runtime=(SESSION_ENV, KEY_FD_ENV))
 
 
 class ProcessGraph:
@@ -135,7 +172,7 @@ class ProcessGraph:
         self.started: dict[str, float] = {}
         self.log_dir = Path(log_dir) if log_dir else None
         self.echo = echo
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen | forkserver.ForkedProcess] = {}
         self.output: dict[str, list[str]] = {n.name: [] for n in nodes}
         self._threads: list[threading.Thread] = []
 
@@ -168,16 +205,21 @@ class ProcessGraph:
             raise
         return self
 
-    def start_node(self, name: str) -> subprocess.Popen:
+    def start_node(self, name: str) -> subprocess.Popen | forkserver.ForkedProcess:
         """Start (or restart) one node; its output goes on in the same log."""
         spec = next(s for s in self.nodes if s.name == name)
         env = dict(self.env, **spec.env)
         key_fd = hand_over(env)      # the command key in a pipe, not in the environment
+        cmd = self.prefix + self.command(spec)
+        handed = () if key_fd is None else (key_fd,)
         try:
-            proc = subprocess.Popen(self.prefix + self.command(spec), env=env,
-                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, text=True, start_new_session=True,
-                                    pass_fds=() if key_fd is None else (key_fd,))
+            # forked from a warm interpreter where it can be (engine_common.forkserver)
+            proc = None if self.prefix else forkserver.spawn(
+                cmd, env, handed, runtime=(SESSION_ENV, KEY_FD_ENV))
+            if proc is None:
+                proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        text=True, start_new_session=True, pass_fds=handed)
         finally:
             if key_fd is not None:
                 os.close(key_fd)
@@ -189,7 +231,7 @@ class ProcessGraph:
         self._threads.append(t)
         return proc
 
-    def _pump(self, name: str, proc: subprocess.Popen, append: bool = False) -> None:
+    def _pump(self, name: str, proc, append: bool = False) -> None:
         log = open(self.log_dir / f"{name}.log", "a" if append else "w") if self.log_dir else None
         try:
             for line in proc.stdout:

@@ -31,28 +31,18 @@ import threading
 import time
 from pathlib import Path
 
-from engine_common.procgraph import default_domain
+from engine_common.procgraph import default_domain, node_processes
 
 WARMUP = 100
 
 
 def _children() -> dict[int, str]:
-    """pid -> node name of this process's children that are nodes (`__node:=NAME`)."""
-    me, out = os.getpid(), {}
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-            ppid = int(stat.rsplit(")", 1)[1].split()[1])
-            if ppid != me:
-                continue
-            args = (d / "cmdline").read_bytes().split(b"\0")
-        except (OSError, ValueError, IndexError):
-            continue
+    """pid -> node name of this process's nodes (`__node:=NAME`), forked ones included."""
+    out = {}
+    for pid, args in node_processes(os.getpid()).items():
         for a in args:
-            if a.startswith(b"__node:="):
-                out[int(d.name)] = a.split(b"=", 1)[1].decode()
+            if a.startswith("__node:="):
+                out[pid] = a.split("=", 1)[1]
     return out
 
 

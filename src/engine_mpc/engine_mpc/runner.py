@@ -23,7 +23,7 @@ from ros_tools import launch
 from engine_common.ament import package_share
 from engine_common.bag import BagError, BagReader
 from engine_common.loopgraph import closed_loop_graph, controllers, graph_options
-from engine_common.procgraph import default_domain
+from engine_common.procgraph import default_domain, warm
 from engine_interfaces.msg import SupervisorStatus
 from engine_sim_node.reference import UNSEEN, ProfileError, load
 
@@ -328,6 +328,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.stall_timeout < 0:
         ap.error("--stall-timeout must be >= 0")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if args.jobs <= 1:
+        # this process launches the graphs: their fork server imports beside the set-up below
+        # (with --jobs, each run is a process of its own, which does the same)
+        warm(loopgraph.COMMON_NODES, env=os.environ)
     domain = args.domain_id if args.domain_id is not None else default_domain()
     if domain < 0 or domain + max(args.jobs, 1) - 1 > 232:
         print(f"engine-mpc run: error: domain {domain} with --jobs {args.jobs} leaves ROS' "
