@@ -21,6 +21,8 @@ if __name__ == "__main__":
     print("cwd", os.getcwd())
     print("env", os.environ.get("ONLY_HERE"), os.environ.get("LAUNCHER_ONLY"))
     print("sid", os.getsid(0) == os.getpid())
+    import gc
+    print("gc", gc.isenabled(), gc.get_freeze_count() > 0)
     fd = os.environ.get("HANDED_FD")
     if fd:
         print("handed", os.read(int(fd), 100).decode())
@@ -69,6 +71,9 @@ def test_a_forked_node_runs_as_a_plain_start_would(node, tmp_path, monkeypatch):
     assert proc.wait(10) == 3 and proc.poll() == 3
     assert out[:4] == ["argv ['--ros-args', 'a b', '3']", f"cwd {tmp_path / 'here'}",
                        "env 1 None", "sid True"]
+    # it collects its own garbage, never the server's objects (a full collection walking
+    # every preloaded module paused the NMPC past its budget)
+    assert out[4] == "gc True True"
     assert "handed secret" in out and "to stderr" in out
 
 
@@ -144,3 +149,14 @@ def test_a_node_outlives_its_fork_server_and_its_end_is_still_seen(node):
     again = forkserver.spawn([node, "0"], _env())  # and the next node gets a new server
     again.stdout.read()
     assert again.wait(10) == 0 and again.server is not proc.server
+
+
+def test_a_server_that_cannot_start_leaves_the_nodes_to_start_the_plain_way(node, domain_id,
+                                                                          monkeypatch, capfd):
+    monkeypatch.setattr(forkserver, "MODULE", "no_such_forkserver_module")
+    g = ProcessGraph([NodeSpec("a", node, args=["4"])], domain_id)
+    with g:
+        assert isinstance(g.procs["a"], subprocess.Popen)
+        g.wait(10)
+    assert g.poll() == {"a": 4}
+    assert "starting it the plain way" in capfd.readouterr().err

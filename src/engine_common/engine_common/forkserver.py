@@ -22,8 +22,10 @@ server sees its socket close and leaves; the nodes go on by themselves, as plain
 (each is in a session of its own)."""
 from __future__ import annotations
 
+import atexit
 import ctypes
 import fcntl
+import gc
 import importlib
 import json
 import os
@@ -39,6 +41,7 @@ import time
 from pathlib import Path
 
 FORK_ENV = "ENGINE_MPC_FORK"
+MODULE = "engine_common.forkserver"   # what the launcher runs as the server
 #: read by a node at `rclpy.init` or later, never at import: a node may differ from its fork
 #: server in these (each graph has its own domain and recording session)
 RUNTIME_ENV = frozenset({"ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
@@ -120,6 +123,7 @@ def serve(sock: socket.socket):
     """The server's loop: preload, then answer spawn requests and report exits until the
     launcher's end of `sock` closes (returns None). In a forked child it returns the node's
     job instead, for `main` to run outside every frame of the loop."""
+    gc.disable()       # no collection in the server: nothing it frees leaves a hole in a page
     _preload(BASE_MODULES)
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)
@@ -151,6 +155,11 @@ def serve(sock: socket.socket):
                 sys.stdout.flush()
                 sys.stderr.flush()
                 ready_r, ready_w = os.pipe()
+                # what the server holds is the node's for good: out of every collection the
+                # node makes. Else a full one walks (and, writing their headers, copies) every
+                # object of every module imported here: a 35-40 ms pause in the NMPC, measured,
+                # past its real-time budget (Python's gc docs: disable, freeze before fork)
+                gc.freeze()
                 try:
                     pid = os.fork()
                 except OSError as exc:
@@ -159,6 +168,7 @@ def serve(sock: socket.socket):
                     _send(sock, {"id": req["id"], "error": f"fork failed: {exc}"})
                     continue
                 if pid == 0:
+                    gc.enable()
                     poller = None
                     os.close(ready_r)
                     return _child(req, fds, sock, (wake_r, wake_w), ready_w)
@@ -247,10 +257,15 @@ def _set_cmdline(argv: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
     sock = socket.socket(fileno=int(argv[1]))
-    _set_cmdline([sys.executable, "-m", __spec__.name if __spec__ else "engine_common.forkserver",
-                  argv[1]])    # the padding off
+    _set_cmdline([sys.executable, "-m", MODULE, argv[1]])    # the padding off
     job = serve(sock)
-    return 0 if job is None else job()
+    if job is None:
+        # the server holds no file, participant or child to clean up: leave at once (an
+        # interpreter's own teardown of torch and casadi would keep its launcher waiting)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+    return job()
 
 
 # -- the launcher's side ---------------------------------------------------------------------
@@ -261,7 +276,7 @@ class ForkServer:
         mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "engine_common.forkserver", str(theirs.fileno()),
+                [sys.executable, "-m", MODULE, str(theirs.fileno()),
                  " " * TITLE_ROOM],
                 env=dict(env, PYTHONUNBUFFERED="1"), stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL, pass_fds=(theirs.fileno(),), start_new_session=True)
@@ -388,6 +403,7 @@ class ForkedProcess:
 
 
 _servers: dict[tuple, ForkServer] = {}
+_at_exit = None
 _servers_lock = threading.Lock()
 
 
@@ -397,6 +413,7 @@ def _fingerprint(env: dict, runtime) -> tuple:
 
 
 def _server_for(env: dict, runtime) -> ForkServer:
+    global _at_exit
     key = _fingerprint(env, runtime)
     with _servers_lock:
         server = _servers.get(key)
@@ -404,6 +421,10 @@ def _server_for(env: dict, runtime) -> ForkServer:
             idle = [k for k, s in _servers.items() if k != key and not s.busy()]
             for old in idle[:max(0, len(_servers) - KEEP_SERVERS + 1)]:
                 _servers.pop(old).close()
+            if not _at_exit:
+                # the launcher waits for its servers at exit (they leave as its end closes):
+                # none is left behind, and their nodes' CPU counts as its children's
+                _at_exit = atexit.register(close_all)
             server = _servers[key] = ForkServer(env)
         return server
 

@@ -87,7 +87,7 @@ def node_processes(parent: int) -> dict[int, list[str]]:
                        Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") if c]
             except OSError:
                 continue
-            if any(w == forkserver.__name__ for w in cmd[:3]):
+            if any(w == forkserver.MODULE for w in cmd[:3]):
                 todo.append(pid)
             else:
                 found[pid] = cmd
