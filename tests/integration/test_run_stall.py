@@ -12,23 +12,15 @@ from pathlib import Path
 
 from engine_common import topics
 from engine_common.bag import BagReader
-from engine_common.procgraph import isolated_env
+from engine_common.procgraph import isolated_env, node_processes
 
 BIN = Path(sys.executable).parent
 
 
-def pids_of(executable: str, domain: int) -> list[int]:
-    mark = f"ROS_DOMAIN_ID={domain}".encode()
-    found = []
-    for proc in Path("/proc").glob("[0-9]*"):
-        try:
-            cmd = (proc / "cmdline").read_bytes().split(b"\0")
-            if any(c.endswith(executable.encode()) for c in cmd[:2]) and \
-                    mark in (proc / "environ").read_bytes().split(b"\0"):
-                found.append(int(proc.name))
-        except OSError:
-            pass
-    return found
+def pids_of(executable: str, launcher: int) -> list[int]:
+    """The launcher's node processes running `executable` (forked ones included)."""
+    return [pid for pid, cmd in node_processes(launcher).items()
+            if any(Path(c).name == executable for c in cmd[:2])]
 
 
 def test_a_run_whose_graph_stops_advancing_fails_after_the_stall_timeout(tmp_path, domain_id):
@@ -48,7 +40,7 @@ def test_a_run_whose_graph_stops_advancing_fails_after_the_stall_timeout(tmp_pat
             except queue.Empty:
                 continue
             if " cycle " in seen[-1] and "/1476" in seen[-1]:
-                plant = pids_of("engine_sim_node", domain_id)
+                plant = pids_of("engine_sim_node", proc.pid)
         assert len(plant) == 1, (plant, "".join(seen))
         os.kill(plant[0], signal.SIGSTOP)
         t_stop = time.monotonic()

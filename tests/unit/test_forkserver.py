@@ -26,6 +26,15 @@ if __name__ == "__main__":
     fd = os.environ.get("HANDED_FD")
     if fd:
         print("handed", os.read(int(fd), 100).decode())
+    fds = []
+    for x in os.listdir("/proc/self/fd"):
+        try:
+            os.fstat(int(x))       # the listing's own descriptor is closed by now
+            fds.append(int(x))
+        except OSError:
+            pass
+    print("fds", sorted(fds))
+    print("path0", sys.path[0])
     print("to stderr", file=sys.stderr)
     sys.stdout.flush()
     if "--sleep" in sys.argv:
@@ -75,6 +84,10 @@ def test_a_forked_node_runs_as_a_plain_start_would(node, tmp_path, monkeypatch):
     # every preloaded module paused the NMPC past its budget)
     assert out[4] == "gc True True"
     assert "handed secret" in out and "to stderr" in out
+    # nothing of the server's (its socket, its pipes) is open in the node; the script's own
+    # folder is first on its path, as `python SCRIPT` has it
+    assert f"fds {sorted([0, 1, 2, r])}" in out
+    assert f"path0 {os.path.dirname(node)}" in out
 
 
 def test_the_launcher_finds_signals_and_waits_for_a_forked_node(node):
@@ -116,6 +129,10 @@ def test_what_cannot_be_forked_starts_the_plain_way(node, tmp_path, monkeypatch)
     theirs.write_text(NODE.format(python=other / "python"))
     theirs.chmod(0o755)
     assert not forkserver.forkable([str(theirs)], _env())
+    flagged = tmp_path / "flagged_node"
+    flagged.write_text(f"#!{sys.executable} -I\nimport sys\n")
+    flagged.chmod(0o755)
+    assert not forkserver.forkable([str(flagged)], _env())    # a fork would drop the flag
     monkeypatch.setenv("ENGINE_MPC_FORK", "0")
     g = ProcessGraph([NodeSpec("a", node, args=["0"])], 0)
     with g:

@@ -59,7 +59,9 @@ BASE_MODULES = ("numpy", "rclpy", "rclpy.node", "rclpy.executors", "rclpy.qos",
 #: longer than the argument list would be written over the environment's, which /proc shows)
 TITLE_ROOM = 4000
 _MSG = 1 << 20                      # a request's size limit (an environment and a command line)
-_ENTRY = re.compile(rb"^from\s+([\w.]+)\s+import\s+\w+", re.M)   # pip's entry-script template
+# pip's entry-script template: `from MODULE import main` ... `sys.exit(main())`
+_ENTRY = re.compile(rb"^from ([\w.]+) import main$", re.M)
+READY_TIMEOUT_S = 10.0             # a forked child becomes its node within ms
 SPAWN_TIMEOUT_S = 60.0              # the server imports a node's module before its first fork
 
 
@@ -112,6 +114,8 @@ def _entry_modules(script: str) -> list[str]:
             head = f.read(4096)
     except OSError:
         return []
+    if b"sys.exit(main())" not in head:
+        return []                     # not pip's template: the node imports what it imports
     return [m.decode() for m in _ENTRY.findall(head)]
 
 
@@ -176,7 +180,8 @@ def serve(sock: socket.socket):
                     os.close(d)
                 # answered once the node is itself (its command line, environment, session),
                 # or gone: whoever looks it up in /proc then finds the node, not this server
-                os.read(ready_r, 1)
+                # bounded: a child stuck before its byte must not stop this server's reaping
+                select.select([ready_r], [], [], READY_TIMEOUT_S)
                 os.close(ready_r)
                 _send(sock, {"id": req["id"], "pid": pid})
             _reap(sock)
@@ -220,10 +225,14 @@ def _child(req: dict, fds: list[int], sock: socket.socket, wake: tuple[int, int]
         os.dup2(fd, target)
     for d in (null, out, *handed):
         os.close(d)
+    # nothing else is closed: a descriptor a preloaded library holds is that library's (a
+    # test checks that the server holds none of its own at a fork)
     os.chdir(req["cwd"])
     os.environ.clear()
     os.environ.update(req["env"])
     sys.argv = list(req["argv"])
+    # as `python SCRIPT` has it: the script's folder first (the server's was its start folder)
+    sys.path[0] = os.path.dirname(os.path.realpath(sys.argv[0]))
     _set_cmdline(sys.argv)
     if "numpy.random" in sys.modules:   # not the server's random state in every node
         sys.modules["numpy.random"].seed()
@@ -290,6 +299,8 @@ class ForkServer:
         self._replies: dict[int, dict] = {}
         self._exits: dict[int, int] = {}
         self._spawned: set[int] = set()
+        self._pending = 0                  # requests sent and not answered yet
+        self._abandoned: set[int] = set()  # requests whose launcher stopped waiting
         threading.Thread(target=self._read, daemon=True, name="forkserver").start()
 
     def _read(self) -> None:
@@ -302,7 +313,16 @@ class ForkServer:
                 with self._cond:
                     if "exit" in msg:
                         self._exits[msg["exit"]] = msg["code"]
+                    elif msg["id"] in self._abandoned:
+                        # forked after its launcher gave up on it (a timeout, a Ctrl-C): it
+                        # belongs to no graph, so it must not run in the graph's domain
+                        self._abandoned.discard(msg["id"])
+                        if "pid" in msg:
+                            _kill_group(msg["pid"])
                     else:
+                        if "pid" in msg:   # a pid used again: not the earlier node's exit
+                            self._exits.pop(msg["pid"], None)
+                            self._spawned.add(msg["pid"])
                         self._replies[msg["id"]] = msg
                     self._cond.notify_all()
         except OSError:
@@ -317,25 +337,37 @@ class ForkServer:
             rid = self._next
             req = {"id": rid, "argv": argv, "env": env, "cwd": os.getcwd(),
                    "keep": list(keep)}
-            socket.send_fds(self.sock, [json.dumps(req).encode()], [out_fd, *keep])
+            with self._cond:
+                self._pending += 1
+            try:
+                socket.send_fds(self.sock, [json.dumps(req).encode()], [out_fd, *keep])
+            except OSError:
+                with self._cond:
+                    self._pending -= 1
+                raise
         deadline = time.monotonic() + SPAWN_TIMEOUT_S
         with self._cond:
-            while rid not in self._replies:
-                left = deadline - time.monotonic()
-                if not self.alive or left <= 0:
-                    raise OSError("the fork server did not answer"
-                                  + ("" if self.alive else " (it is gone)"))
-                self._cond.wait(left)
+            try:
+                while rid not in self._replies:
+                    left = deadline - time.monotonic()
+                    if not self.alive or left <= 0:
+                        raise OSError("the fork server did not answer"
+                                      + ("" if self.alive else " (it is gone)"))
+                    self._cond.wait(left)
+            except BaseException:     # a timeout, or a signal's KeyboardInterrupt in the wait
+                self._abandoned.add(rid)
+                raise
+            finally:
+                self._pending -= 1
             reply = self._replies.pop(rid)
         if "error" in reply:
             raise OSError(reply["error"])
-        self._spawned.add(reply["pid"])
         return reply["pid"]
 
     def busy(self) -> bool:
         """Whether a node it forked is still running."""
         with self._cond:
-            return self.alive and bool(self._spawned - set(self._exits))
+            return self.alive and (self._pending > 0 or bool(self._spawned - set(self._exits)))
 
     def exit_code(self, pid: int, timeout: float | None = 0.0) -> int | None:
         """The node's exit code once the server has reaped it (None before); where the server
@@ -362,6 +394,13 @@ class ForkServer:
             self.proc.wait(timeout=5.0)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+
+
+def _kill_group(pid: int) -> None:
+    try:
+        os.killpg(pid, signal.SIGKILL)
+    except OSError:
+        pass
 
 
 def _running(pid: int) -> bool:
@@ -417,6 +456,8 @@ def _server_for(env: dict, runtime) -> ForkServer:
     key = _fingerprint(env, runtime)
     with _servers_lock:
         server = _servers.get(key)
+        if server is not None and not server.alive:
+            server.close()
         if server is None or not server.alive:
             idle = [k for k, s in _servers.items() if k != key and not s.busy()]
             for old in idle[:max(0, len(_servers) - KEEP_SERVERS + 1)]:
@@ -440,8 +481,10 @@ def forkable(cmd: list[str], env: dict) -> bool:
         return False
     if not first.startswith(b"#!"):
         return False
-    interp = first[2:].strip().split(b" ")[0].decode(errors="replace")
-    return _where(interp) == _where(sys.executable)
+    words = first[2:].strip().split()
+    if len(words) != 1:
+        return False       # interpreter flags (-E, -I, -u): a fork would not have them
+    return _where(words[0].decode(errors="replace")) == _where(sys.executable)
 
 
 def _where(python: str) -> str:
