@@ -12,15 +12,9 @@ from pathlib import Path
 
 from engine_common import topics
 from engine_common.bag import BagReader
-from engine_common.procgraph import isolated_env, node_processes
+from engine_common.procgraph import child_pid, isolated_env
 
 BIN = Path(sys.executable).parent
-
-
-def pids_of(executable: str, launcher: int) -> list[int]:
-    """The launcher's node processes running `executable` (forked ones included)."""
-    return [pid for pid, cmd in node_processes(launcher).items()
-            if any(Path(c).name == executable for c in cmd[:2])]
 
 
 def test_a_run_whose_graph_stops_advancing_fails_after_the_stall_timeout(tmp_path, domain_id):
@@ -40,7 +34,7 @@ def test_a_run_whose_graph_stops_advancing_fails_after_the_stall_timeout(tmp_pat
             except queue.Empty:
                 continue
             if " cycle " in seen[-1] and "/1476" in seen[-1]:
-                plant = pids_of("engine_sim_node", proc.pid)
+                plant = [child_pid(proc.pid, "engine_sim_node", timeout=10)]
         assert len(plant) == 1, (plant, "".join(seen))
         os.kill(plant[0], signal.SIGSTOP)
         t_stop = time.monotonic()

@@ -470,9 +470,13 @@ def _server_for(env: dict, runtime) -> ForkServer:
         return server
 
 
+def _enabled(env: dict) -> bool:
+    return env.get(FORK_ENV, os.environ.get(FORK_ENV, "1")).strip() != "0"
+
+
 def forkable(cmd: list[str], env: dict) -> bool:
     """Whether `cmd` is a Python entry script of this interpreter (and forking is not off)."""
-    if env.get(FORK_ENV, os.environ.get(FORK_ENV, "1")).strip() == "0" or not cmd:
+    if not _enabled(env) or not cmd:
         return False
     try:
         with open(cmd[0], "rb") as f:
@@ -518,9 +522,9 @@ def warm(env: dict, scripts=(), runtime=()) -> None:
     """Start the fork server for `env` now, without waiting for it, and have it import the
     modules of these entry scripts: a launcher calls this before its own set-up, so that the
     server's imports run beside it, not after it."""
-    cmds = [s for s in scripts if forkable([s], env)]
-    if env.get(FORK_ENV, os.environ.get(FORK_ENV, "1")).strip() == "0":
+    if not _enabled(env):
         return
+    cmds = [s for s in scripts if forkable([s], env)]
     server = _server_for(env, runtime)
     try:
         with server._send_lock:

@@ -132,14 +132,26 @@ def resolve_executable(name: str, package: str = "") -> str:
     return found
 
 
+def graph_env(domain_id: int | None, env: dict | None = None) -> dict:
+    """The environment a graph's nodes share (ProcessGraph's `domain_id` and `env`): an isolated
+    one, or `env` with unbuffered output; never the run's command key (handed to the nodes that
+    hold it, in a pipe)."""
+    if env is None:
+        return isolated_env(domain_id)
+    out = dict(env, PYTHONUNBUFFERED="1")
+    out.pop(KEY_ENV, None)
+    if domain_id is not None:
+        out["ROS_DOMAIN_ID"] = str(domain_id)
+    return out
+
+
 def warm(executables=(), env: dict | None = None) -> None:
     """Start the fork server that a graph of these node executables will be forked from
     (engine_common.forkserver), in the environment ProcessGraph gives its nodes (`env` as
     ProcessGraph takes it), and have it import their modules while the caller sets up: a
     command that launches a graph calls this first. Costs nothing where nodes start the plain
     way; a server for another environment is simply not used."""
-    node_env = isolated_env(0) if env is None else dict(env, PYTHONUNBUFFERED="1")
-    node_env.pop(KEY_ENV, None)
+    node_env = graph_env(0, env)       # the domain is not the server's: any will do
     scripts = []
     for name in executables:
         try:
@@ -160,13 +172,7 @@ class ProcessGraph:
         if len(set(names)) != len(names):
             raise ValueError(f"node names must be unique: {names}")
         self.nodes, self.domain_id = nodes, domain_id
-        if env is None:
-            self.env = isolated_env(domain_id)
-        else:
-            self.env = dict(env, PYTHONUNBUFFERED="1")
-            self.env.pop(KEY_ENV, None)
-            if domain_id is not None:
-                self.env["ROS_DOMAIN_ID"] = str(domain_id)
+        self.env = graph_env(domain_id, env)
         # one recording session per graph: its recorder, respawned, continues its own bag only
         self.env.setdefault(SESSION_ENV, uuid.uuid4().hex)
         self.started: dict[str, float] = {}
