@@ -147,7 +147,8 @@ def test_a_graph_of_forked_nodes_starts_stops_and_reports_as_before(node, domain
     with g:
         assert all(isinstance(p, forkserver.ForkedProcess) for p in g.procs.values())
         deadline = time.monotonic() + 10
-        while g.poll()["ends"] is None and time.monotonic() < deadline:
+        # "runs" has started its script (its first line out) before the graph stops it
+        while (g.poll()["ends"] is None or not g.output["runs"]) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert g.died() == ["ends"] and g.poll()["runs"] is None
     assert g.poll()["runs"] == -signal.SIGINT     # stopped by the graph, as a plain start is
@@ -177,3 +178,47 @@ def test_a_server_that_cannot_start_leaves_the_nodes_to_start_the_plain_way(node
         g.wait(10)
     assert g.poll() == {"a": 4}
     assert "starting it the plain way" in capfd.readouterr().err
+
+
+ENDING = """#!{python}
+import atexit, sys, threading, time
+if __name__ == "__main__":
+    how = sys.argv[1]
+    atexit.register(lambda: print("atexit ran", flush=True))
+    # a non-daemon thread: the interpreter waits for it before it exits
+    threading.Thread(target=lambda: (time.sleep(0.3), print("thread done", flush=True))).start()
+    print("buffered, not flushed")
+    if how == "message":
+        sys.exit("a message")
+    if how == "raise":
+        raise ValueError("boom")
+    if how == "interrupt":
+        raise KeyboardInterrupt
+    sys.exit(int(how))
+"""
+
+
+@pytest.mark.parametrize("how, code, err", [("0", 0, None), ("7", 7, None),
+                                            ("message", 1, "a message"),
+                                            ("raise", 1, "ValueError: boom"),
+                                            ("interrupt", -signal.SIGINT, "KeyboardInterrupt")])
+def test_a_forked_node_ends_as_the_interpreter_would(tmp_path, how, code, err):
+    # a forked node skips the interpreter's module teardown (the server's torch and casadi);
+    # what a script sees of its end is the same: its threads, atexit, output and exit status
+    exe = tmp_path / "ending_node"
+    exe.write_text(ENDING.format(python=sys.executable))
+    exe.chmod(0o755)
+    results, kinds = [], []
+    for spawn in (lambda: forkserver.spawn([str(exe), how], _env()),
+                  lambda: subprocess.Popen([str(exe), how], stdout=subprocess.PIPE,
+                                           stderr=subprocess.STDOUT, text=True)):
+        proc = spawn()
+        kinds.append(type(proc))
+        out = proc.stdout.read()
+        results.append((proc.wait(10), sorted(
+            line for line in out.splitlines() if not line.startswith(("Traceback", "  ")))))
+        assert "thread done" in out and "atexit ran" in out and "buffered, not flushed" in out
+        if err:
+            assert err in out
+    assert kinds == [forkserver.ForkedProcess, subprocess.Popen] and results[0] == results[1]
+    assert results[0][0] == code

@@ -18,6 +18,10 @@ bounds (faulthandler's tracebacks, one timer per process, come from the latest b
 A tool's own participants (the launcher's ear on the run status) live as long as its process:
 they are `register`ed, and `close_all(code)` tears them down, bounded so, at the end of `main`
 with the code `main` returns (an `atexit` fallback closes what is left with code 1).
+
+`leave(code)` ends a process whose participants are closed as the interpreter would end it
+(its threads, its atexit functions, its output), but without the interpreter's teardown of
+every loaded module.
 """
 from __future__ import annotations
 
@@ -25,7 +29,10 @@ import atexit
 import ctypes
 import faulthandler
 import functools
+import os
+import signal
 import sys
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable
@@ -113,6 +120,31 @@ def close_all(code: int, seconds: float = TEARDOWN_S) -> None:
         what, close = _OPEN.pop()
         with bounded(seconds, code, what):
             close()
+
+
+
+def leave(code: int | None):
+    """Exit now with `code` (None: by SIGINT, as an uncaught KeyboardInterrupt ends Python):
+    first what the interpreter's own exit does that a program can see (wait for non-daemon
+    threads, run the atexit functions, flush stdout and stderr), not its teardown of every
+    module, which a process that loaded numpy, rclpy, casadi or torch spends 0.1-0.3 s on after
+    its work is done (measured: BENCHMARKS.md, "A process's end"). Close participants first:
+    `close_all`, run_node."""
+    try:
+        threading._shutdown()     # the interpreter's own wait for non-daemon threads
+    except Exception:             # noqa: BLE001 (a thread's own error: threading prints it)
+        pass
+    atexit._run_exitfuncs()
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except (OSError, ValueError):
+            pass
+    if code is None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGINT)
+        code = 130
+    os._exit(code & 0xFF)
 
 
 if __name__ == "__main__":

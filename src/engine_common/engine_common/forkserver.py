@@ -38,7 +38,10 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 from pathlib import Path
+
+from . import exitguard
 
 FORK_ENV = "ENGINE_MPC_FORK"
 MODULE = "engine_common.forkserver"   # what the launcher runs as the server
@@ -240,9 +243,32 @@ def _child(req: dict, fds: list[int], sock: socket.socket, wake: tuple[int, int]
     os.close(ready)
 
     def job():
-        runpy.run_path(req["argv"][0], run_name="__main__")
-        return 0
+        try:
+            runpy.run_path(req["argv"][0], run_name="__main__")
+            code = 0
+        except SystemExit as exc:
+            code = _exit_code(exc.code)
+        except KeyboardInterrupt:
+            # as the interpreter does: the traceback, then the end by SIGINT itself
+            traceback.print_exc()
+            exitguard.leave(None)
+        except BaseException:   # noqa: BLE001 (printed and turned into exit code 1, as Python)
+            sys.excepthook(*sys.exc_info())
+            code = 1
+        # without the interpreter's teardown of every module the server loaded (torch and
+        # casadi among them): it held each node's launcher about 0.1 s past the node's end
+        exitguard.leave(code)
     return job
+
+
+def _exit_code(code) -> int:
+    """The exit status `sys.exit(code)` gives a Python process (a message: printed, then 1)."""
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code
+    print(code, file=sys.stderr)
+    return 1
 
 
 def _set_cmdline(argv: list[str]) -> None:
