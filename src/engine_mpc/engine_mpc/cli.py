@@ -68,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     # the command's own participants (a launcher's watch) go now, with its exit code should
     # their teardown hang (engine_common.exitguard)
     exitguard.close_all(rc)
+    if argv is None:
+        # the command's own process (its entry script): leave without the interpreter's
+        # teardown of every loaded module, its participants closed above
+        exitguard.leave(rc)
     return rc
 
 
