@@ -1,10 +1,14 @@
 """The live view's cost: the same lockstep closed loop with and without the Foxglove bridge (a
 client subscribed to every channel, as the Foxglove app is), run alternately, side by side.
+The client (`live_bridge_node.client`) runs in a process of its own, as the app does.
 
-Per run: the wall time from the start of the run to the plant's final status, and the bridge's
-CPU time in that span; per pair, whether the recorded measurements are equal (lockstep: they must be).
+Per run: the wall time from the start of the run to the plant's final status, as the bench's
+gate hears it and by the recorder's clock (its record of measurement 0 to that of the final
+status), the bridge's and the client's CPU time; per pair, whether the recorded measurements are
+equal (lockstep: they must be).
 
     python bench/bench_live.py [--controllers ecu,nmpc] [--cycles 600] [--repeats 3]
+                               [--client all|layout|none] [--client-in process|thread]
 """
 from __future__ import annotations
 
@@ -49,8 +53,51 @@ def layout_topics() -> set[str]:
     return out
 
 
+def bag_wall_s(bag: Path) -> float:
+    """The run's wall time by the recorder's clock: from its record of measurement 0 to that of
+    the final run status. The recorder is a lockstep participant, so this is the loop's own
+    time, whatever the bench's process is doing."""
+    from engine_common import topics
+    from engine_common.bag import BagReader
+    times = {topics.MEASUREMENT: [], topics.RUN_STATUS: []}
+    for m in BagReader(bag).raw_messages(list(times)):
+        times[m.topic].append(m.log_time_ns)
+    return (max(times[topics.RUN_STATUS]) - min(times[topics.MEASUREMENT])) / 1e9
+
+
+class ClientProcess:
+    """The stand-in for the Foxglove app in a process of its own, as the app is
+    (`python -m live_bridge_node.client`)."""
+
+    def __init__(self, port: int, until, only):
+        import subprocess
+        argv = [sys.executable, "-m", "live_bridge_node.client", "--port", str(port)]
+        for t in until:
+            argv += ["--until", t]
+        for t in sorted(only or ()):
+            argv += ["--only", t]
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        said = json.loads(line) if line.strip() else {}
+        if "subscribed" not in said:
+            self.proc.kill()
+            raise RuntimeError(f"the client did not subscribe: {said.get('error', line)!r}")
+        self.end: dict = {}
+
+    def stop(self) -> None:
+        # the bridge closes the connection once the run is done (after its linger)
+        try:
+            out, _ = self.proc.communicate(timeout=30)
+        except Exception:   # noqa: BLE001 (a client still up: ask it to leave)
+            self.proc.terminate()
+            out, _ = self.proc.communicate(timeout=10)
+        lines = [x for x in out.splitlines() if x.strip()]
+        self.end = json.loads(lines[-1]) if lines else {}
+
+
 def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
-            only: set | None = None, bridge: dict | None = None) -> dict:
+            only: set | None = None, bridge: dict | None = None,
+            client_in: str = "process") -> dict:
     from engine_common import topics
     from engine_common.loopgraph import LIVE, closed_loop_graph
     from engine_common.monitor import Collector
@@ -74,18 +121,23 @@ def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
                 time.sleep(0.05)
             want = (topics.MEASUREMENT, topics.REFERENCE)
         if live and watch:
-            client = Client(port, until=want, only=only).start()
-            while not client.subscribed >= set(want):
-                if client.error or time.monotonic() > deadline:
-                    raise RuntimeError(f"the client did not subscribe: {client.error}")
-                time.sleep(0.05)
+            if client_in == "process":
+                client = ClientProcess(port, want, only)
+            else:
+                # the client's thread in this process, beside the gate (the bench before
+                # 2026-12-25: the two share this interpreter's lock)
+                client = Client(port, until=want, only=only).start()
+                while not client.subscribed >= set(want):
+                    if client.error or time.monotonic() > deadline:
+                        raise RuntimeError(f"the client did not subscribe: {client.error}")
+                    time.sleep(0.05)
             bridge_takes(domain, want)
         # the gate opens the run; it is timed from its first measurement to its final status
         with Collector(domain, "bench_gate", listen={topics.MEASUREMENT: EngineMeasurement}) as gate:
             gate.spin_until(lambda: bool(gate.messages[topics.MEASUREMENT]), 120)
             t0 = time.monotonic()
             cpu0 = cpu_s(g.procs[LIVE].pid) if live else 0.0
-            own0 = time.process_time()   # this process: the gate, and the client's thread
+            own0 = time.process_time()   # this process: the gate, and a client's thread
             status = gate.wait_done(1800, linger_s=0.0)
             wall = time.monotonic() - t0
             own = time.process_time() - own0
@@ -93,14 +145,18 @@ def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
             bridge_cpu = cpu_s(g.procs[LIVE].pid) - cpu0 if live and g.procs[LIVE].poll() is None \
                 else None
         g.wait(20)
-    frames = 0
+    frames, client_cpu = 0, None
     if client is not None:
         client.stop()
-        frames = sum(1 for t, _, _ in client.frames if t == topics.MEASUREMENT)
+        if isinstance(client, ClientProcess):
+            frames = client.end.get("frames", {}).get(topics.MEASUREMENT, 0)
+            client_cpu = client.end.get("cpu_s")   # its whole life, connection included
+        else:
+            frames = sum(1 for t, _, _ in client.frames if t == topics.MEASUREMENT)
     if status is None or not status.done:
         raise RuntimeError(f"{controller} run did not finish: {status}")
-    return dict(live=live, wall_s=wall, bridge_cpu_s=bridge_cpu, bench_cpu_s=own,
-                measurements_seen=frames,
+    return dict(live=live, wall_s=wall, bag_wall_s=bag_wall_s(bag), bridge_cpu_s=bridge_cpu,
+                bench_cpu_s=own, client_cpu_s=client_cpu, measurements_seen=frames,
                 outcome=f"{status.outcome} ({status.misses} misses, {status.reason})")
 
 
@@ -115,6 +171,10 @@ def main(argv=None) -> int:
     ap.add_argument("--client", choices=("all", "layout", "none"), default="all",
                     help="the client subscribes to every channel, or to what the committed "
                          "layout shows (default %(default)s)")
+    ap.add_argument("--client-in", choices=("process", "thread"), default="process",
+                    help="the client in a process of its own, as the Foxglove app is "
+                         "(default), or on a thread of this process beside the gate (the bench "
+                         "before 2026-12-25)")
     ap.add_argument("--bridge", action="append", default=[], metavar="NAME:=VALUE",
                     help="a parameter of the bridge (e.g. background:=false), repeatable")
     args = ap.parse_args(argv)
@@ -137,13 +197,14 @@ def main(argv=None) -> int:
                     bag = Path(tmp) / f"{c}_{i}_{'live' if live else 'plain'}"
                     r = one_run(c, args.cycles, args.domain_id, bag, live,
                                 {"all": None, "layout": layout_topics(), "none": set()}[args.client],
-                                bridge)
+                                bridge, args.client_in)
                     r["bag"] = bag
                     rows.append(r)
-                    print(f"{c} repeat {i} {'live ' if live else 'plain'}: {r['wall_s']:.2f} s, "
-                          f"{r['outcome']}, this process (gate + client) CPU "
-                          f"{r['bench_cpu_s']:.2f} s"
-                          + (f", bridge CPU {r['bridge_cpu_s']:.2f} s, measurements seen "
+                    print(f"{c} repeat {i} {'live ' if live else 'plain'}: {r['wall_s']:.2f} s "
+                          f"(recorder's clock {r['bag_wall_s']:.2f} s), {r['outcome']}, this "
+                          f"process CPU {r['bench_cpu_s']:.2f} s"
+                          + (f", bridge CPU {r['bridge_cpu_s']:.2f} s, client process CPU "
+                             f"{r['client_cpu_s']}, measurements seen "
                              f"{r['measurements_seen']}" if live else ""), flush=True)
             plain = [r for r in rows if not r["live"]]
             live = [r for r in rows if r["live"]]
@@ -154,13 +215,19 @@ def main(argv=None) -> int:
             # alternating): this VM's run-to-run spread is its neighbours', not the bridge's
             bp, bl = (min(r["wall_s"] for r in x) for x in (plain, live))
             paired = statistics.median(b["wall_s"] / a["wall_s"] for a, b in zip(plain, live))
+            paired_bag = statistics.median(b["bag_wall_s"] / a["bag_wall_s"]
+                                           for a, b in zip(plain, live))
             results.append(dict(
                 controller=c, cycles=args.cycles, repeats=args.repeats, client=args.client,
-                bridge=bridge,
+                client_in=args.client_in, bridge=bridge,
                 plain_wall_s=[round(r["wall_s"], 2) for r in plain],
                 live_wall_s=[round(r["wall_s"], 2) for r in live],
                 ratio_median=round(ml / mp, 3), ratio_best=round(bl / bp, 3),
-                ratio_paired=round(paired, 3),
+                ratio_paired=round(paired, 3), ratio_paired_recorder=round(paired_bag, 3),
+                plain_recorder_wall_s=[round(r["bag_wall_s"], 2) for r in plain],
+                live_recorder_wall_s=[round(r["bag_wall_s"], 2) for r in live],
+                client_process_cpu_s=[r["client_cpu_s"] for r in live
+                                      if r["client_cpu_s"] is not None],
                 bridge_cpu_s=[round(r["bridge_cpu_s"], 2) for r in live if r["bridge_cpu_s"]],
                 client_cpu_s=round(statistics.median(r["bench_cpu_s"] for r in live)
                                    - statistics.median(r["bench_cpu_s"] for r in plain), 2),
@@ -169,15 +236,17 @@ def main(argv=None) -> int:
                 results_equal=equal))
     machine = f"{platform.node()} ({os.cpu_count()} CPUs, Python {platform.python_version()})"
     print(f"\nmachine: {machine}; date {time.strftime('%Y-%m-%d')}")
-    print("| controller | client watches | cycles | without bridge [s] | with bridge + client [s] "
-          "| ratio of medians | best-of ratio | median paired ratio | bridge CPU [s] "
+    print("| controller | client watches | client in | cycles | without bridge [s] "
+          "| with bridge + client [s] | ratio of medians | best-of ratio | median paired ratio "
+          "| median paired ratio, recorder's clock | bridge CPU [s] "
           "| results equal | client saw every measurement |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['controller']} | {r['client']} | {r['cycles']} | "
+        print(f"| {r['controller']} | {r['client']} | {r['client_in']} | {r['cycles']} | "
               f"{', '.join(map(str, r['plain_wall_s']))} | "
               f"{', '.join(map(str, r['live_wall_s']))} | {r['ratio_median']:.3f} | "
               f"{r['ratio_best']:.3f} | {r['ratio_paired']:.3f} | "
+              f"{r['ratio_paired_recorder']:.3f} | "
               f"{', '.join(map(str, r['bridge_cpu_s']))} | {r['results_equal']} | "
               f"{r['every_measurement_seen']} |")
     if args.json:

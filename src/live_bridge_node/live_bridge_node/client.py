@@ -1,8 +1,18 @@
 """A minimal Foxglove WebSocket client (protocol `foxglove.sdk.v1`), for scripts, benchmarks and
-tests that watch the live view the way the Foxglove app does."""
+tests that watch the live view the way the Foxglove app does.
+
+    python -m live_bridge_node.client --port 8765 [--only TOPIC ...] [--until TOPIC ...]
+
+runs one in a process of its own, as the app is: it prints one JSON line once subscribed to the
+`--until` topics, and one when the bridge closes the connection (or on SIGTERM) with the message
+frames it got per topic and its own CPU time."""
 from __future__ import annotations
 
+import argparse
 import json
+import os
+import signal
+import sys
 import struct
 import threading
 import time
@@ -29,6 +39,7 @@ class Client:
         self.frames: list[tuple[str, int, bytes]] = []
         self.subscribed: set[str] = set()
         self.error: BaseException | None = None
+        self.ready = threading.Event()   # subscribed to every `until` topic
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._main, daemon=True)
 
@@ -78,9 +89,42 @@ class Client:
                         ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                             {"id": c["id"], "channelId": c["id"]} for c in new]}))
                         self.subscribed |= {c["topic"] for c in new}
+                        if self.subscribed >= set(self.until):
+                            self.ready.set()
                 elif frame[0] == 1:   # message data: opcode, subscription id, log time, payload
                     sub, log_time = struct.unpack_from("<IQ", frame, 1)
                     self.frames.append((subs[sub], log_time, bytes(frame[13:])))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m live_bridge_node.client",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--port", type=int, required=True)
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--only", action="append", default=None, metavar="TOPIC",
+                    help="subscribe to this topic alone (repeatable; default: every channel)")
+    ap.add_argument("--until", action="append", default=[], metavar="TOPIC",
+                    help="say 'subscribed' once subscribed to these (repeatable)")
+    ap.add_argument("--timeout", type=float, default=600.0, help="seconds without a frame")
+    args = ap.parse_args(argv)
+    client = Client(args.port, args.host, until=tuple(args.until), timeout_s=args.timeout,
+                    only=set(args.only) if args.only else None)
+    signal.signal(signal.SIGTERM, lambda *_: client._stop.set())
+    client.start()
+    # the main thread only waits: the frames are read on the client's thread alone
+    while client._thread.is_alive() and not client.ready.wait(0.5):
+        pass
+    if client.ready.is_set():
+        print(json.dumps({"subscribed": sorted(client.subscribed)}), flush=True)
+    while client._thread.is_alive():
+        client._thread.join(0.5)
+    frames: dict[str, int] = {}
+    for topic, _, _ in client.frames:
+        frames[topic] = frames.get(topic, 0) + 1
+    t = os.times()
+    print(json.dumps({"frames": frames, "cpu_s": round(t.user + t.system, 3),
+                      "error": None if client.error is None else repr(client.error)}), flush=True)
+    return 0 if client.error is None else 1
 
 
 def bridge_takes(domain: int, wanted, timeout: float = 30.0, node_name: str = "live_bridge") -> None:
@@ -103,3 +147,7 @@ def bridge_takes(domain: int, wanted, timeout: float = 30.0, node_name: str = "l
             time.sleep(0.05)
     finally:
         close_participant("the live probe", node, ctx)   # bounded
+
+
+if __name__ == "__main__":
+    sys.exit(main())
