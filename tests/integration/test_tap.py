@@ -93,3 +93,31 @@ def test_a_failing_callback_stops_the_tap_and_is_kept(node):
     assert wait_until(lambda: not tap.alive)
     assert isinstance(tap.error, RuntimeError) and "disk full" in str(tap.error)
     tap.close()
+
+
+def test_a_gathering_tap_takes_a_batch_per_wake_and_an_unsubscribed_topic_goes(node):
+    # the live view's tap: it waits gather_s after a wake, then takes every queue at once
+    got = []
+    tap = RawTap(node, lambda topic, data, info: got.append((topic, time.monotonic())),
+                 gather_s=0.5)
+    subs = {t: tap.subscribe(t, Int64, reliable()) for t in ("/g1", "/g2")}
+    pubs = {t: node.create_publisher(Int64, t, reliable()) for t in subs}
+    assert wait_until(lambda: all(s.get_publisher_count() == 1 for s in subs.values()))
+    t0 = time.monotonic()
+    for i in range(50):
+        for p in pubs.values():
+            p.publish(Int64(data=i))
+    assert wait_until(lambda: len(got) == 100), len(got)
+    # all 100, both topics, in one batch: none before the gathering time, all within one take
+    assert all(t - t0 >= 0.5 for _, t in got)
+    assert max(t for _, t in got) - min(t for _, t in got) < 0.5
+    tap.unsubscribe(subs["/g1"])
+    assert wait_until(lambda: pubs["/g1"].get_subscription_count() == 0)   # destroyed
+    got.clear()
+    pubs["/g1"].publish(Int64(data=-1))
+    pubs["/g2"].publish(Int64(data=-2))
+    assert wait_until(lambda: len(got) == 1) and got[0][0] == "/g2"
+    time.sleep(0.5)
+    assert len(got) == 1
+    tap.close()
+    assert not tap.alive and tap.error is None

@@ -158,3 +158,15 @@ print(set(classes) == {os.SCHED_IDLE}, len(classes) >= 2, after == [os.SCHED_IDL
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["True", "True", "True"]
+
+
+def test_what_dds_lost_before_the_bridge_took_it_is_counted_and_said():
+    from types import SimpleNamespace
+    relay = Relay(FakeServer(subscribed={topics.COMMAND}))
+    relay.add(topics.COMMAND, "engine_interfaces/msg/ActuatorCommand")
+    assert "lost" not in relay.summary()
+    relay.lost(topics.COMMAND, SimpleNamespace(total_count=3, total_count_change=3))
+    relay.lost(topics.COMMAND, SimpleNamespace(total_count=5, total_count_change=2))
+    relay.lost("/not/served", SimpleNamespace(total_count=1, total_count_change=1))
+    assert relay.topics[topics.COMMAND].lost == 5
+    assert f"lost before relayed: {topics.COMMAND} 5" in relay.summary()

@@ -19,6 +19,7 @@ from engine_common.bag.errors import BagError
 from engine_common.bag.typesupport import message_class
 from engine_common.graph import GraphNode, Param, RunDoneWatcher, declare_params, run_node
 from ros_tools.recorder import request_qos
+from ros_tools.tap import RawTap
 
 from .relay import Relay
 
@@ -30,6 +31,9 @@ PARAMS = (
           "non-hidden topic", read_only=True),
     Param("depth", 1000, "subscription queue depth (keep last): how far the bridge may fall "
           "behind the graph before it misses a message", (1, 100000), read_only=True),
+    Param("gather_ms", 20.0, "take the graph's messages a batch at a time, this often: a viewer "
+          "sees each at most this much later, and the bridge wakes once a batch instead of "
+          "once a message (0: at once)", (0.0, 1000.0), read_only=True),
     Param("background", True, "run at the idle scheduling class (Linux SCHED_IDLE): the bridge "
           "takes only CPU time the graph leaves, so a viewer never delays the loop",
           read_only=True),
@@ -118,6 +122,10 @@ class LiveBridge(GraphNode):
             self.finish(2)
             return
         self.relay = Relay(self.server, allow=list(p["topics"]))
+        # the watched topics are taken on a thread of their own, in batches (ros_tools.tap),
+        # not by the executor one message at a time
+        self.tap = RawTap(self, lambda topic, data, _info: self.relay.forward(topic, data),
+                          gather_s=p["gather_ms"] / 1000.0)
         self.subs: dict[str, object] = {}
         self.how: dict[str, tuple] = {}    # advertised topic: (message class, QoS) to take it
         self.get_logger().info(f"live view on ws://{p['host']}:{self.server.port} (Foxglove: open "
@@ -153,10 +161,9 @@ class LiveBridge(GraphNode):
         wanted = self.relay.wanted()
         for name in wanted - set(self.subs):
             cls, qos = self.how[name]
-            self.subs[name] = self.create_subscription(
-                cls, name, lambda data, n=name: self.relay.forward(n, data), qos, raw=True)
+            self.subs[name] = self.tap.subscribe(name, cls, qos, on_lost=self.relay.lost)
         for name in set(self.subs) - wanted:
-            self.destroy_subscription(self.subs.pop(name))
+            self.tap.unsubscribe(self.subs.pop(name))
 
     def on_run_done(self, _status) -> None:
         self.create_timer(max(self.p["linger_s"], 0.01), lambda: self.finish(0))
@@ -170,6 +177,8 @@ class LiveBridge(GraphNode):
                 print(f"[live_bridge] {text}", file=sys.stderr, flush=True)
             self.server.stop()
             self.server = None
+        if getattr(self, "tap", None) is not None:
+            self.tap.close()
         return super().destroy_node()
 
 

@@ -58,6 +58,7 @@ class Topic:
     last: tuple[bytes, int] | None = None
     sent: int = 0          # messages forwarded to at least one client
     idle: int = 0          # messages with no client subscribed (not serialised again)
+    lost: int = 0          # messages DDS lost before the bridge took them (it fell behind)
 
 
 @dataclass
@@ -121,6 +122,13 @@ class Relay:
         t.channel.log(data, log_time=log_time)
         t.sent += 1
 
+    def lost(self, topic: str, status) -> None:
+        """DDS lost `status.total_count_change` messages of `topic` before the bridge took them
+        (its reader's history overran while it was starved or stopped)."""
+        t = self.topics.get(topic)
+        if t is not None:
+            t.lost += int(status.total_count_change)
+
     def subscribed(self, topic: str) -> None:
         """A client subscribed to `topic`: a latched topic's last message goes out again (the
         others already subscribed get it twice, as a late joiner's re-delivery does in ROS)."""
@@ -132,5 +140,8 @@ class Relay:
 
     def summary(self) -> str:
         sent = sum(t.sent for t in self.topics.values())
+        lost = {n: t.lost for n, t in self.topics.items() if t.lost}
         return (f"{len(self.topics)} topics served, {sent} messages sent"
+                + (f"; lost before relayed: {', '.join(f'{n} {k}' for n, k in sorted(lost.items()))}"
+                   if lost else "")
                 + (f"; not served: {', '.join(sorted(self.refused))}" if self.refused else ""))

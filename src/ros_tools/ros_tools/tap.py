@@ -7,6 +7,10 @@ cheaper but delivers no message info, and the bag keeps each message's publish t
 one wait set of its subscriptions only (plus a guard condition to wake it), waits in C with the
 GIL released, and takes everything queued on a ready subscription before it waits again.
 
+With `gather_s`, a wake first waits that long and then takes what every subscription has queued:
+a reader of a busy graph that need not answer at once (the live view) takes its messages a
+batch at a time, instead of one wake of its thread per message.
+
 Each subscription's QoS events (message lost, incompatible QoS) are waited on by the tap too:
 as waitables of the node they would wake its executor at every message (Fast DDS signals a
 reader's events and its data on one condition), and that executor's Python scan of a wake cost
@@ -33,11 +37,13 @@ OnLost = Callable[[str, object], None]
 class RawTap:
     """Subscriptions (raw CDR, with message info) served by a thread; `on_message` runs on it."""
 
-    def __init__(self, node: Node, on_message: OnMessage):
+    def __init__(self, node: Node, on_message: OnMessage, gather_s: float = 0.0):
         self._node = node
         self._on_message = on_message
+        self._gather_s = gather_s
         # (topic, message class, rcl handle, [(rcl event, callback(status))])
         self._subs: list[tuple[str, type, object, list]] = []
+        self._gone: list[tuple[str, type, object, list]] = []   # unsubscribed, to destroy
         self._changed = threading.Lock()
         self._wake = _rclpy.GuardCondition(node.context.handle)
         self._stop = False
@@ -84,6 +90,21 @@ class RawTap:
         self._wake.trigger_guard_condition()
         return handle
 
+    def unsubscribe(self, handle) -> None:
+        """Stop taking from `handle` (as `subscribe` returned it) and destroy it: on the tap's
+        thread, which may be waiting on it now."""
+        with self._changed:
+            self._gone += [s for s in self._subs if s[2] is handle]
+            self._subs = [s for s in self._subs if s[2] is not handle]
+        self._wake.trigger_guard_condition()
+
+    @staticmethod
+    def _destroy(subs) -> None:
+        for _, _, handle, events in subs:
+            for ev, _ in events:
+                ev.destroy_when_not_in_use()
+            handle.destroy_when_not_in_use()
+
     def poke(self) -> None:
         """Wake the thread: it takes what is queued, and a wake that finds nothing queued sets
         `empty_wake_since`."""
@@ -104,11 +125,8 @@ class RawTap:
         """Stop the thread and destroy the subscriptions."""
         self.stop(timeout_s)
         with self._changed:
-            subs, self._subs = self._subs, []
-        for _, _, handle, events in subs:
-            for ev, _ in events:
-                ev.destroy_when_not_in_use()
-            handle.destroy_when_not_in_use()
+            subs, self._subs, gone, self._gone = self._subs, [], self._gone, []
+        self._destroy(subs + gone)
 
     def _run(self) -> None:
         ctx = self._node.context.handle
@@ -119,7 +137,8 @@ class RawTap:
             while not self._stop:
                 if ws is None or subs is not self._subs:
                     with self._changed:
-                        subs = self._subs
+                        subs, gone, self._gone = self._subs, self._gone, []
+                    self._destroy(gone)    # in no wait set any more
                     ws = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, sum(len(s[3]) for s in subs), ctx)
                 ws.clear_entities()
                 slots = []
@@ -145,6 +164,10 @@ class RawTap:
                                 status = ev.take_event()
                             if status is not None:
                                 callback(status)
+                if ready and self._gather_s > 0:
+                    # let more arrive, then take from every subscription
+                    time.sleep(self._gather_s)
+                    ready = {handle.pointer for _, _, handle, _ in subs}
                 for topic, cls, handle, _ in subs:
                     if handle.pointer not in ready:
                         continue
