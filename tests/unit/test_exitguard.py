@@ -112,3 +112,27 @@ def test_what_is_left_registered_is_closed_at_exit():
     """)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "closed at exit"
+
+
+def test_leave_ends_as_the_interpreter_would_without_its_teardown():
+    # engine-mpc and every forked node end so (forkserver, cli): what is registered at exit
+    # runs, what is buffered is written, the code is kept, a Ctrl-C during the wait for a
+    # thread changes nothing of that, and a stdout closed before the start is no error
+    script = """
+        import atexit, os, signal, sys, threading, time
+        from engine_common import exitguard
+        atexit.register(lambda: print("atexit ran"))
+        print("buffered", end="")
+        t = threading.Thread(target=lambda: time.sleep(0.5))
+        t.start()
+        threading.Timer(0.1, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        exitguard.leave(3)
+    """
+    r = _run(script)
+    assert r.returncode == 3, (r.returncode, r.stderr)
+    assert r.stdout == "bufferedatexit ran\n"
+    assert "KeyboardInterrupt" in r.stderr            # printed, as an unraisable error is
+    closed = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, timeout=60,
+                            preexec_fn=lambda: __import__("os").close(1))
+    assert closed.returncode == 3, closed.stderr

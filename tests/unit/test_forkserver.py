@@ -3,6 +3,7 @@ start gives: their own argument list, environment, folder, output, session and e
 launcher that finds, signals and waits for them as before. No DDS: the nodes are small Python
 entry scripts of this interpreter."""
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -185,23 +186,28 @@ import atexit, sys, threading, time
 if __name__ == "__main__":
     how = sys.argv[1]
     atexit.register(lambda: print("atexit ran", flush=True))
+    if how == "atexit_raises":    # registered last: runs first, and the exit goes on
+        atexit.register(lambda: 1 / 0)
     # a non-daemon thread: the interpreter waits for it before it exits
     threading.Thread(target=lambda: (time.sleep(0.3), print("thread done", flush=True))).start()
     print("buffered, not flushed")
+    # a file written and never closed: its buffer reaches the disk at the exit
+    open(sys.argv[2], "w").write("kept")
     if how == "message":
         sys.exit("a message")
     if how == "raise":
         raise ValueError("boom")
     if how == "interrupt":
         raise KeyboardInterrupt
-    sys.exit(int(how))
+    sys.exit(0 if how == "atexit_raises" else int(how))
 """
 
 
 @pytest.mark.parametrize("how, code, err", [("0", 0, None), ("7", 7, None),
                                             ("message", 1, "a message"),
                                             ("raise", 1, "ValueError: boom"),
-                                            ("interrupt", -signal.SIGINT, "KeyboardInterrupt")])
+                                            ("interrupt", -signal.SIGINT, "KeyboardInterrupt"),
+                                            ("atexit_raises", 0, "ZeroDivisionError")])
 def test_a_forked_node_ends_as_the_interpreter_would(tmp_path, how, code, err):
     # a forked node skips the interpreter's module teardown (the server's torch and casadi);
     # what a script sees of its end is the same: its threads, atexit, output and exit status
@@ -209,15 +215,21 @@ def test_a_forked_node_ends_as_the_interpreter_would(tmp_path, how, code, err):
     exe.write_text(ENDING.format(python=sys.executable))
     exe.chmod(0o755)
     results, kinds = [], []
-    for spawn in (lambda: forkserver.spawn([str(exe), how], _env()),
-                  lambda: subprocess.Popen([str(exe), how], stdout=subprocess.PIPE,
-                                           stderr=subprocess.STDOUT, text=True)):
-        proc = spawn()
+    for i, spawn in enumerate((
+            lambda f: forkserver.spawn([str(exe), how, f], _env()),
+            lambda f: subprocess.Popen([str(exe), how, f], stdout=subprocess.PIPE,
+                                       stderr=subprocess.STDOUT, text=True))):
+        written = tmp_path / f"unclosed_{i}"
+        proc = spawn(str(written))
         kinds.append(type(proc))
         out = proc.stdout.read()
         results.append((proc.wait(10), sorted(
-            line for line in out.splitlines() if not line.startswith(("Traceback", "  ")))))
-        assert "thread done" in out and "atexit ran" in out and "buffered, not flushed" in out
+            re.sub(" at 0x[0-9a-f]+", "", line) for line in out.splitlines()
+            if not line.startswith(("Traceback", "  ")))))
+        # the interpreter's order: its threads, then atexit (last registered first)
+        assert out.index("buffered, not flushed") < out.index("thread done") \
+            < out.index("atexit ran")
+        assert written.read_text() == "kept"
         if err:
             assert err in out
     assert kinds == [forkserver.ForkedProcess, subprocess.Popen] and results[0] == results[1]

@@ -126,25 +126,54 @@ def close_all(code: int, seconds: float = TEARDOWN_S) -> None:
 def leave(code: int | None):
     """Exit now with `code` (None: by SIGINT, as an uncaught KeyboardInterrupt ends Python):
     first what the interpreter's own exit does that a program can see (wait for non-daemon
-    threads, run the atexit functions, flush stdout and stderr), not its teardown of every
-    module, which a process that loaded numpy, rclpy, casadi or torch spends 0.1-0.3 s on after
-    its work is done (measured: BENCHMARKS.md, "A process's end"). Close participants first:
-    `close_all`, run_node."""
-    try:
-        threading._shutdown()     # the interpreter's own wait for non-daemon threads
-    except Exception:             # noqa: BLE001 (a thread's own error: threading prints it)
-        pass
-    atexit._run_exitfuncs()
+    threads, run the atexit functions, flush the files still open and stdout and stderr), not its
+    teardown of every module, which a process that loaded numpy, rclpy, casadi or torch spends
+    0.1-0.3 s on after its work is done (measured: BENCHMARKS.md, "A process's end"). As the
+    interpreter does, an error in any of these is printed and the exit goes on, and a failed
+    flush of stdout turns a code of 0 into 120. Close participants first: `close_all`, run_node.
+    Objects' `__del__` methods do not run (nor are they promised to at an interpreter's exit)."""
+    for step in (threading._shutdown, atexit._run_exitfuncs, _flush_open_files):
+        try:
+            step()
+        except BaseException:    # noqa: BLE001 (a Ctrl-C during the wait included: go on)
+            _unraisable(step)
     for f in (sys.stdout, sys.stderr):
         try:
-            f.flush()
-        except (OSError, ValueError):
-            pass
+            if f is not None:
+                f.flush()
+        except Exception:        # noqa: BLE001 (a closed pipe: as Python, status 120)
+            if f is sys.stdout and code == 0:
+                code = 120
     if code is None:
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         os.kill(os.getpid(), signal.SIGINT)
         code = 130
     os._exit(code & 0xFF)
+
+
+def _unraisable(step) -> None:
+    """Say an error of an exit step as the interpreter says an ignored one."""
+    import traceback
+    try:
+        print(f"Exception ignored in: {step!r}", file=sys.stderr)
+        traceback.print_exc()
+    except BaseException:        # noqa: BLE001 (no stderr left to say it on)
+        pass
+
+
+def _flush_open_files() -> None:
+    """Flush every buffered file still open, as their finalizers would at the interpreter's
+    teardown (a script that wrote to a file it never closed). A forked node's server objects
+    are frozen (forkserver), so the walk covers the node's own objects."""
+    import gc
+    import io
+    for obj in gc.get_objects():
+        if isinstance(obj, (io.BufferedWriter, io.BufferedRandom, io.TextIOWrapper)):
+            try:
+                if not obj.closed and obj.writable():
+                    obj.flush()
+            except Exception:    # noqa: BLE001 (a file whose flush fails is lost, as it would be)
+                pass
 
 
 if __name__ == "__main__":
