@@ -69,19 +69,25 @@ class ClientProcess:
     """The stand-in for the Foxglove app in a process of its own, as the app is
     (`python -m live_bridge_node.client`)."""
 
-    def __init__(self, port: int, until, only):
+    def __init__(self, port: int, until, only, timeout_s: float = 60.0):
+        import select
         import subprocess
-        argv = [sys.executable, "-m", "live_bridge_node.client", "--port", str(port)]
+        argv = [sys.executable, "-m", "live_bridge_node.client", "--port", str(port),
+                "--timeout", str(timeout_s)]
         for t in until:
             argv += ["--until", t]
         for t in sorted(only or ()):
             argv += ["--only", t]
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
-        line = self.proc.stdout.readline()
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
+        line = self.proc.stdout.readline() if ready else ""
         said = json.loads(line) if line.strip() else {}
         if "subscribed" not in said:
             self.proc.kill()
-            raise RuntimeError(f"the client did not subscribe: {said.get('error', line)!r}")
+            self.proc.wait(10)
+            raise RuntimeError(f"the client did not subscribe within {timeout_s} s: "
+                               f"{said.get('error', line)!r}")
+        self.cpu_at_start = said["cpu_s"]
         self.end: dict = {}
 
     def stop(self) -> None:
@@ -93,6 +99,8 @@ class ClientProcess:
             out, _ = self.proc.communicate(timeout=10)
         lines = [x for x in out.splitlines() if x.strip()]
         self.end = json.loads(lines[-1]) if lines else {}
+        if self.end.get("error"):
+            raise RuntimeError(f"the client failed: {self.end['error']}")
 
 
 def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
@@ -150,7 +158,8 @@ def one_run(controller: str, cycles: int, domain: int, bag: Path, live: bool,
         client.stop()
         if isinstance(client, ClientProcess):
             frames = client.end.get("frames", {}).get(topics.MEASUREMENT, 0)
-            client_cpu = client.end.get("cpu_s")   # its whole life, connection included
+            # from its subscription to its end: the run, not its start-up
+            client_cpu = client.end["cpu_s"] - client.cpu_at_start
         else:
             frames = sum(1 for t, _, _ in client.frames if t == topics.MEASUREMENT)
     if status is None or not status.done:
@@ -204,7 +213,8 @@ def main(argv=None) -> int:
                           f"(recorder's clock {r['bag_wall_s']:.2f} s), {r['outcome']}, this "
                           f"process CPU {r['bench_cpu_s']:.2f} s"
                           + (f", bridge CPU {r['bridge_cpu_s']:.2f} s, client process CPU "
-                             f"{r['client_cpu_s']}, measurements seen "
+                             + (f"{r['client_cpu_s']:.2f} s" if r['client_cpu_s'] is not None
+                                else "-") + ", measurements seen "
                              f"{r['measurements_seen']}" if live else ""), flush=True)
             plain = [r for r in rows if not r["live"]]
             live = [r for r in rows if r["live"]]
@@ -226,11 +236,12 @@ def main(argv=None) -> int:
                 ratio_paired=round(paired, 3), ratio_paired_recorder=round(paired_bag, 3),
                 plain_recorder_wall_s=[round(r["bag_wall_s"], 2) for r in plain],
                 live_recorder_wall_s=[round(r["bag_wall_s"], 2) for r in live],
-                client_process_cpu_s=[r["client_cpu_s"] for r in live
+                client_process_cpu_s=[round(r["client_cpu_s"], 3) for r in live
                                       if r["client_cpu_s"] is not None],
                 bridge_cpu_s=[round(r["bridge_cpu_s"], 2) for r in live if r["bridge_cpu_s"]],
-                client_cpu_s=round(statistics.median(r["bench_cpu_s"] for r in live)
-                                   - statistics.median(r["bench_cpu_s"] for r in plain), 2),
+                # the bench process's CPU, live minus plain: a client on its thread's share
+                bench_cpu_added_s=round(statistics.median(r["bench_cpu_s"] for r in live)
+                                        - statistics.median(r["bench_cpu_s"] for r in plain), 2),
                 every_measurement_seen=all(r["measurements_seen"] == args.cycles + 1 for r in live)
                 if args.client != "none" else None,
                 results_equal=equal))

@@ -158,6 +158,10 @@ class LiveBridge(GraphNode):
 
     def follow_clients(self) -> None:
         """Take from the graph what clients watch, and no more."""
+        if self.tap.error is not None and self.exit_code is None:
+            self.get_logger().error(f"the live view stopped relaying: {self.tap.error!r}")
+            self.finish(1)
+            return
         wanted = self.relay.wanted()
         for name in wanted - set(self.subs):
             cls, qos = self.how[name]
@@ -169,6 +173,9 @@ class LiveBridge(GraphNode):
         self.create_timer(max(self.p["linger_s"], 0.01), lambda: self.finish(0))
 
     def destroy_node(self):
+        if getattr(self, "tap", None) is not None:
+            self.tap.close()      # first: nothing is relayed after, and its losses are counted
+            self.tap = None
         if self.server is not None:
             text = f"live view closed: {self.relay.summary()}"
             if self.context.ok():
@@ -177,8 +184,6 @@ class LiveBridge(GraphNode):
                 print(f"[live_bridge] {text}", file=sys.stderr, flush=True)
             self.server.stop()
             self.server = None
-        if getattr(self, "tap", None) is not None:
-            self.tap.close()
         return super().destroy_node()
 
 

@@ -78,6 +78,7 @@ class Client:
                     if time.monotonic() - t0 > self.timeout_s:
                         raise
                     continue
+                t0 = time.monotonic()   # timeout_s: without a frame
                 if isinstance(frame, str):
                     msg = json.loads(frame)
                     if msg["op"] == "advertise":
@@ -115,7 +116,9 @@ def main(argv=None) -> int:
     while client._thread.is_alive() and not client.ready.wait(0.5):
         pass
     if client.ready.is_set():
-        print(json.dumps({"subscribed": sorted(client.subscribed)}), flush=True)
+        t = os.times()
+        print(json.dumps({"subscribed": sorted(client.subscribed),
+                          "cpu_s": round(t.user + t.system, 3)}), flush=True)
     while client._thread.is_alive():
         client._thread.join(0.5)
     frames: dict[str, int] = {}

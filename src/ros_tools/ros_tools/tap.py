@@ -126,6 +126,18 @@ class RawTap:
         self.stop(timeout_s)
         with self._changed:
             subs, self._subs, gone, self._gone = self._subs, [], self._gone, []
+        if not self._thread.is_alive():
+            # the events the thread had not looked at yet (it looks at a wake without data and
+            # every 64th): a loss reported near the end is still heard
+            for _, _, _, events in subs:
+                for ev, callback in events:
+                    try:
+                        with ev:
+                            status = ev.take_event()
+                    except Exception:   # noqa: BLE001 (an event that has none pending)
+                        continue
+                    if status is not None:
+                        callback(status)
         self._destroy(subs + gone)
 
     def _run(self) -> None:
