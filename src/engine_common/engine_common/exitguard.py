@@ -29,10 +29,13 @@ import atexit
 import ctypes
 import faulthandler
 import functools
+import gc
+import io
 import os
 import signal
 import sys
 import threading
+import traceback
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable
@@ -153,7 +156,6 @@ def leave(code: int | None):
 
 def _unraisable(step) -> None:
     """Say an error of an exit step as the interpreter says an ignored one."""
-    import traceback
     try:
         print(f"Exception ignored in: {step!r}", file=sys.stderr)
         traceback.print_exc()
@@ -165,8 +167,6 @@ def _flush_open_files() -> None:
     """Flush every buffered file still open, as their finalizers would at the interpreter's
     teardown (a script that wrote to a file it never closed). A forked node's server objects
     are frozen (forkserver), so the walk covers the node's own objects."""
-    import gc
-    import io
     for obj in gc.get_objects():
         if isinstance(obj, (io.BufferedWriter, io.BufferedRandom, io.TextIOWrapper)):
             try:
