@@ -125,7 +125,6 @@ def close_all(code: int, seconds: float = TEARDOWN_S) -> None:
             close()
 
 
-
 def leave(code: int | None):
     """Exit now with `code` (None: by SIGINT, as an uncaught KeyboardInterrupt ends Python):
     first what the interpreter's own exit does that a program can see (wait for non-daemon

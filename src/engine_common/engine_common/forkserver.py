@@ -38,7 +38,6 @@ import subprocess
 import sys
 import threading
 import time
-import traceback
 from pathlib import Path
 
 from . import exitguard
@@ -250,8 +249,8 @@ def _child(req: dict, fds: list[int], sock: socket.socket, wake: tuple[int, int]
             code = _exit_code(exc.code)
         except KeyboardInterrupt:
             # as the interpreter does: the traceback, then the end by SIGINT itself
-            traceback.print_exc()
-            exitguard.leave(None)
+            sys.excepthook(*sys.exc_info())
+            code = None
         except BaseException:   # noqa: BLE001 (printed and turned into exit code 1, as Python)
             sys.excepthook(*sys.exc_info())
             code = 1
